@@ -1,0 +1,3 @@
+from gcs_planner.cli.main import run
+
+run()
