@@ -1,0 +1,303 @@
+"""Every branch of the ground-side transfer state machines, driven without sockets."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from gcs_planner.errors import ProtocolError
+from gcs_planner.mission.items import Command, Firmware, Frame, MissionItem, MissionResult, MissionType
+from gcs_planner.protocol import (
+    CANCELLED,
+    TIMEOUT,
+    Clear,
+    Download,
+    MissionAck,
+    MissionClearAll,
+    MissionCount,
+    MissionItemMessage,
+    MissionRequest,
+    MissionRequestList,
+    TransferConfig,
+    Upload,
+    compare_readback,
+    strip_vehicle_home,
+)
+
+M = MissionType.MISSION
+
+
+def wp(seq: int, z: float = 30.0, mission_type: int = M) -> MissionItem:
+    return MissionItem(seq=seq, frame=Frame.GLOBAL_RELATIVE_ALT_INT, command=Command.NAV_WAYPOINT,
+                       x=473977000 + seq * 100, y=85456000 + seq * 100, z=z, param4=math.nan,
+                       mission_type=mission_type)
+
+
+def items(n: int, mission_type: int = M) -> tuple[MissionItem, ...]:
+    return tuple(wp(k, mission_type=mission_type) for k in range(n))
+
+
+def test_upload_happy_path_answers_request_int_with_item_int() -> None:
+    up = Upload(items(3), M)
+    assert up.start(0.0) == (MissionCount(3, M),)
+    for k in range(3):
+        out = up.receive(MissionRequest(k, M), 0.1 * k)
+        assert out == (MissionItemMessage(up.items[k]),)
+    assert not up.done
+    assert up.receive(MissionAck(MissionResult.ACCEPTED, M, opaque_id=77), 0.5) == ()
+    r = up.result
+    assert r is not None and r.ok and r.result == "ACCEPTED" and r.opaque_id == 77 and r.count == 3
+    assert r.elapsed_s == pytest.approx(0.5)
+
+
+def test_upload_answers_legacy_mission_request_with_item_int() -> None:
+    up = Upload(items(2), M)
+    up.start(0.0)
+    out = up.receive(MissionRequest(0, M, legacy=True), 0.0)
+    assert len(out) == 1 and isinstance(out[0], MissionItemMessage) and out[0].seq == 0
+
+
+def test_upload_count_timeout_retries_then_gives_up() -> None:
+    cfg = TransferConfig(timeout_s=1.5, retries=5)
+    up = Upload(items(2), M, cfg)
+    up.start(0.0)
+    assert up.deadline_s == pytest.approx(1.5)
+    assert up.poll(1.0) == ()  # not yet
+    sent = 0
+    t = 0.0
+    while not up.done:
+        t = up.deadline_s  # type: ignore[assignment]
+        out = up.poll(t)
+        sent += len(out)
+        assert all(o == MissionCount(2, M) for o in out)
+    assert sent == 5
+    assert up.result is not None and up.result.result == TIMEOUT and not up.result.ok
+    assert up.result.retries == 5 and up.result.seq is None
+    assert "no MISSION_REQUEST" in up.result.reason
+    assert t == pytest.approx(1.5 * 6)
+
+
+def test_upload_item_timeout_resends_last_item() -> None:
+    up = Upload(items(3), M, TransferConfig(timeout_s=0.25, retries=1))
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.1)
+    out = up.poll(0.36)
+    assert out == (MissionItemMessage(up.items[0]),)
+    assert up.poll(0.62) == ()
+    assert up.result is not None and up.result.result == TIMEOUT and up.result.seq == 0
+
+
+def test_upload_progress_resets_retries() -> None:
+    up = Upload(items(3), M, TransferConfig(timeout_s=1.0, retries=1))
+    up.start(0.0)
+    assert up.poll(1.0)  # retry 1 of COUNT
+    up.receive(MissionRequest(0, M), 1.5)
+    assert up.poll(2.5)  # a fresh retry for the item
+    assert not up.done
+
+
+@pytest.mark.parametrize("code", [MissionResult.INVALID_PARAM7, MissionResult.UNSUPPORTED, MissionResult.DENIED,
+                                  MissionResult.ERROR, MissionResult.UNSUPPORTED_FRAME])
+def test_upload_stops_on_error_ack_naming_result_and_item(code: MissionResult) -> None:
+    up = Upload(items(4), M)
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.0)
+    up.receive(MissionRequest(1, M), 0.0)
+    up.receive(MissionAck(code, M), 0.1)
+    r = up.result
+    assert r is not None and not r.ok and r.result == code.name and r.seq == 1
+    assert code.name in r.reason and "seq 1 NAV_WAYPOINT" in r.reason
+    assert up.receive(MissionRequest(2, M), 0.2) == ()  # finished: nothing more is sent
+
+
+def test_upload_no_space_after_boot_is_waited_out() -> None:
+    cfg = TransferConfig(timeout_s=1.5, retries=5, no_space_wait_s=3.0, no_space_retry_s=0.5)
+    up = Upload(items(2), M, cfg)
+    up.start(0.0)
+    assert up.receive(MissionAck(MissionResult.NO_SPACE, M), 0.01) == ()
+    assert up.deadline_s == pytest.approx(0.51)
+    assert up.poll(0.51) == (MissionCount(2, M),)
+    up.receive(MissionAck(MissionResult.NO_SPACE, M), 0.52)
+    assert up.poll(1.02) == (MissionCount(2, M),)
+    # the vehicle is ready now
+    assert up.receive(MissionRequest(0, M), 1.03) == (MissionItemMessage(up.items[0]),)
+    up.receive(MissionRequest(1, M), 1.04)
+    up.receive(MissionAck(MissionResult.ACCEPTED, M), 1.05)
+    assert up.result is not None and up.result.ok
+
+
+def test_upload_no_space_beyond_bound_fails() -> None:
+    cfg = TransferConfig(no_space_wait_s=1.0, no_space_retry_s=0.5)
+    up = Upload(items(2), M, cfg)
+    up.start(0.0)
+    t = 0.0
+    for _ in range(10):
+        up.receive(MissionAck(MissionResult.NO_SPACE, M), t)
+        if up.done:
+            break
+        t = up.deadline_s  # type: ignore[assignment]
+        up.poll(t)
+    r = up.result
+    assert r is not None and r.result == "NO_SPACE" and not r.ok and "no room for 2 items" in r.reason
+    assert t <= 1.0 + 1e-9
+
+
+def test_upload_no_space_mid_transfer_is_an_error() -> None:
+    up = Upload(items(3), M)
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.0)
+    up.receive(MissionAck(MissionResult.NO_SPACE, M), 0.1)
+    assert up.result is not None and up.result.result == "NO_SPACE" and up.result.seq == 0
+
+
+def test_upload_out_of_sequence_rerequest_is_answered_and_out_of_range_ignored() -> None:
+    up = Upload(items(3), M)
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.0)
+    up.receive(MissionRequest(1, M), 0.0)
+    assert up.receive(MissionRequest(0, M), 0.0) == (MissionItemMessage(up.items[0]),)  # re-request
+    assert up.receive(MissionRequest(7, M), 0.0) == ()
+    assert up.ignored_requests == 1
+    up.receive(MissionRequest(2, M), 0.0)
+    up.receive(MissionAck(MissionResult.ACCEPTED, M), 0.0)
+    assert up.result is not None and up.result.ok and up.result.out_of_sequence == 1
+
+
+def test_upload_invalid_sequence_ack_mid_transfer_keeps_waiting() -> None:
+    up = Upload(items(2), M)
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.0)
+    up.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), 0.1)
+    assert not up.done
+    up.receive(MissionRequest(1, M), 0.2)
+    up.receive(MissionAck(MissionResult.ACCEPTED, M), 0.3)
+    assert up.result is not None and up.result.ok
+
+
+def test_upload_ignores_other_mission_types() -> None:
+    up = Upload(items(1, MissionType.FENCE), MissionType.FENCE)
+    assert up.start(0.0) == (MissionCount(1, MissionType.FENCE),)
+    assert up.receive(MissionRequest(0, M), 0.0) == ()
+    assert up.receive(MissionAck(MissionResult.ERROR, M), 0.0) == ()
+    assert not up.done
+    assert up.receive(MissionRequest(0, MissionType.FENCE), 0.0)
+
+
+def test_upload_cancel_sends_cancelled_ack() -> None:
+    up = Upload(items(2), M)
+    up.start(0.0)
+    assert up.cancel(0.1) == (MissionAck(MissionResult.OPERATION_CANCELLED, M),)
+    assert up.result is not None and up.result.result == CANCELLED
+    assert up.cancel(0.2) == ()
+
+
+def test_upload_rejects_misnumbered_items_and_double_start() -> None:
+    with pytest.raises(ProtocolError, match="seq"):
+        Upload((wp(1),), M)
+    with pytest.raises(ProtocolError, match="mission type"):
+        Upload((wp(0, mission_type=MissionType.RALLY),), M)
+    up = Upload(items(1), M)
+    up.start(0.0)
+    with pytest.raises(ProtocolError, match="already started"):
+        up.start(0.0)
+
+
+def test_empty_upload_is_accepted_on_ack() -> None:
+    up = Upload((), M)
+    assert up.start(0.0) == (MissionCount(0, M),)
+    up.receive(MissionAck(MissionResult.ACCEPTED, M), 0.1)
+    assert up.result is not None and up.result.ok
+
+
+def test_download_happy_path_and_opaque_id() -> None:
+    d = Download(M)
+    assert d.start(0.0) == (MissionRequestList(M),)
+    assert d.receive(MissionCount(2, M, opaque_id=1234), 0.1) == (MissionRequest(0, M),)
+    assert d.receive(MissionItemMessage(wp(0)), 0.2) == (MissionRequest(1, M),)
+    assert d.receive(MissionItemMessage(wp(1)), 0.3) == (MissionAck(MissionResult.ACCEPTED, M),)
+    r = d.result
+    assert r is not None and r.ok and r.items == (wp(0), wp(1)) and r.opaque_id == 1234
+
+
+def test_download_empty_list() -> None:
+    d = Download(MissionType.RALLY)
+    d.start(0.0)
+    assert d.receive(MissionCount(0, MissionType.RALLY), 0.0) == (MissionAck(0, MissionType.RALLY),)
+    assert d.result is not None and d.result.ok and d.result.items == ()
+
+
+def test_download_out_of_sequence_item_dropped_and_expected_rerequested() -> None:
+    d = Download(M)
+    d.start(0.0)
+    d.receive(MissionCount(3, M), 0.0)
+    d.receive(MissionItemMessage(wp(0)), 0.0)
+    assert d.receive(MissionItemMessage(wp(2)), 0.0) == (MissionRequest(1, M),)
+    assert d.receive(MissionItemMessage(wp(0)), 0.0) == ()  # duplicate: dropped quietly
+    d.receive(MissionItemMessage(wp(1)), 0.0)
+    d.receive(MissionItemMessage(wp(2)), 0.0)
+    assert d.result is not None and d.result.ok and [i.seq for i in d.result.items] == [0, 1, 2]
+    assert d.result.out_of_sequence == 2
+
+
+def test_download_timeouts_rerequest_then_fail() -> None:
+    d = Download(M, TransferConfig(timeout_s=0.5, retries=2))
+    d.start(0.0)
+    assert d.poll(0.5) == (MissionRequestList(M),)
+    d.receive(MissionCount(2, M), 0.6)
+    d.receive(MissionCount(2, M), 0.61)  # duplicate COUNT ignored
+    assert d.poll(1.1) == (MissionRequest(0, M),)
+    assert d.poll(1.6) == (MissionRequest(0, M),)
+    assert d.poll(2.1) == ()
+    r = d.result
+    assert r is not None and r.result == TIMEOUT and r.seq == 0 and "seq 0 of 2" in r.reason
+
+
+def test_download_error_ack_from_vehicle() -> None:
+    d = Download(M)
+    d.start(0.0)
+    d.receive(MissionAck(MissionResult.OPERATION_CANCELLED, M), 0.1)
+    assert d.result is not None and d.result.result == "OPERATION_CANCELLED" and not d.result.ok
+
+
+def test_clear_ok_error_and_timeout() -> None:
+    c = Clear(MissionType.FENCE)
+    assert c.start(0.0) == (MissionClearAll(MissionType.FENCE),)
+    c.receive(MissionAck(0, MissionType.FENCE), 0.1)
+    assert c.result is not None and c.result.ok
+    c = Clear(M)
+    c.start(0.0)
+    c.receive(MissionAck(MissionResult.DENIED, M), 0.1)
+    assert c.result is not None and c.result.result == "DENIED"
+    c = Clear(M, TransferConfig(timeout_s=0.1, retries=0))
+    c.start(0.0)
+    c.poll(0.1)
+    assert c.result is not None and c.result.result == TIMEOUT
+
+
+def test_config_validation() -> None:
+    with pytest.raises(ProtocolError):
+        TransferConfig(timeout_s=0)
+    with pytest.raises(ProtocolError):
+        TransferConfig(retries=-1)
+
+
+def test_readback_equal_modulo_home_and_frame_renumbering() -> None:
+    sent = items(3)
+    home = MissionItem(seq=0, frame=Frame.GLOBAL, command=Command.NAV_WAYPOINT, x=1, y=2, z=500.0)
+    got = (home,) + tuple(MissionItem(**{**it.__dict__, "seq": it.seq + 1, "frame": Frame.GLOBAL_RELATIVE_ALT})
+                          for it in sent)
+    stripped = strip_vehicle_home(got, Firmware.ARDUPILOT, M)
+    assert [i.seq for i in stripped] == [0, 1, 2]
+    assert compare_readback(sent, stripped) is None
+    assert strip_vehicle_home(got, Firmware.PX4, M) == got
+    assert strip_vehicle_home(got, Firmware.ARDUPILOT, MissionType.FENCE) == got
+
+
+def test_readback_mismatch_is_reported() -> None:
+    sent = items(3)
+    changed = (sent[0], MissionItem(**{**sent[1].__dict__, "z": 45.0}), sent[2])
+    m = compare_readback(sent, changed)
+    assert m is not None and m.seq == 1 and "seq 1 NAV_WAYPOINT" in m.reason
+    m = compare_readback(sent, sent[:2])
+    assert m is not None and m.seq == 2 and "2 items, 3 were sent" in m.reason
