@@ -1,0 +1,242 @@
+"""Screening allocation (the paper's undefined "waypoint allocation W_k"): who screens which street cells, and where.
+
+Choices (documented in README "Allocation"):
+
+* Screening area = the street cells (no building), each weighted 1, or by a synthetic pedestrian density when
+  ``pedestrian_seed`` is given (a few seeded Gaussian hot spots on top of 1).
+* Split: balanced recursive bisection. The cell set is cut across its longer bounding-box side at the weight
+  quantile n1 / n (n1 = n // 2 drones on one side), recursively, so every street cell is assigned to exactly one
+  drone, shares are compact contiguous blocks and their weights differ by at most one cell.
+* Pads: shares are matched to the drones' pads by a minimum-total-distance assignment (pad -> share centroid).
+* Sweep layer: each drone gets a sweep altitude ``layer_z_m`` = altitude_min + 1 m + k (separation_m + 1 m), k in
+  0..L-1 (L <= 3, as many as fit under altitude_max - 1 m); neighbouring shares get different layers (greedy
+  colouring) so drones working side by side are vertically apart.
+* Presets: a boustrophedon sweep over the share with lanes along its longer side, lane spacing = camera footprint
+  width 2 * layer_z * tan(fov / 2). Candidate points every cell_m / 2 along the sweep get z = max(layer, clearance
+  floor + 0.5 m) and are kept only if flyable (in band, in area, outside keep-out and no-fly zones). fleet.waypoints
+  of them are picked evenly by arc length; a share with fewer flyable candidates gets fewer presets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy import ndimage
+from scipy.optimize import linear_sum_assignment
+
+from gcs_planner.errors import PlanningError
+from gcs_planner.planning.trajectories import DroneTrajectory
+from gcs_planner.world.world import World
+
+Point2 = tuple[float, float]
+Point3 = tuple[float, float, float]
+
+PRESET_MARGIN_M = 0.5  # presets sit this far above the clearance floor
+
+
+@dataclass(frozen=True)
+class DroneTask:
+    """One drone's screening job: its pad, its street cells, and its ordered sweep presets (x, y, z metres)."""
+
+    id: int
+    pad_m: Point2
+    share_cells: tuple[tuple[int, int], ...]
+    presets_m: tuple[Point3, ...]
+    layer_z_m: float = float("nan")
+    lane_spacing_m: float = float("nan")
+
+
+@dataclass(frozen=True)
+class Allocation:
+    """One task per drone (tasks[k].id == k) over `street_cells` street cells in total."""
+
+    tasks: tuple[DroneTask, ...]
+    street_cells: int
+
+
+def pedestrian_density(world: World, seed: int) -> np.ndarray:
+    """Synthetic pedestrian weight per cell [i, j] (>= 1 on streets, 0 on buildings), deterministic in `seed`."""
+    n = world.city.size_cells
+    rng = np.random.default_rng(seed)
+    ii, jj = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5, indexing="ij")
+    w = np.ones((n, n))
+    for _ in range(max(1, n // 15)):
+        ci, cj = rng.uniform(0, n, 2)
+        sigma = rng.uniform(0.05, 0.15) * n
+        w += rng.uniform(1.0, 4.0) * np.exp(-((ii - ci) ** 2 + (jj - cj) ** 2) / (2 * sigma * sigma))
+    return np.where(world.street_mask, w, 0.0)
+
+
+def _bisect(cells: np.ndarray, weights: np.ndarray, n: int) -> list[np.ndarray]:
+    """Split cell rows (i, j) into n groups of near-equal weight by recursive cuts across the longer side."""
+    if n == 1:
+        return [cells]
+    n1 = n // 2
+    span = cells.max(axis=0) - cells.min(axis=0)
+    axis = 0 if span[0] >= span[1] else 1
+    order = np.lexsort((cells[:, 1 - axis], cells[:, axis]))
+    cells, weights = cells[order], weights[order]
+    cum = np.cumsum(weights)
+    cut = int(np.searchsorted(cum, cum[-1] * n1 / n))
+    cut = min(max(cut, n1), len(cells) - (n - n1))  # every drone gets at least one cell
+    return _bisect(cells[:cut], weights[:cut], n1) + _bisect(cells[cut:], weights[cut:], n - n1)
+
+
+def _layers(world: World) -> list[float]:
+    """Up to three sweep altitudes, separation_m + 1 m apart, from altitude_min + 1 m, all below altitude_max - 1 m."""
+    lim = world.scenario.limits
+    zs = [lim.altitude_min_m + 1.0 + k * (lim.separation_m + 1.0) for k in range(3)]
+    zs = [z for z in zs if z <= lim.altitude_max_m - 1.0]
+    return zs or [(lim.altitude_min_m + lim.altitude_max_m) / 2.0]
+
+
+def _colour(owner: np.ndarray, n: int, colours: int) -> list[int]:
+    """Greedy colouring of the share adjacency graph (8-neighbour cells of different owners)."""
+    adj: list[set[int]] = [set() for _ in range(n)]
+    if np.any(owner < 0):  # building cells join their nearest share, so shares across a building touch
+        _, (ni, nj) = ndimage.distance_transform_edt(owner < 0, return_indices=True)
+        owner = owner[ni, nj]
+    h, w = owner.shape
+    padded = np.pad(owner, 1, constant_values=-1)
+    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        a = owner
+        b = padded[1 + di:1 + di + h, 1 + dj:1 + dj + w]
+        m = (a >= 0) & (b >= 0) & (a != b)
+        for p, q in zip(a[m].tolist(), b[m].tolist(), strict=True):
+            adj[p].add(q)
+            adj[q].add(p)
+    colour = [-1] * n
+    used = [0] * colours
+    for v in sorted(range(n), key=lambda v: -len(adj[v])):
+        taken = {colour[u] for u in adj[v] if colour[u] >= 0}
+        free = [c for c in range(colours) if c not in taken] or list(range(colours))
+        c = min(free, key=lambda c: used[c])
+        colour[v] = c
+        used[c] += 1
+    return colour
+
+
+def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float) -> np.ndarray:
+    """Boustrophedon polyline (x, y) over the share's cells, lanes along the longer side of its bounding box."""
+    c = world.city.cell_m
+    centers = (cells + 0.5) * c
+    lo, hi = centers.min(axis=0), centers.max(axis=0)
+    along = 0 if (hi[0] - lo[0]) >= (hi[1] - lo[1]) else 1
+    across = 1 - along
+    width = hi[across] - lo[across] + c
+    n_lanes = max(1, math.ceil(width / lane_m - 1e-9))
+    start = lo[across] - c / 2
+    pts: list[tuple[float, float]] = []
+    forward = True
+    for k in range(n_lanes):
+        band_lo = start + k * width / n_lanes
+        band_hi = start + (k + 1) * width / n_lanes
+        pos = (band_lo + band_hi) / 2
+        in_band = (centers[:, across] >= band_lo - 1e-9) & (centers[:, across] < band_hi + 1e-9)
+        if not np.any(in_band):
+            continue
+        a0, a1 = centers[in_band, along].min(), centers[in_band, along].max()
+        ends = (a0, a1) if forward else (a1, a0)
+        for a in ends:
+            p = [0.0, 0.0]
+            p[along], p[across] = a, pos
+            pts.append((p[0], p[1]))
+        forward = not forward
+    return np.asarray(pts, float)
+
+
+def _presets(world: World, cells: np.ndarray, layer_z: float, count: int) -> tuple[tuple[Point3, ...], float]:
+    tan_half = math.tan(math.radians(world.scenario.fov_deg) / 2)
+    lane = max(2.0 * layer_z * tan_half, world.city.cell_m)
+    poly = _sweep_polyline(world, cells, lane)
+    step = world.city.cell_m / 2
+    samples: list[np.ndarray] = [poly[:1]]
+    for a, b in zip(poly[:-1], poly[1:], strict=True):
+        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / step))
+        s = np.linspace(0, 1, n + 1)[1:, None]
+        samples.append(a + s * (b - a))
+    pts = np.concatenate(samples)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    z = np.maximum(layer_z, world.clearance_floor_m(pts[:, 0], pts[:, 1]) + PRESET_MARGIN_M)
+    ok = world.flyable_mask(pts[:, 0], pts[:, 1], z)
+    if not world.forbidden.is_empty:
+        ok &= ~np.asarray(shapely.intersects_xy(world.forbidden, pts[:, 0], pts[:, 1]), bool)
+    idx = np.nonzero(ok)[0]
+    if len(idx) == 0:
+        return (), lane
+    if len(idx) <= count:
+        pick = idx
+    else:
+        targets = np.linspace(arc[idx[0]], arc[idx[-1]], count)
+        pick_list: list[int] = []
+        pos = 0
+        for k, t in enumerate(targets):
+            # nearest flyable candidate at or after the previous pick, leaving room for the remaining ones
+            hi = len(idx) - (count - k)
+            cand = idx[pos:hi + 1]
+            m = pos + int(np.argmin(np.abs(arc[cand] - t)))
+            pick_list.append(int(idx[m]))
+            pos = m + 1
+        pick = np.asarray(pick_list)
+    return tuple((float(pts[m, 0]), float(pts[m, 1]), float(z[m])) for m in pick), lane
+
+
+def allocate(world: World, *, pedestrian_seed: int | None = None) -> Allocation:
+    """Split the street cells among the drones and give each drone its sweep presets.
+
+    Raises PlanningError if there are fewer street cells than drones or a drone gets no flyable preset.
+    """
+    n = world.scenario.fleet.drones
+    street = world.street_mask
+    cells = np.argwhere(street)
+    if len(cells) < n:
+        raise PlanningError(f"allocation: {len(cells)} street cells cannot be shared among {n} drones")
+    if pedestrian_seed is None:
+        weights = np.ones(len(cells))
+    else:
+        dens = pedestrian_density(world, pedestrian_seed)
+        weights = dens[cells[:, 0], cells[:, 1]]
+    groups = _bisect(cells, weights, n)
+    c = world.city.cell_m
+    centroids = np.array([(g.mean(axis=0) + 0.5) * c for g in groups])
+    pads = np.asarray(world.pads_m, float)
+    cost = np.linalg.norm(pads[:, None, :] - centroids[None, :, :], axis=2)
+    _, share_of = linear_sum_assignment(cost)  # drone k -> group share_of[k]
+    owner = np.full(street.shape, -1)
+    for k in range(n):
+        g = groups[share_of[k]]
+        owner[g[:, 0], g[:, 1]] = k
+    layers = _layers(world)
+    colour = _colour(owner, n, len(layers))
+    tasks = []
+    for k in range(n):
+        g = groups[share_of[k]]
+        g = g[np.lexsort((g[:, 1], g[:, 0]))]
+        layer = layers[colour[k]]
+        presets, lane = _presets(world, g, layer, world.scenario.fleet.waypoints)
+        if not presets:
+            raise PlanningError(
+                f"allocation: drone {k}'s share ({len(g)} street cells) has no flyable preset: every candidate "
+                "is in keep-out, a no-fly zone or too close to buildings for the altitude band")
+        tasks.append(DroneTask(k, world.pads_m[k], tuple((int(i), int(j)) for i, j in g), presets, layer, lane))
+    return Allocation(tuple(tasks), int(len(cells)))
+
+
+def reference_flight(world: World, task: DroneTask, start_time_s: float = 0.0) -> DroneTrajectory:
+    """The naive flight: pad (z=0) -> vertical climb -> straight through the presets -> back -> descend.
+
+    Times follow fleet.speed_mps from `start_time_s` (the drone waits on its pad before). The climb goes to the
+    first preset's altitude and the descent starts from the last one's. Not checked for safety.
+    """
+    px, py = task.pad_m
+    pres = task.presets_m
+    wps: list[Point3] = [(px, py, 0.0), (px, py, pres[0][2]), *pres, (px, py, pres[-1][2]), (px, py, 0.0)]
+    marks: list[Point2 | None] = [None, None, *[(p[0], p[1]) for p in pres], None, None]
+    speed = world.scenario.fleet.speed_mps
+    times = [start_time_s]
+    for a, b in zip(wps[:-1], wps[1:], strict=True):
+        times.append(times[-1] + math.dist(a, b) / speed)
+    return DroneTrajectory(task.id, task.pad_m, tuple(wps), tuple(times), tuple(marks))
