@@ -1,0 +1,262 @@
+"""One drone's trajectory -> MAVLink mission, fence and rally items (pure: no I/O).
+
+Mission, in order (profile-neutral, seq from 0, no home item):
+
+* ``NAV_TAKEOFF`` at the pad, to the altitude of the first airborne waypoint. Waypoints straight above the pad at
+  the start (a vertical climb) are covered by the takeoff: it goes to the highest of them.
+* ``DO_MOUNT_CONTROL`` pitch -90 deg (thermal camera at nadir), mount mode MAVLINK_TARGETING. Chosen over
+  ``DO_GIMBAL_MANAGER_PITCHYAW`` because both ArduPilot (AP_Mission) and PX4 (navigator) accept it in a mission on
+  every release still flown; the gimbal-manager command needs ArduPilot >= 4.3 / PX4 >= 1.13.
+* per leg, ``DO_CHANGE_SPEED`` (ground speed, m/s = leg length / leg time, throttle -1) before each
+  ``NAV_WAYPOINT`` whose speed differs from the one already commanded, so waypoint t is reached at ``times_s[t]``.
+  A leg shorter than ``MIN_LEG_M`` is a wait: it becomes hold time (param1) on the waypoint before it. ArduPilot
+  stores the hold as whole seconds, so holds are whole seconds and the fraction is added to the next leg's time.
+* ``NAV_WAYPOINT`` lat/lon = degrees * 1e7 (pymap3d via gcs_planner.geo), alt relative to home = local z.
+* ``NAV_LAND`` on the pad (the last item). Waypoints straight above the pad at the end (a vertical descent) are
+  covered by the landing. Not RTL: RTL ignores the plan's altitudes and sends every drone home at once.
+
+param4 (yaw) of TAKEOFF / WAYPOINT / LAND is NaN ("keep the vehicle's yaw mode"): PX4's convention. The
+``ardupilot`` profile (mission_for_firmware) sends 0 instead, so no NaN ever reaches ArduPilot (it ignores the
+yaw of these commands on a copter anyway).
+
+Fence: the operating area as an inclusion polygon (4 vertices, param1 = 4 on each, frame GLOBAL as QGC sends it),
+each no-fly zone as an exclusion polygon; optionally a FENCE_RETURN_POINT over the pad at altitude_min_m (off by
+default: QGC .plan files and MAVSDK's importer have no place for it). Rally: one NAV_RALLY_POINT over the pad at
+altitude_min_m.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+from gcs_planner.errors import EncodingError
+from gcs_planner.geo import Origin, enu_to_geodetic
+from gcs_planner.mission.items import Command, Firmware, Frame, MissionItem, MissionType, deg_to_e7
+from gcs_planner.planning.trajectories import DroneTrajectory, Plan
+
+MIN_LEG_M = 0.05  # PX4 refuses waypoints closer than this; shorter legs are encoded as holds
+PAD_TOL_M = 0.05  # a waypoint this close (horizontally) to the pad is "above the pad"
+GROUND_Z_M = 0.01  # at or below this, a waypoint is on the ground
+MOUNT_MODE_MAVLINK_TARGETING = 2
+NADIR_PITCH_DEG = -90.0
+SPEED_TYPE_GROUND = 1.0
+NAV_YAW_COMMANDS = frozenset({Command.NAV_WAYPOINT, Command.NAV_TAKEOFF, Command.NAV_LAND})
+
+Home = tuple[float, float, float]  # (lat_deg, lon_deg, alt_amsl_m)
+
+
+@dataclass(frozen=True)
+class VehicleMissions:
+    """What one vehicle gets: mission (profile-neutral, seq 0.., takeoff first), fence and rally items."""
+
+    vehicle_id: int
+    mission: tuple[MissionItem, ...]
+    fence: tuple[MissionItem, ...]
+    rally: tuple[MissionItem, ...]
+
+
+def pad_home(plan: Plan, drone: DroneTrajectory) -> Home:
+    """The vehicle's home: its pad on the ground, (lat_deg, lon_deg, alt_amsl_m)."""
+    return enu_to_geodetic(plan.origin, drone.pad_m[0], drone.pad_m[1], 0.0)
+
+
+def _latlon_e7(origin: Origin, x_m: float, y_m: float, z_m: float = 0.0) -> tuple[int, int]:
+    lat, lon, _ = enu_to_geodetic(origin, x_m, y_m, z_m)
+    return deg_to_e7(lat), deg_to_e7(lon)
+
+
+def _nav(command: int, origin: Origin, x_m: float, y_m: float, z_m: float, *, param1: float = 0.0) -> MissionItem:
+    lat, lon = _latlon_e7(origin, x_m, y_m, z_m)
+    return MissionItem(seq=0, frame=Frame.GLOBAL_RELATIVE_ALT_INT, command=command, param1=param1,
+                       param4=math.nan, x=lat, y=lon, z=float(z_m))
+
+
+def _speed_item(speed_mps: float) -> MissionItem:
+    return MissionItem(seq=0, frame=Frame.MISSION, command=Command.DO_CHANGE_SPEED, param1=SPEED_TYPE_GROUND,
+                       param2=float(speed_mps), param3=-1.0, param4=0.0)
+
+
+def _mount_item() -> MissionItem:
+    return MissionItem(seq=0, frame=Frame.MISSION, command=Command.DO_MOUNT_CONTROL, param1=NADIR_PITCH_DEG,
+                       z=float(MOUNT_MODE_MAVLINK_TARGETING))
+
+
+def _number(items: Sequence[MissionItem], mission_type: int = MissionType.MISSION) -> tuple[MissionItem, ...]:
+    return tuple(replace(it, seq=k, mission_type=mission_type) for k, it in enumerate(items))
+
+
+def _hdist(a: Sequence[float], b: Sequence[float]) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+def _dist(a: Sequence[float], b: Sequence[float]) -> float:
+    return math.dist(a[:3], b[:3])
+
+
+def encode_mission(plan: Plan, drone: DroneTrajectory) -> tuple[MissionItem, ...]:
+    """The mission items of one drone (profile-neutral). Raises EncodingError when the flight cannot be flown
+    as a mission: never airborne, lands in the middle, not on its pad, non-finite values, or a leg with no time."""
+    wps = [tuple(float(c) for c in w) for w in drone.waypoints_m]
+    times = [float(t) for t in drone.times_s]
+    where = f"drone {drone.id}"
+    for t, w in enumerate(wps):
+        if not all(math.isfinite(c) for c in w) or not math.isfinite(times[t]):
+            raise EncodingError(f"{where}: waypoint {t} {w} at {times[t]} s is not finite")
+    pad = (float(drone.pad_m[0]), float(drone.pad_m[1]))
+    airborne = [t for t, w in enumerate(wps) if w[2] > GROUND_Z_M]
+    if not airborne:
+        raise EncodingError(f"{where}: no waypoint above the ground (z > {GROUND_Z_M} m); nothing to fly")
+    first, last = airborne[0], airborne[-1]
+    if len(airborne) != last - first + 1:
+        gap = next(t for t in range(first, last + 1) if wps[t][2] <= GROUND_Z_M)
+        raise EncodingError(f"{where}: waypoint {gap} is on the ground between airborne waypoints; "
+                            "a mission cannot land and take off again")
+    for t in (*range(0, first), *range(last + 1, len(wps))):
+        if _hdist(wps[t], pad) > PAD_TOL_M:
+            raise EncodingError(f"{where}: ground waypoint {t} {wps[t][:2]} is not on the pad {pad}; "
+                                "the flight must start and end on the pad")
+    # Vertical climb above the pad: the takeoff covers it and goes to the highest of those waypoints.
+    climb_end = first
+    while climb_end + 1 <= last and _hdist(wps[climb_end + 1], pad) <= PAD_TOL_M:
+        climb_end += 1
+    if climb_end > first and climb_end == last:
+        climb_end = first  # the whole flight is above the pad: climb to the first, fly the rest as waypoints
+    takeoff_z = max(w[2] for w in wps[first:climb_end + 1]) if _hdist(wps[first], pad) <= PAD_TOL_M else wps[first][2]
+    # Vertical descent above the pad: the landing covers it.
+    descent_start = last
+    while descent_start - 1 > climb_end and _hdist(wps[descent_start - 1], pad) <= PAD_TOL_M:
+        descent_start -= 1
+
+    items: list[MissionItem] = [_nav(Command.NAV_TAKEOFF, plan.origin, pad[0], pad[1], takeoff_z), _mount_item()]
+    # P: where the drone is (takeoff point, then each emitted waypoint); at_s: when it is planned to get there.
+    position: tuple[float, ...] = (pad[0], pad[1], takeoff_z)
+    if _hdist(wps[first], pad) <= PAD_TOL_M:
+        start_index = climb_end
+    else:  # takeoff straight up, then the first airborne waypoint is the first leg
+        start_index = first - 1
+    at_s = times[start_index]
+    pending: MissionItem | None = None  # the waypoint at P, emitted once its hold time is known
+    hold_s = 0.0
+    commanded = math.nan
+
+    def flush() -> float:
+        """Emit the waypoint at P with its hold in whole seconds; return the hold actually encoded."""
+        nonlocal pending
+        if pending is None:
+            return 0.0  # no hold on the takeoff point: the wait is absorbed by the next leg's speed
+        whole = float(math.floor(hold_s + 1e-6))
+        items.append(replace(pending, param1=whole))
+        pending = None
+        return whole
+
+    for t in range(start_index + 1, descent_start + 1):
+        target = wps[t]
+        length = _dist(position, target)
+        if length < MIN_LEG_M:  # a wait at P
+            hold_s += times[t] - times[t - 1]
+            continue
+        encoded_hold = flush()
+        dt = times[t] - at_s - encoded_hold
+        if dt <= 1e-9:
+            raise EncodingError(f"{where}: leg to waypoint {t} is {length:.2f} m long but has no time "
+                                f"(reached at {times[t]} s, leaves the previous point at {at_s + encoded_hold} s); "
+                                "the plan's timing is broken")
+        speed = length / dt
+        if not (math.isfinite(commanded) and abs(speed - commanded) <= 1e-4 * max(1.0, commanded)):
+            items.append(_speed_item(speed))
+            commanded = speed
+        pending = _nav(Command.NAV_WAYPOINT, plan.origin, target[0], target[1], target[2])
+        position, at_s, hold_s = target, times[t], 0.0
+    flush()
+    items.append(_nav(Command.NAV_LAND, plan.origin, pad[0], pad[1], 0.0))
+    return _number(items)
+
+
+def _rect(area: tuple[tuple[float, float], tuple[float, float]]) -> list[tuple[float, float]]:
+    (x0, y0), (x1, y1) = area
+    return [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+
+
+def _polygon_items(origin: Origin, vertices: Sequence[Sequence[float]], command: int) -> list[MissionItem]:
+    pts = [(float(p[0]), float(p[1])) for p in vertices]
+    if len(pts) > 3 and math.dist(pts[0], pts[-1]) < 1e-9:
+        pts = pts[:-1]  # closed ring written with the first vertex repeated
+    if len(pts) < 3:
+        raise EncodingError(f"fence polygon {pts} has fewer than 3 vertices")
+    out = []
+    for x_m, y_m in pts:
+        lat, lon = _latlon_e7(origin, x_m, y_m)
+        out.append(MissionItem(seq=0, frame=Frame.GLOBAL, command=command, param1=float(len(pts)), x=lat, y=lon,
+                               autocontinue=0, mission_type=MissionType.FENCE))
+    return out
+
+
+def encode_fence(plan: Plan, drone: DroneTrajectory, *, return_point: bool = False) -> tuple[MissionItem, ...]:
+    """Inclusion polygon = operating area, exclusion polygons = no-fly zones, optional return point over the pad."""
+    items = _polygon_items(plan.origin, _rect(plan.area_m), Command.FENCE_POLYGON_VERTEX_INCLUSION)
+    for zone in plan.no_fly_zones:
+        items += _polygon_items(plan.origin, zone, Command.FENCE_POLYGON_VERTEX_EXCLUSION)
+    if return_point:
+        lat, lon = _latlon_e7(plan.origin, drone.pad_m[0], drone.pad_m[1])
+        items.append(MissionItem(seq=0, frame=Frame.GLOBAL_RELATIVE_ALT_INT, command=Command.FENCE_RETURN_POINT,
+                                 x=lat, y=lon, z=float(plan.limits.altitude_min_m), autocontinue=0,
+                                 mission_type=MissionType.FENCE))
+    return _number(items, MissionType.FENCE)
+
+
+def encode_rally(plan: Plan, drone: DroneTrajectory) -> tuple[MissionItem, ...]:
+    """One rally point over the pad at altitude_min_m (a safe place to go that is not everyone's home)."""
+    lat, lon = _latlon_e7(plan.origin, drone.pad_m[0], drone.pad_m[1], plan.limits.altitude_min_m)
+    item = MissionItem(seq=0, frame=Frame.GLOBAL_RELATIVE_ALT_INT, command=Command.NAV_RALLY_POINT, x=lat, y=lon,
+                       z=float(plan.limits.altitude_min_m), autocontinue=0, mission_type=MissionType.RALLY)
+    return _number([item], MissionType.RALLY)
+
+
+def encode_vehicle(plan: Plan, drone: DroneTrajectory, *, return_point: bool = False) -> VehicleMissions:
+    """Mission, fence and rally of one drone; raises EncodingError when the trajectory cannot be flown."""
+    return VehicleMissions(vehicle_id=drone.id, mission=encode_mission(plan, drone),
+                           fence=encode_fence(plan, drone, return_point=return_point),
+                           rally=encode_rally(plan, drone))
+
+
+def encode_plan(plan: Plan) -> tuple[VehicleMissions, ...]:
+    """Every drone of the plan, in plan order; raises EncodingError naming the first drone that fails."""
+    return tuple(encode_vehicle(plan, d) for d in plan.drones)
+
+
+def home_item(home: Home) -> MissionItem:
+    """ArduPilot's seq 0: NAV_WAYPOINT at home, frame GLOBAL, altitude AMSL."""
+    lat, lon, alt = home
+    return MissionItem(seq=0, frame=Frame.GLOBAL, command=Command.NAV_WAYPOINT, x=deg_to_e7(lat), y=deg_to_e7(lon),
+                       z=float(alt))
+
+
+def _check_firmware(firmware: str) -> None:
+    if firmware not in Firmware.ALL:
+        raise EncodingError(f"unknown firmware profile {firmware!r} (known: {', '.join(Firmware.ALL)})")
+
+
+def mission_for_firmware(missions: VehicleMissions, firmware: str, home: Home) -> tuple[MissionItem, ...]:
+    """The mission items actually sent. ardupilot: home item at seq 0, real items from seq 1, NaN yaw -> 0;
+    px4: the profile-neutral items as they are."""
+    _check_firmware(firmware)
+    if firmware == Firmware.PX4:
+        return _number(missions.mission)
+    body = [replace(it, param4=0.0) if math.isnan(it.param4) else it for it in missions.mission]
+    return _number([home_item(home), *body])
+
+
+def strip_home(items: Sequence[MissionItem], firmware: str) -> tuple[MissionItem, ...]:
+    """Inverse of mission_for_firmware's home handling: drop ArduPilot's seq-0 home item and renumber from 0."""
+    _check_firmware(firmware)
+    rest = list(items[1:]) if firmware == Firmware.ARDUPILOT and items else list(items)
+    return _number(rest)
+
+
+def fence_and_rally_for_firmware(missions: VehicleMissions, firmware: str) -> tuple[tuple[MissionItem, ...],
+                                                                                   tuple[MissionItem, ...]]:
+    """Fence and rally items actually sent: the same for both profiles (no home item in either)."""
+    _check_firmware(firmware)
+    return missions.fence, missions.rally
