@@ -1,0 +1,113 @@
+"""The QP every planner subproblem becomes, and what a solve returns.
+
+    minimise  1/2 x'Px + q'x
+    s.t.      A x = b,   g_l <= G x <= g_u,   x_l <= x <= x_u
+
+Sparse CSC matrices throughout; infinite bounds mean "no bound". Built once, validated once, frozen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from gcs_planner.errors import SolverError
+
+
+def _vec(v: np.ndarray | None, n: int, fill: float, name: str) -> np.ndarray:
+    if v is None:
+        out = np.full(n, fill)
+    else:
+        out = np.asarray(v, dtype=float).reshape(-1).copy()
+        if out.shape != (n,):
+            raise SolverError(f"QP: {name} has length {out.shape[0]}, expected {n}")
+    out.setflags(write=False)
+    return out
+
+
+def _csc(m: sp.spmatrix | np.ndarray | None, rows: int, cols: int, name: str) -> sp.csc_matrix:
+    if m is None:
+        return sp.csc_matrix((rows, cols))
+    out = sp.csc_matrix(m, dtype=float)
+    if out.shape != (rows, cols):
+        raise SolverError(f"QP: {name} has shape {out.shape}, expected {(rows, cols)}")
+    out.sum_duplicates()
+    out.sort_indices()
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class QPProblem:
+    """A convex QP in the form above. Use `QPProblem.build` to get shapes checked and defaults filled."""
+
+    P: sp.csc_matrix
+    q: np.ndarray
+    A: sp.csc_matrix
+    b: np.ndarray
+    G: sp.csc_matrix
+    g_l: np.ndarray
+    g_u: np.ndarray
+    x_l: np.ndarray
+    x_u: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.q.shape[0])
+
+    @classmethod
+    def build(cls, P: sp.spmatrix | np.ndarray, q: np.ndarray, *, A: sp.spmatrix | None = None,
+              b: np.ndarray | None = None, G: sp.spmatrix | None = None, g_l: np.ndarray | None = None,
+              g_u: np.ndarray | None = None, x_l: np.ndarray | None = None,
+              x_u: np.ndarray | None = None) -> QPProblem:
+        """Check shapes, symmetrise P, fill missing bounds with +-inf. Raises SolverError on a malformed input."""
+        q_arr = np.asarray(q, dtype=float).reshape(-1)
+        n = q_arr.shape[0]
+        p = _csc(P, n, n, "P")
+        p = sp.csc_matrix((p + p.T) * 0.5)
+        p.sort_indices()
+        m_eq = 0 if A is None else A.shape[0]
+        m_in = 0 if G is None else G.shape[0]
+        prob = cls(P=p, q=_vec(q_arr, n, 0.0, "q"), A=_csc(A, m_eq, n, "A"), b=_vec(b, m_eq, 0.0, "b"),
+                   G=_csc(G, m_in, n, "G"), g_l=_vec(g_l, m_in, -np.inf, "g_l"), g_u=_vec(g_u, m_in, np.inf, "g_u"),
+                   x_l=_vec(x_l, n, -np.inf, "x_l"), x_u=_vec(x_u, n, np.inf, "x_u"))
+        for name, lo, hi in (("g", prob.g_l, prob.g_u), ("x", prob.x_l, prob.x_u)):
+            if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
+                raise SolverError(f"QP: NaN in {name} bounds")
+            bad = np.flatnonzero(lo > hi)
+            if bad.size:
+                k = int(bad[0])
+                raise SolverError(f"QP: {name}_l[{k}] = {lo[k]} is above {name}_u[{k}] = {hi[k]} (empty bounds)",
+                                  status="infeasible_bounds")
+        if not (np.all(np.isfinite(p.data)) and np.all(np.isfinite(prob.q))):
+            raise SolverError("QP: P or q holds a non-finite value")
+        return prob
+
+    def objective(self, x: np.ndarray) -> float:
+        """1/2 x'Px + q'x."""
+        return float(0.5 * x @ (self.P @ x) + self.q @ x)
+
+    def max_violation(self, x: np.ndarray) -> float:
+        """Largest violation of any constraint at x (0 when feasible)."""
+        v = 0.0
+        if self.A.shape[0]:
+            v = max(v, float(np.max(np.abs(self.A @ x - self.b))))
+        if self.G.shape[0]:
+            gx = self.G @ x
+            v = max(v, float(np.max(np.maximum(self.g_l - gx, 0.0))), float(np.max(np.maximum(gx - self.g_u, 0.0))))
+        if self.n:
+            v = max(v, float(np.max(np.maximum(self.x_l - x, 0.0))), float(np.max(np.maximum(x - self.x_u, 0.0))))
+        return v
+
+
+@dataclass(frozen=True, eq=False)
+class QPSolution:
+    """A solved QP: primal x, objective value, the backend's status word, iterations and solve time (s)."""
+
+    x: np.ndarray
+    objective: float
+    status: str
+    solver: str
+    iterations: int
+    solve_time_s: float
