@@ -1,0 +1,311 @@
+"""The independent verifier: checks a whole Plan in continuous time, sharing no code with any planner.
+
+What is checked (each violation names drone, segment, kind and amount):
+
+* ``pad``: first and last waypoint on the drone's pad at z = 0 (within 0.01 m).
+* ``band``: every waypoint but the first and last inside [altitude_min_m, altitude_max_m]. The first and last
+  segments (take-off climb, landing descent) may be below altitude_min_m only if they are vertical at the pad;
+  every other segment lies in the band because its end points do (the band is convex).
+* ``clearance``: the exact 3-D distance from every point of every straight segment to every building volume
+  (each built cell is the box [cell] x [0, height]) is >= clearance_m. Per segment/box pair the squared distance
+  is a convex piecewise quadratic in the segment parameter; it is minimised exactly over its pieces (break points
+  where the segment crosses a box face plane, plus each piece's stationary point). A bounding-box prefilter picks
+  candidate cells; long segments are split only for the prefilter.
+* ``separation``: drones move linearly in time between waypoints from one common mission start and wait on their
+  pads before their first and after their last time; on every interval between the two drones' merged waypoint
+  times the relative position is linear, so the minimum distance is the closed-form minimum of a quadratic.
+* ``deviation``: sweep waypoints (preset not null) within deviation_m, horizontally, of their preset.
+* ``speed``: segment length / duration <= speed_mps (+1e-6); ``time``: times start >= 0 and never decrease.
+* ``area``: every waypoint inside the operating area (segments follow: the area is convex).
+* ``no_fly``: no segment enters the interior of a no-fly zone (shapely; running along a border is allowed).
+* ``path``: each drone's 3-D path length <= max_path_m.
+
+``segment`` is the segment index s (waypoint s -> s + 1) for segment checks, the waypoint index for waypoint
+checks (pad, band at a waypoint, deviation, area) and -1 for whole-flight checks (path); ``detail`` says which.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from gcs_planner.planning.trajectories import Plan
+
+TOL_M = 1e-6
+SPEED_TOL_MPS = 1e-6
+PAD_TOL_M = 0.01
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One broken rule: which drone, which segment (or waypoint), what kind, by how much (m; m/s for speed)."""
+
+    drone_id: int
+    segment: int
+    kind: str
+    amount_m: float
+    detail: str
+
+    def to_json(self) -> dict[str, Any]:
+        amount = self.amount_m if math.isfinite(self.amount_m) else None
+        return {"drone_id": self.drone_id, "segment": self.segment, "kind": self.kind, "amount_m": amount,
+                "detail": self.detail}
+
+
+@dataclass(frozen=True)
+class VerifyReport:
+    """The verdict. min_clearance_m is inf when no building is within clearance_m + one cell of any segment."""
+
+    ok: bool
+    violations: tuple[Violation, ...]
+    min_clearance_m: float
+    min_separation_m: float
+
+    def to_json(self) -> dict[str, Any]:
+        def fin(v: float) -> float | None:
+            return v if math.isfinite(v) else None
+
+        return {"ok": self.ok, "violations": [v.to_json() for v in self.violations],
+                "min_clearance_m": fin(self.min_clearance_m), "min_separation_m": fin(self.min_separation_m)}
+
+
+def verify_plan(plan: Plan) -> VerifyReport:
+    """Check every rule above on the whole flight of every drone; never raises for an unsafe plan."""
+    out: list[Violation] = []
+    for d in plan.drones:
+        out += _check_waypoints(plan, d.id, d.pad_m, np.asarray(d.waypoints_m, float), np.asarray(d.times_s, float),
+                                d.presets_m)
+    clear_v, min_clear = _check_clearance(plan)
+    sep_v, min_sep = _check_separation(plan)
+    out += clear_v + sep_v + _check_no_fly(plan)
+    out.sort(key=lambda v: (v.drone_id, v.segment, v.kind))
+    return VerifyReport(not out, tuple(out), min_clear, min_sep)
+
+
+# --- per-drone, waypoint and segment rules --------------------------------------------------------------
+
+def _check_waypoints(plan: Plan, did: int, pad: tuple[float, float], w: np.ndarray, t: np.ndarray,
+                     presets: tuple[tuple[float, float] | None, ...]) -> list[Violation]:
+    lim = plan.limits
+    out: list[Violation] = []
+    n = len(w)
+    for k in (0, n - 1):
+        off = math.hypot(w[k, 0] - pad[0], w[k, 1] - pad[1])
+        if off > PAD_TOL_M or abs(w[k, 2]) > PAD_TOL_M:
+            which = "first" if k == 0 else "last"
+            out.append(Violation(did, k, "pad", max(off, abs(w[k, 2])),
+                                 f"{which} waypoint ({w[k, 0]:.2f}, {w[k, 1]:.2f}, {w[k, 2]:.2f}) is not on pad "
+                                 f"({pad[0]:.2f}, {pad[1]:.2f}) at z = 0"))
+    z = w[1:-1, 2]
+    for k in np.nonzero(z < lim.altitude_min_m - TOL_M)[0]:
+        out.append(Violation(did, int(k) + 1, "band", float(lim.altitude_min_m - z[k]),
+                             f"waypoint {k + 1} at {z[k]:.2f} m is below altitude_min_m {lim.altitude_min_m}"))
+    for k in np.nonzero(z > lim.altitude_max_m + TOL_M)[0]:
+        out.append(Violation(did, int(k) + 1, "band", float(z[k] - lim.altitude_max_m),
+                             f"waypoint {k + 1} at {z[k]:.2f} m is above altitude_max_m {lim.altitude_max_m}"))
+    for s in {0, n - 2}:  # take-off and landing segments: below the band only straight up/down at the pad
+        a, b = w[s], w[s + 1]
+        low = min(a[2], b[2])
+        horiz = math.hypot(b[0] - a[0], b[1] - a[1])
+        if low < lim.altitude_min_m - TOL_M and horiz > PAD_TOL_M:
+            out.append(Violation(did, s, "band", float(lim.altitude_min_m - low),
+                                 f"segment {s} moves {horiz:.2f} m horizontally below altitude_min_m "
+                                 f"{lim.altitude_min_m} (take-off/landing must be vertical at the pad)"))
+    seg = np.diff(w, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    dt = np.diff(t)
+    if t[0] < -TOL_M:
+        out.append(Violation(did, 0, "time", float(-t[0]), f"times_s[0] = {t[0]:.3f} s is before the mission start"))
+    for s in np.nonzero(dt < 0)[0]:
+        out.append(Violation(did, int(s), "time", float(-dt[s]), f"segment {s} goes back in time by {-dt[s]:.3f} s"))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = np.where(dt > 0, length / np.where(dt > 0, dt, 1.0), np.where(length > TOL_M, np.inf, 0.0))
+    for s in np.nonzero(speed > plan.speed_mps + SPEED_TOL_MPS)[0]:
+        if math.isfinite(speed[s]):
+            out.append(Violation(did, int(s), "speed", float(speed[s] - plan.speed_mps),
+                                 f"segment {s} flies {speed[s]:.3f} m/s, above speed_mps {plan.speed_mps}"))
+        else:
+            out.append(Violation(did, int(s), "speed", float(length[s]),
+                                 f"segment {s} moves {length[s]:.3f} m in zero time"))
+    for k, p in enumerate(presets):
+        if p is None:
+            continue
+        dev = math.hypot(w[k, 0] - p[0], w[k, 1] - p[1])
+        if dev > lim.deviation_m + TOL_M:
+            out.append(Violation(did, k, "deviation", dev - lim.deviation_m,
+                                 f"waypoint {k} is {dev:.3f} m from its preset ({p[0]:.2f}, {p[1]:.2f}), "
+                                 f"more than deviation_m {lim.deviation_m}"))
+    (x0, y0), (x1, y1) = plan.area_m
+    outside = np.maximum.reduce([x0 - w[:, 0], w[:, 0] - x1, y0 - w[:, 1], w[:, 1] - y1, np.zeros(n)])
+    for k in np.nonzero(outside > TOL_M)[0]:
+        out.append(Violation(did, int(k), "area", float(outside[k]),
+                             f"waypoint {k} ({w[k, 0]:.2f}, {w[k, 1]:.2f}) is {outside[k]:.3f} m outside the "
+                             "operating area"))
+    total = float(length.sum())
+    if plan.limits.max_path_m is not None and total > plan.limits.max_path_m + TOL_M:
+        out.append(Violation(did, -1, "path", total - plan.limits.max_path_m,
+                             f"path {total:.1f} m is longer than max_path_m {plan.limits.max_path_m}"))
+    return out
+
+
+# --- clearance: exact segment-to-box distance -------------------------------------------------------------
+
+def _segment_box_distance(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Exact minimum distance from segments a->b to axis-aligned boxes [lo, hi], row-wise (P x 3 arrays)."""
+    d = b - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        brk = np.concatenate([(lo - a) / d, (hi - a) / d], axis=1)  # P x 6
+    brk = np.where(np.isfinite(brk), np.clip(brk, 0.0, 1.0), 0.0)
+    s = np.sort(np.concatenate([np.zeros((len(a), 1)), brk, np.ones((len(a), 1))], axis=1), axis=1)  # P x 8
+    s0, s1 = s[:, :-1], s[:, 1:]
+    mid = (s0 + s1) / 2
+    p_mid = a[:, None, :] + mid[..., None] * d[:, None, :]  # P x 7 x 3
+    target = np.where(p_mid < lo[:, None, :], lo[:, None, :], np.where(p_mid > hi[:, None, :], hi[:, None, :], np.nan))
+    active = np.isfinite(target)
+    dd = np.where(active, d[:, None, :], 0.0)
+    off = np.where(active, a[:, None, :] - np.nan_to_num(target), 0.0)
+    alpha = (dd * dd).sum(axis=2)
+    beta = 2.0 * (dd * off).sum(axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        star = np.where(alpha > 0, -beta / (2.0 * alpha), s0)
+    star = np.clip(star, s0, s1)
+    cand = np.concatenate([s, star], axis=1)  # P x 15
+    p = a[:, None, :] + cand[..., None] * d[:, None, :]
+    gap = np.maximum(np.maximum(lo[:, None, :] - p, p - hi[:, None, :]), 0.0)
+    return np.sqrt((gap * gap).sum(axis=2).min(axis=1))
+
+
+def _check_clearance(plan: Plan) -> tuple[list[Violation], float]:
+    c = plan.limits.clearance_m
+    cell = plan.cell_m
+    heights = np.asarray(plan.heights_m, float)
+    n = heights.shape[0]
+    reach = c + cell  # prefilter radius: violations need < c; the extra cell makes min_clearance_m informative
+    a_list, b_list, owner, segidx = [], [], [], []
+    sub_len = max(2.0 * cell, c, 1e-3)
+    for d in plan.drones:
+        w = np.asarray(d.waypoints_m, float)
+        a, b = w[:-1], w[1:]
+        length = np.linalg.norm(b - a, axis=1)
+        parts = np.maximum(1, np.ceil(length / sub_len)).astype(int)
+        rep = np.repeat(np.arange(len(a)), parts)
+        k = np.concatenate([np.arange(p) for p in parts])
+        tot = parts[rep]
+        a_list.append(a[rep] + (k / tot)[:, None] * (b - a)[rep])
+        b_list.append(a[rep] + ((k + 1) / tot)[:, None] * (b - a)[rep])
+        owner.append(np.full(len(rep), d.id))
+        segidx.append(rep)
+    if not a_list or not np.any(heights > 0):
+        return [], math.inf
+    A, B = np.concatenate(a_list), np.concatenate(b_list)
+    own, seg = np.concatenate(owner), np.concatenate(segidx)
+    mn, mx = np.minimum(A, B), np.maximum(A, B)
+    i0 = np.floor((mn[:, 0] - reach) / cell).astype(np.int64)
+    j0 = np.floor((mn[:, 1] - reach) / cell).astype(np.int64)
+    i1 = np.floor((mx[:, 0] + reach) / cell).astype(np.int64)
+    j1 = np.floor((mx[:, 1] + reach) / cell).astype(np.int64)
+    win = int(max((i1 - i0).max(), (j1 - j0).max())) + 1
+    offs = np.arange(win)
+    ii = i0[:, None, None] + offs[None, :, None]
+    jj = j0[:, None, None] + offs[None, None, :]
+    ok = (ii <= i1[:, None, None]) & (jj <= j1[:, None, None]) & (ii >= 0) & (jj >= 0) & (ii < n) & (jj < n)
+    h = np.where(ok, heights[np.clip(ii, 0, n - 1), np.clip(jj, 0, n - 1)], 0.0)
+    ok &= (h > 0) & (h > mn[:, 2, None, None] - reach)
+    sub, wi, wj = np.nonzero(ok)
+    if len(sub) == 0:
+        return [], math.inf
+    ci, cj = ii[sub, wi, 0], jj[sub, 0, wj]
+    hh = h[sub, wi, wj]
+    lo = np.stack([ci * cell, cj * cell, np.zeros(len(sub))], axis=1)
+    hi = np.stack([(ci + 1) * cell, (cj + 1) * cell, hh], axis=1)
+    dist = _segment_box_distance(A[sub], B[sub], lo, hi)
+    bad = dist < c - TOL_M
+    out: list[Violation] = []
+    if np.any(bad):
+        keys: dict[tuple[int, int], int] = {}
+        for m in np.nonzero(bad)[0]:
+            key = (int(own[sub[m]]), int(seg[sub[m]]))
+            if key not in keys or dist[m] < dist[keys[key]]:
+                keys[key] = int(m)
+        for (did, s), m in sorted(keys.items()):
+            out.append(Violation(did, s, "clearance", float(c - dist[m]),
+                                 f"segment {s} passes {dist[m]:.3f} m from building cell ({ci[m]}, {cj[m]}) "
+                                 f"of height {hh[m]:.1f} m, less than clearance_m {c}"))
+    return out, float(dist.min())
+
+
+# --- separation: synchronized linear motion --------------------------------------------------------------
+
+def _positions(times: np.ndarray, w: np.ndarray, at: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(at, times, w[:, k]) for k in range(3)], axis=1)
+
+
+def _check_separation(plan: Plan) -> tuple[list[Violation], float]:
+    sep = plan.limits.separation_m
+    drones = plan.drones
+    data = [(d.id, np.asarray(d.times_s, float), np.asarray(d.waypoints_m, float)) for d in drones]
+    out: list[Violation] = []
+    best = math.inf
+    for x in range(len(data)):
+        ida, ta, wa = data[x]
+        for y in range(x + 1, len(data)):
+            idb, tb, wb = data[y]
+            t = np.unique(np.concatenate([ta, tb]))
+            r = _positions(ta, wa, t) - _positions(tb, wb, t)
+            if len(t) == 1:
+                dmin, tau = np.linalg.norm(r, axis=1), np.zeros(1)
+                tmin = t
+            else:
+                r0, dr = r[:-1], np.diff(r, axis=0)
+                den = (dr * dr).sum(axis=1)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    tau = np.where(den > 0, -(r0 * dr).sum(axis=1) / den, 0.0)
+                tau = np.clip(tau, 0.0, 1.0)
+                dmin = np.linalg.norm(r0 + tau[:, None] * dr, axis=1)
+                tmin = t[:-1] + tau * np.diff(t)
+            best = min(best, float(dmin.min()))
+            bad = dmin < sep - TOL_M
+            if not np.any(bad):
+                continue
+            # one violation per contiguous run of too-close intervals, at its worst moment
+            idx = np.nonzero(bad)[0]
+            runs = np.split(idx, np.nonzero(np.diff(idx) > 1)[0] + 1)
+            for run in runs:
+                m = run[int(np.argmin(dmin[run]))]
+                tw = float(tmin[m])
+                s = int(np.clip(np.searchsorted(ta, tw, side="right") - 1, 0, len(ta) - 2))
+                out.append(Violation(ida, s, "separation", float(sep - dmin[m]),
+                                     f"drones {ida} and {idb} are {dmin[m]:.3f} m apart at t = {tw:.2f} s, "
+                                     f"less than separation_m {sep}"))
+    return out, best
+
+
+# --- no-fly zones ------------------------------------------------------------------------------------------
+
+def _check_no_fly(plan: Plan) -> list[Violation]:
+    if not plan.no_fly_zones:
+        return []
+    zones = [Polygon(z) for z in plan.no_fly_zones]
+    zones = [z if z.is_valid else shapely.make_valid(z) for z in zones]
+    out: list[Violation] = []
+    for d in plan.drones:
+        w = np.asarray(d.waypoints_m, float)[:, :2]
+        a, b = w[:-1], w[1:]
+        degenerate = np.hypot(*(b - a).T) <= 1e-9
+        geoms = np.where(degenerate, shapely.points(a),
+                         shapely.linestrings(np.stack([a, b], axis=1)))  # vertical segments are points
+        for k, zone in enumerate(zones):
+            shapely.prepare(zone)
+            hit = shapely.intersects(geoms, zone) & ~shapely.touches(geoms, zone)
+            for s in np.nonzero(hit)[0]:
+                g = geoms[s]
+                inside = shapely.intersection(g, zone)
+                amount = float(inside.length) if inside.length > 0 else float(zone.boundary.distance(g))
+                out.append(Violation(d.id, int(s), "no_fly", amount,
+                                     f"segment {s} enters no-fly zone {k} ({amount:.3f} m inside)"))
+    return out
