@@ -1,0 +1,136 @@
+"""The README table: the paper's three methods on paper-5 and paper-10, through the same plan_scenario as `plan`.
+
+Run ``python -m gcs_planner.planning.paper.table`` (``--scenario FILE`` / ``--method NAME`` to change the set).
+Every figure comes from plan_scenario: world + allocation + method timed together, verified by the independent
+verifier, metrics computed by the metrics module. This module's ``__main__`` guard is its only output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from gcs_planner.errors import PlannerError
+from gcs_planner.planning.trajectories import Plan
+
+PAPER_METHODS = ("paper-enhanced", "paper-original", "paper-scs")
+MISSIONS_DIR = Path(__file__).resolve().parents[3] / "missions"
+DEFAULT_SCENARIOS = (MISSIONS_DIR / "paper-5.toml", MISSIONS_DIR / "paper-10.toml")
+
+
+@dataclass(frozen=True)
+class TableRow:
+    """One method on one scenario, as measured (nan where a figure does not exist)."""
+
+    scenario: str
+    method: str
+    drones: int
+    path_length_m: float
+    coverage_m2: float
+    coverage_fraction: float
+    paper_coverage_m2: float
+    total_time_s: float
+    time_per_iteration_s: float
+    iterations: int
+    status: str
+    verified: bool
+    violations: int
+    min_clearance_m: float
+    min_separation_m: float
+    error: str = ""
+
+
+def row_from_plan(plan: Plan) -> TableRow:
+    """Read one row off a verified-or-not Plan (its metrics and extra fields from plan_scenario)."""
+    m = plan.metrics
+    if m is None:
+        raise PlannerError(f"{plan.method} on {plan.scenario}: plan has no metrics")
+    times = [float(t) for t in plan.extra.get("iteration_times_s", ()) or ()]
+    violations = _count_violations(plan)
+    return TableRow(
+        scenario=plan.scenario, method=plan.method, drones=len(plan.drones),
+        path_length_m=float(m.path_length_m), coverage_m2=float(m.coverage_m2),
+        coverage_fraction=float(m.coverage_fraction), paper_coverage_m2=float(m.paper_coverage_m2),
+        total_time_s=float(m.solve_time_s),
+        time_per_iteration_s=(sum(times) / len(times)) if times else math.nan,
+        iterations=int(m.iterations), status=str(plan.extra.get("status", "")), verified=bool(m.verified),
+        violations=violations, min_clearance_m=float(m.min_clearance_m), min_separation_m=float(m.min_separation_m),
+    )
+
+
+def _count_violations(plan: Plan) -> int:
+    from gcs_planner.planning.verify import verify_plan
+
+    return len(verify_plan(plan).violations)
+
+
+def run_table(scenarios: Sequence[Path] = DEFAULT_SCENARIOS, methods: Sequence[str] = PAPER_METHODS,
+              on_row: Callable[[TableRow], None] | None = None) -> tuple[TableRow, ...]:
+    """Plan every scenario with every method; a method that cannot produce a plan becomes an error row."""
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    rows = []
+    for path in scenarios:
+        scenario = load_scenario(path)
+        for method in methods:
+            try:
+                row = row_from_plan(plan_scenario(scenario, method=method))
+            except PlannerError as exc:
+                nan = math.nan
+                row = TableRow(scenario.name, method, scenario.fleet.drones, nan, nan, nan, nan, nan, nan, 0,
+                               "error", False, 0, nan, nan, error=str(exc))
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
+    return tuple(rows)
+
+
+_HEADER = ("scenario", "method", "path length (m)", "coverage (m2)", "coverage (% of streets)",
+           "paper_coverage_m2", "total time (s)", "time / iteration (s)", "iterations", "status", "verified")
+
+
+def render_markdown(rows: Sequence[TableRow]) -> str:
+    """A GitHub markdown table of the rows (verified column: yes, or no with the violation count)."""
+    lines = ["| " + " | ".join(_HEADER) + " |", "|" + "|".join(" --- " for _ in _HEADER) + "|"]
+    for r in rows:
+        if r.error:
+            verdict = f"no ({r.error})"
+        elif r.verified:
+            verdict = "yes"
+        else:
+            verdict = f"no ({r.violations} violations; min clearance {_num(r.min_clearance_m, 2)} m, " \
+                      f"min separation {_num(r.min_separation_m, 2)} m)"
+        cells = (r.scenario, r.method, _num(r.path_length_m, 1), _num(r.coverage_m2, 0),
+                 _num(100.0 * r.coverage_fraction, 1), _num(r.paper_coverage_m2, 0), _num(r.total_time_s, 2),
+                 _num(r.time_per_iteration_s, 3), str(r.iterations), r.status, verdict)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _num(value: float, digits: int) -> str:
+    return "n/a" if not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m gcs_planner.planning.paper.table",
+                                     description="the paper's methods side by side, as a markdown table")
+    parser.add_argument("--scenario", action="append", type=Path, help="scenario TOML (repeatable; default "
+                        "missions/paper-5.toml and missions/paper-10.toml)")
+    parser.add_argument("--method", action="append", help=f"method (repeatable; default {', '.join(PAPER_METHODS)})")
+    args = parser.parse_args(argv)
+    try:
+        rows = run_table(args.scenario or DEFAULT_SCENARIOS, args.method or PAPER_METHODS)
+    except PlannerError as exc:
+        sys.stderr.write(f"table: error: {exc}\n")
+        return 2
+    sys.stdout.write(render_markdown(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
