@@ -1,0 +1,77 @@
+"""Plan a scenario end to end: world -> allocation -> method -> independent verifier -> metrics.
+
+``solve_time_s`` covers building the world, the allocation (preset generation and timing are part of the
+planning time) and the method; verification and metrics are not included.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from gcs_planner.errors import PlanningError
+from gcs_planner.planning.method import MethodResult, Progress
+from gcs_planner.planning.methods import run_method
+from gcs_planner.planning.metrics import compute_metrics
+from gcs_planner.planning.trajectories import Plan
+from gcs_planner.planning.verify import VerifyReport, verify_plan
+from gcs_planner.world.allocation import Allocation, allocate
+from gcs_planner.world.scenario import Scenario
+from gcs_planner.world.world import World, build_world
+
+
+@dataclass(frozen=True, eq=False)
+class PlanOutcome:
+    """A verified-or-not plan with what produced it (for the CLI and benchmarks)."""
+
+    plan: Plan
+    report: VerifyReport
+    world: World
+    allocation: Allocation
+    result: MethodResult
+
+
+def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Progress | None = None) -> PlanOutcome:
+    """Plan, verify and measure; PlanningError if the method returns no trajectories (with its reason)."""
+    t0 = time.perf_counter()
+    world = build_world(scenario)
+    allocation = allocate(world)
+    t_alloc = time.perf_counter()
+    result = run_method(method, world, allocation, progress)
+    t_end = time.perf_counter()
+    if not result.drones:
+        reason = result.reason or result.status
+        raise PlanningError(f"method {method!r} found no plan for {scenario.name!r}: {result.status}: {reason}",
+                            reason)
+    if len(result.drones) != scenario.fleet.drones:
+        raise PlanningError(
+            f"method {method!r} returned {len(result.drones)} trajectories for {scenario.fleet.drones} drones "
+            f"({result.status}: {result.reason or 'no reason given'})")
+    plan = Plan(
+        scenario=scenario.name,
+        method=method,
+        origin=scenario.origin,
+        cell_m=world.city.cell_m,
+        heights_m=world.city.heights_m,
+        limits=scenario.limits,
+        speed_mps=scenario.fleet.speed_mps,
+        area_m=scenario.area_m,
+        no_fly_zones=scenario.no_fly_zones,
+        drones=tuple(sorted(result.drones, key=lambda d: d.id)),
+    )
+    report = verify_plan(plan)
+    extra = {
+        "status": result.status,
+        "reason": result.reason,
+        "iteration_times_s": list(result.iteration_times_s),
+        "allocation_time_s": t_alloc - t0,
+        "violations": len(report.violations),
+    }
+    metrics = compute_metrics(plan, report, fov_deg=scenario.fov_deg, solve_time_s=t_end - t0,
+                              iterations=result.iterations, extra=extra)
+    return PlanOutcome(plan.with_metrics(metrics), report, world, allocation, result)
+
+
+def plan_scenario(scenario: Scenario, method: str = "trsco", progress: Progress | None = None) -> Plan:
+    """The plan with metrics; ``plan.metrics.verified`` is the independent verifier's verdict."""
+    return plan_scenario_full(scenario, method, progress).plan
