@@ -98,3 +98,16 @@ def test_table_runs_through_plan_scenario_and_renders(tmp_path: Path):
     assert len(lines) == 2 + len(rows)
     assert "paper_coverage_m2" in lines[0] and "verified" in lines[0]
     assert all(line.startswith("| tiny | paper-") for line in lines[2:])
+
+
+def test_breakdown_splits_iteration_time(tmp_path: Path):
+    from gcs_planner.planning.paper.table import render_breakdown, run_breakdown
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY_TOML, encoding="utf-8")
+    rows = run_breakdown([path], ["paper-original"])
+    assert len(rows) == 1
+    r = rows[0]
+    assert r.iterations >= 1 and r.total_s > 0
+    assert 0 < r.build_s + r.compile_s + r.solver_s <= r.total_s * 1.05
+    assert "| tiny | paper-original |" in render_breakdown(rows)

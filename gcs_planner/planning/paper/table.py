@@ -90,6 +90,61 @@ def run_table(scenarios: Sequence[Path] = DEFAULT_SCENARIOS, methods: Sequence[s
     return tuple(rows)
 
 
+@dataclass(frozen=True)
+class TimingRow:
+    """Where a paper method's time goes: building the cvxpy problem, cvxpy compiling it, the solver itself."""
+
+    scenario: str
+    method: str
+    iterations: int
+    total_s: float
+    build_s: float
+    compile_s: float
+    solver_s: float
+
+
+def run_breakdown(scenarios: Sequence[Path] = DEFAULT_SCENARIOS,
+                  methods: Sequence[str] = PAPER_METHODS) -> tuple[TimingRow, ...]:
+    """Run the methods directly (no verifier, no metrics) and split their iteration time by phase."""
+    from gcs_planner.planning import paper
+    from gcs_planner.world.allocation import allocate
+    from gcs_planner.world.scenario import load_scenario
+    from gcs_planner.world.world import build_world
+
+    funcs = {"paper-enhanced": paper.plan_enhanced, "paper-original": paper.plan_original,
+             "paper-scs": paper.plan_scs}
+    rows = []
+    for path in scenarios:
+        scenario = load_scenario(path)
+        world = build_world(scenario)
+        allocation = allocate(world)
+        for method in methods:
+            if method not in funcs:
+                raise PlannerError(f"--breakdown: {method!r} is not a paper method ({', '.join(funcs)})")
+            result = funcs[method](world, allocation)
+            e = result.extra
+            rows.append(TimingRow(scenario.name, method, result.iterations, sum(result.iteration_times_s),
+                                  sum(e["build_time_s"]), _nansum(e["compile_time_s"]), _nansum(e["solver_time_s"])))
+    return tuple(rows)
+
+
+def _nansum(values: Sequence[float]) -> float:
+    return sum(v for v in values if math.isfinite(v))
+
+
+def render_breakdown(rows: Sequence[TimingRow]) -> str:
+    """Markdown: per method, total iteration time and the share spent outside the solver (cvxpy build+compile)."""
+    head = ("scenario", "method", "iterations", "iteration time (s)", "cvxpy build (s)", "cvxpy compile (s)",
+            "solver (s)", "cvxpy share")
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
+    for r in rows:
+        share = (r.build_s + r.compile_s) / r.total_s if r.total_s > 0 else math.nan
+        lines.append("| " + " | ".join((r.scenario, r.method, str(r.iterations), _num(r.total_s, 2),
+                                         _num(r.build_s, 2), _num(r.compile_s, 2), _num(r.solver_s, 2),
+                                         _num(100.0 * share, 0) + " %")) + " |")
+    return "\n".join(lines) + "\n"
+
+
 _HEADER = ("scenario", "method", "path length (m)", "coverage (m2)", "coverage (% of streets)",
            "paper_coverage_m2", "total time (s)", "time / iteration (s)", "iterations", "status", "verified")
 
@@ -122,13 +177,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scenario", action="append", type=Path, help="scenario TOML (repeatable; default "
                         "missions/paper-5.toml and missions/paper-10.toml)")
     parser.add_argument("--method", action="append", help=f"method (repeatable; default {', '.join(PAPER_METHODS)})")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="instead: run the methods directly and split their time into cvxpy build, cvxpy "
+                             "compile and solver")
     args = parser.parse_args(argv)
+    scenarios, methods = args.scenario or DEFAULT_SCENARIOS, args.method or PAPER_METHODS
     try:
-        rows = run_table(args.scenario or DEFAULT_SCENARIOS, args.method or PAPER_METHODS)
+        if args.breakdown:
+            text = render_breakdown(run_breakdown(scenarios, methods))
+        else:
+            text = render_markdown(run_table(scenarios, methods))
     except PlannerError as exc:
         sys.stderr.write(f"table: error: {exc}\n")
         return 2
-    sys.stdout.write(render_markdown(rows))
+    sys.stdout.write(text)
     return 0
 
 
