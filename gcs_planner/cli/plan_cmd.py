@@ -1,0 +1,109 @@
+"""`gcs-planner plan SCENARIO --out DIR`: plan, verify, and write the plan directory.
+
+Writes DIR/trajectories.json, DIR/plan.png and (when the mission export is built) fleet.json and the per-vehicle
+.plan / .waypoints files. Exit 0 if the plan passed the independent verifier, 1 if it was written but not
+verified (the files say so: metrics.verified = false), 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from gcs_planner.errors import PlannerError
+from gcs_planner.planning.method import IterationInfo
+from gcs_planner.planning.methods import METHODS
+from gcs_planner.planning.plot import plot_plan
+from gcs_planner.planning.service import plan_scenario_full
+from gcs_planner.planning.trajectories import write_plan
+from gcs_planner.world.scenario import load_scenario
+
+MAX_SHOWN = 15
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", type=Path, help="scenario TOML file (see README 'Scenario files')")
+    parser.add_argument("--out", type=Path, required=True, help="plan directory to write")
+    parser.add_argument("--method", default="trsco", choices=list(METHODS), help="planning method [trsco]")
+    parser.add_argument("--firmware", default="ardupilot", choices=["ardupilot", "px4"],
+                        help="mission profile of the exported .plan/.waypoints files [ardupilot]")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def _progress(console: Any, status: Any):  # noqa: ANN202 - returns the progress callback
+    def show(info: IterationInfo) -> None:
+        parts = [f"iteration {info.iteration}", f"{info.time_s:.2f} s"]
+        if info.radius_m == info.radius_m:
+            parts.append(f"radius {info.radius_m:.2f} m")
+        if info.violation_m == info.violation_m:
+            parts.append(f"violation {info.violation_m:.3f} m")
+        status.update(f"planning: {', '.join(parts)}")
+    return show
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        from gcs_planner.errors import FileFormatError
+
+        raise FileFormatError(f"--out {out} exists and is not a directory")
+    if sys.stderr.isatty() and not args.json:
+        from rich.console import Console
+
+        console = Console(stderr=True)
+        with console.status(f"planning {scenario.name} with {args.method} ...") as status:
+            outcome = plan_scenario_full(scenario, args.method, _progress(console, status))
+    else:
+        outcome = plan_scenario_full(scenario, args.method)
+    plan = outcome.plan
+    out.mkdir(parents=True, exist_ok=True)
+    write_plan(out / "trajectories.json", plan)
+    plot_plan(plan, out / "plan.png")
+    files = ["trajectories.json", "plan.png"]
+    export_note = ""
+    export_failed = False
+    try:
+        from gcs_planner.mission.export import export_plan_dir
+    except ModuleNotFoundError as exc:
+        if not (exc.name or "").startswith("gcs_planner.mission"):
+            raise
+        export_note = "mission export not available in this build: no fleet.json / .plan / .waypoints written"
+    else:
+        try:
+            export_plan_dir(plan, out, args.firmware)
+            files += ["fleet.json"] + [f"vehicle-{d.id}.{ext}" for d in plan.drones for ext in ("plan", "waypoints")]
+        except PlannerError as exc:
+            export_failed = True
+            export_note = f"mission export failed: {exc}"
+    m = plan.metrics
+    assert m is not None
+    if args.json:
+        print(json.dumps({"out": str(out), "files": files, "metrics": m.to_json(),
+                          "verify": outcome.report.to_json(), "note": export_note}, indent=1))
+    else:
+        print(f"{scenario.name} / {args.method}: {len(plan.drones)} drones, status {m.extra.get('status')}, "
+              f"{m.iterations} iterations, {m.solve_time_s:.3f} s")
+        print(f"  path {m.path_length_m:.1f} m, coverage {m.coverage_m2:.0f} m2 ({100 * m.coverage_fraction:.1f} % of "
+              f"streets), paper coverage {m.paper_coverage_m2:.0f} m2, smoothness {m.smoothness:.1f}")
+        print(f"  min clearance {_fmt(m.min_clearance_m)} m, min separation {_fmt(m.min_separation_m)} m")
+        if m.verified:
+            print("  verified: yes (independent continuous-time check passed)")
+        else:
+            vs = outcome.report.violations
+            print(f"  verified: NO - {len(vs)} violations; the plan was written but must not be flown:")
+            for v in vs[:MAX_SHOWN]:
+                print(f"    drone {v.drone_id} {v.kind}: {v.detail}")
+            if len(vs) > MAX_SHOWN:
+                print(f"    ... {len(vs) - MAX_SHOWN} more (gcs-planner verify {out})")
+        print(f"  wrote {out}/: {', '.join(files[:3])}{' ...' if len(files) > 3 else ''}")
+        if export_note:
+            print(f"  note: {export_note}")
+    return 0 if m.verified and not export_failed else 1
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.2f}" if v == v and v not in (float("inf"), float("-inf")) else "n/a"
