@@ -1,7 +1,8 @@
 """The README table: the paper's three methods on paper-5 and paper-10, through the same plan_scenario as `plan`.
 
 Run ``python -m gcs_planner.planning.paper.table`` (``--scenario FILE`` / ``--method NAME`` to change the set).
-Every figure comes from plan_scenario: world + allocation + method timed together, verified by the independent
+Every figure comes from the service behind plan_scenario (plan_scenario_full, which also hands back the method
+result and the verifier report): world + allocation + method timed together, verified by the independent
 verifier, metrics computed by the metrics module. This module's ``__main__`` guard is its only output.
 """
 
@@ -10,12 +11,13 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from gcs_planner.errors import PlannerError
-from gcs_planner.planning.trajectories import Plan
 
 PAPER_METHODS = ("paper-enhanced", "paper-original", "paper-scs")
 MISSIONS_DIR = Path(__file__).resolve().parents[3] / "missions"
@@ -41,37 +43,34 @@ class TableRow:
     violations: int
     min_clearance_m: float
     min_separation_m: float
+    violation_kinds: tuple[tuple[str, int], ...] = ()   # (kind, count), most frequent first
     error: str = ""
 
 
-def row_from_plan(plan: Plan) -> TableRow:
-    """Read one row off a verified-or-not Plan (its metrics and extra fields from plan_scenario)."""
+def row_from_outcome(outcome: Any) -> TableRow:
+    """Read one row off plan_scenario_full's outcome: the plan's metrics, the method result, the verifier report."""
+    plan, result, report = outcome.plan, outcome.result, outcome.report
     m = plan.metrics
     if m is None:
         raise PlannerError(f"{plan.method} on {plan.scenario}: plan has no metrics")
-    times = [float(t) for t in plan.extra.get("iteration_times_s", ()) or ()]
-    violations = _count_violations(plan)
+    times = [float(t) for t in result.iteration_times_s]
     return TableRow(
         scenario=plan.scenario, method=plan.method, drones=len(plan.drones),
         path_length_m=float(m.path_length_m), coverage_m2=float(m.coverage_m2),
         coverage_fraction=float(m.coverage_fraction), paper_coverage_m2=float(m.paper_coverage_m2),
         total_time_s=float(m.solve_time_s),
         time_per_iteration_s=(sum(times) / len(times)) if times else math.nan,
-        iterations=int(m.iterations), status=str(plan.extra.get("status", "")), verified=bool(m.verified),
-        violations=violations, min_clearance_m=float(m.min_clearance_m), min_separation_m=float(m.min_separation_m),
+        iterations=int(m.iterations), status=result.status, verified=bool(m.verified),
+        violations=len(report.violations), min_clearance_m=float(m.min_clearance_m),
+        min_separation_m=float(m.min_separation_m),
+        violation_kinds=tuple(Counter(v.kind for v in report.violations).most_common()),
     )
-
-
-def _count_violations(plan: Plan) -> int:
-    from gcs_planner.planning.verify import verify_plan
-
-    return len(verify_plan(plan).violations)
 
 
 def run_table(scenarios: Sequence[Path] = DEFAULT_SCENARIOS, methods: Sequence[str] = PAPER_METHODS,
               on_row: Callable[[TableRow], None] | None = None) -> tuple[TableRow, ...]:
     """Plan every scenario with every method; a method that cannot produce a plan becomes an error row."""
-    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.planning.service import plan_scenario_full
     from gcs_planner.world.scenario import load_scenario
 
     rows = []
@@ -79,7 +78,7 @@ def run_table(scenarios: Sequence[Path] = DEFAULT_SCENARIOS, methods: Sequence[s
         scenario = load_scenario(path)
         for method in methods:
             try:
-                row = row_from_plan(plan_scenario(scenario, method=method))
+                row = row_from_outcome(plan_scenario_full(scenario, method=method))
             except PlannerError as exc:
                 nan = math.nan
                 row = TableRow(scenario.name, method, scenario.fleet.drones, nan, nan, nan, nan, nan, nan, 0,
@@ -146,23 +145,25 @@ def render_breakdown(rows: Sequence[TimingRow]) -> str:
 
 
 _HEADER = ("scenario", "method", "path length (m)", "coverage (m2)", "coverage (% of streets)",
-           "paper_coverage_m2", "total time (s)", "time / iteration (s)", "iterations", "status", "verified")
+           "paper_coverage_m2", "total time (s)", "time / iteration (s)", "iterations", "status",
+           "min clearance (m)", "min separation (m)", "verified")
 
 
 def render_markdown(rows: Sequence[TableRow]) -> str:
-    """A GitHub markdown table of the rows (verified column: yes, or no with the violation count)."""
+    """A GitHub markdown table of the rows (verified column: yes, or no with the violations counted by kind)."""
     lines = ["| " + " | ".join(_HEADER) + " |", "|" + "|".join(" --- " for _ in _HEADER) + "|"]
     for r in rows:
         if r.error:
-            verdict = f"no ({r.error})"
+            verdict = f"no: {r.error}"
         elif r.verified:
             verdict = "yes"
         else:
-            verdict = f"no ({r.violations} violations; min clearance {_num(r.min_clearance_m, 2)} m, " \
-                      f"min separation {_num(r.min_separation_m, 2)} m)"
+            kinds = ", ".join(f"{n} {kind}" for kind, n in r.violation_kinds) or f"{r.violations} violations"
+            verdict = f"no: {kinds}"
         cells = (r.scenario, r.method, _num(r.path_length_m, 1), _num(r.coverage_m2, 0),
                  _num(100.0 * r.coverage_fraction, 1), _num(r.paper_coverage_m2, 0), _num(r.total_time_s, 2),
-                 _num(r.time_per_iteration_s, 3), str(r.iterations), r.status, verdict)
+                 _num(r.time_per_iteration_s, 3), str(r.iterations), r.status, _num(r.min_clearance_m, 2),
+                 _num(r.min_separation_m, 2), verdict)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
