@@ -208,3 +208,51 @@ class MavProxy:
         if self.proc.stdout is not None:
             self.proc.stdout.close()
         self._reader.join(timeout_s)
+
+
+# ---------------------------------------------------------------------------------------------- MAVSDK vehicle
+
+class MavsdkVehicle:
+    """MAVSDK in the vehicle role: ComponentType.AUTOPILOT with MissionRawServer, listening on udpin.
+
+    mavsdk 4.1.0's MissionRawServer takes missions only; every mission it receives is kept in `incoming`
+    (result name, our MissionItems). Its HEARTBEAT reports MAV_TYPE_GENERIC / MAV_AUTOPILOT_GENERIC."""
+
+    def __init__(self, port: int, sysid: int = 1) -> None:
+        _route_mavsdk_log()
+        from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+        from mavsdk.plugins.mission_raw_server import MissionRawServer
+
+        self.port = port
+        config = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
+        config.system_id = sysid
+        self.sysid = sysid
+        self._mavsdk = Mavsdk(config)
+        config.destroy()
+        result = self._mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        assert result == ConnectionResult.SUCCESS, f"MAVSDK vehicle could not listen on {port}: {result}"
+        self._server = MissionRawServer(self._mavsdk.server_component())
+        self.incoming: list[tuple[str, tuple[MissionItem, ...]]] = []
+        self._got = threading.Condition()
+        self._handle = self._server.subscribe_incoming_mission(self._on_mission)
+
+    def _on_mission(self, result: object, plan: object, _user_data: object) -> None:
+        items = tuple(from_mavsdk_item(i) for i in plan.mission_items)  # type: ignore[attr-defined]
+        with self._got:
+            self.incoming.append((result.name, items))  # type: ignore[attr-defined]
+            self._got.notify_all()
+
+    def wait_missions(self, count: int, timeout_s: float) -> list[tuple[str, tuple[MissionItem, ...]]]:
+        with self._got:
+            self._got.wait_for(lambda: len(self.incoming) >= count, timeout_s)
+            return list(self.incoming)
+
+    def close(self) -> None:
+        self._server.unsubscribe_incoming_mission(self._handle)
+        self._mavsdk.destroy()
+
+    def __enter__(self) -> MavsdkVehicle:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

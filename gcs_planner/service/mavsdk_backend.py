@@ -33,7 +33,10 @@ from dataclasses import dataclass, replace
 from types import TracebackType
 
 from gcs_planner.errors import LinkError
-from gcs_planner.mission.items import Firmware, MissionItem, MissionType
+from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
+from gcs_planner.mission.items import Firmware, MissionItem, MissionType, describe
+from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
+from gcs_planner.service.results import TransferSummary, UploadOptions, VehicleResult, VehicleTarget
 
 _log = logging.getLogger("mavsdk")
 _log_lock = threading.Lock()
@@ -124,6 +127,26 @@ def mark_current(items: Sequence[MissionItem]) -> tuple[MissionItem, ...]:
     return tuple(replace(it, current=int(k == 0)) for k, it in enumerate(items))
 
 
+class MessageLog:
+    """Messages a vehicle sent, by name, as (monotonic time s, fields dict); filled from MAVSDK's threads."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._messages: list[tuple[float, str, dict]] = []
+
+    def on_message(self, message: object, _user_data: object = None) -> None:
+        try:
+            fields = json.loads(message.fields_json)  # type: ignore[attr-defined]
+        except (ValueError, TypeError):
+            return
+        with self._lock:
+            self._messages.append((time.monotonic(), str(message.message_name), fields))  # type: ignore
+
+    def since(self, t0_s: float, name: str) -> list[dict]:
+        with self._lock:
+            return [f for t, n, f in self._messages if t >= t0_s and n == name]
+
+
 @dataclass(frozen=True)
 class VehicleInfo:
     """What MAVSDK saw of a vehicle: system id, firmware profile, protocol capability bits (None: not told)."""
@@ -143,7 +166,8 @@ class MavsdkSession:
     Raises LinkError when the connection cannot be opened or no autopilot heartbeat arrives in time."""
 
     def __init__(self, connection: str, *, connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
-                 gcs_sysid: int | None = None, gcs_compid: int | None = None) -> None:
+                 gcs_sysid: int | None = None, gcs_compid: int | None = None,
+                 capability_timeout_s: float = DEFAULT_CAPABILITY_TIMEOUT_S) -> None:
         self.connection = connection
         self._url = mavsdk_url(connection)
         self._connect_timeout_s = connect_timeout_s
@@ -152,6 +176,9 @@ class MavsdkSession:
         self._mavsdk: object | None = None
         self._system: object | None = None
         self._mission_raw: object | None = None
+        self._direct: object | None = None
+        self._watch_handles: list[object] = []
+        self._capability_timeout_s = capability_timeout_s
         self.info: VehicleInfo | None = None
 
     def __enter__(self) -> MavsdkSession:
@@ -162,10 +189,13 @@ class MavsdkSession:
                  tb: TracebackType | None) -> None:
         self.close()
 
-    def open(self) -> VehicleInfo:
-        """Connect, wait for the autopilot's heartbeat, read its capabilities. Returns what was learned."""
+    def open(self, sysid: int | None = None) -> VehicleInfo:
+        """Connect, wait for the autopilot's heartbeat (of system `sysid`, if given), read its capabilities.
+
+        Raises LinkError when nothing (or only other systems) answers within the connect timeout."""
         _route_mavsdk_log()
         from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+        from mavsdk.plugins.mavlink_direct import MavlinkDirect
         from mavsdk.plugins.mission_raw import MissionRaw
 
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -179,32 +209,58 @@ class MavsdkSession:
         if result != ConnectionResult.SUCCESS:
             self.close()
             raise LinkError(f"MAVSDK could not open {self._url}: {ConnectionResult(result).name}")
-        system = self._mavsdk.first_autopilot(self._connect_timeout_s)  # type: ignore[attr-defined]
-        if system is None:
-            self.close()
-            raise LinkError(f"no autopilot heartbeat on {self.connection} within {self._connect_timeout_s:g} s "
-                            "(is the vehicle up, and the address right?)")
+        system = self._wait_system(sysid)
         self._system = system
         self._mission_raw = MissionRaw(system)
+        self._direct = MavlinkDirect(system)
         firmware = (Firmware.ARDUPILOT if int(system.autopilot_type()) == _MAVSDK_AUTOPILOT_ARDUPILOT
                     else Firmware.PX4)
         self.info = VehicleInfo(sysid=int(system.get_system_id()), firmware=firmware,
-                                capabilities=self._read_capabilities(DEFAULT_CAPABILITY_TIMEOUT_S))
+                                capabilities=self._read_capabilities(self._capability_timeout_s))
         return self.info
+
+    def _wait_system(self, sysid: int | None) -> object:
+        deadline = time.monotonic() + self._connect_timeout_s
+        seen: set[int] = set()
+        while True:
+            for system in self._mavsdk.get_systems():  # type: ignore[attr-defined]
+                if system.has_autopilot() and system.is_connected():
+                    sid = int(system.get_system_id())
+                    if sysid is None or sid == sysid:
+                        return system
+                    seen.add(sid)
+                system.destroy()
+            if time.monotonic() >= deadline:
+                self.close()
+                heard = f" (heard only system {', '.join(map(str, sorted(seen)))})" if seen else ""
+                want = f"system {sysid}" if sysid is not None else "an autopilot"
+                raise LinkError(f"no heartbeat from {want} on {self.connection} within "
+                                f"{self._connect_timeout_s:g} s{heard}: is the vehicle up, and the address right?")
+            time.sleep(0.05)
+
+    def watch(self, *message_names: str) -> MessageLog:
+        """Start collecting the vehicle's messages of these names (e.g. MISSION_CURRENT, STATUSTEXT)."""
+        log = MessageLog()
+        for name in message_names:
+            self._watch_handles.append(self._direct.subscribe_message(name, log.on_message))  # type: ignore
+        return log
 
     def close(self) -> None:
         """Release the plugin, the system and the MAVSDK instance (its threads and sockets). Idempotent."""
-        for obj in (self._mission_raw, self._system, self._mavsdk):
+        for handle in self._watch_handles:
+            self._direct.unsubscribe_message(handle)  # type: ignore[attr-defined]
+        self._watch_handles.clear()
+        for obj in (self._direct, self._mission_raw, self._system, self._mavsdk):
             if obj is not None:
                 obj.destroy()  # type: ignore[attr-defined]
-        self._mission_raw = self._system = self._mavsdk = None
+        self._direct = self._mission_raw = self._system = self._mavsdk = None
 
     def _read_capabilities(self, timeout_s: float) -> int | None:
         """AUTOPILOT_VERSION.capabilities, asked with MAV_CMD_REQUEST_MESSAGE through MavlinkDirect; None if the
         vehicle does not answer within `timeout_s`."""
-        from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        direct = MavlinkDirect(self._system)
+        direct = self._direct
         got = threading.Event()
         caps: list[int] = []
 
@@ -230,7 +286,6 @@ class MavsdkSession:
                 got.wait(min(0.5, max(0.0, deadline - time.monotonic())))
         finally:
             direct.unsubscribe_message(handle)
-            direct.destroy()
         return caps[0] if caps else None
 
     def upload(self, items: Sequence[MissionItem], mission_type: int) -> None:
@@ -257,3 +312,126 @@ class MavsdkSession:
                 return ()
             raise MavsdkTransferError(_DOWNLOAD[MissionType(mission_type)], exc.result.name) from exc
         return tuple(from_mavsdk_item(r) for r in raw)
+
+
+MAV_MISSION_STATE_NO_MISSION = 1
+_TYPE_NAME = {MissionType.MISSION: "MISSION", MissionType.FENCE: "FENCE", MissionType.RALLY: "RALLY"}
+
+
+class MavsdkBackend:
+    """The upload backend behind ``--backend mavsdk``: `upload(vehicle, missions) -> VehicleResult`, like the
+    native one. Timeouts and retries of each transfer are MAVSDK's own (options.timeout_s / retries do not reach
+    it); the NO_SPACE wait after boot, the heartbeat, capability and feasibility waits are taken from options."""
+
+    name = "mavsdk"
+
+    def __init__(self, options: UploadOptions | None = None) -> None:
+        self.options = options or UploadOptions()
+
+    def upload(self, vehicle: VehicleTarget, missions: VehicleMissions) -> VehicleResult:
+        """Fence, rally, mission (fence and rally skipped with options.mission_only), each read back.
+        Never raises for a vehicle's failure: the result says what failed (result, mission_type, seq, reason)."""
+        t0 = time.monotonic()
+        opts = self.options
+        transfers: list[TransferSummary] = []
+        base = dict(vehicle_id=vehicle.vehicle_id, connection=vehicle.connection)
+
+        def failed(result: str, reason: str, *, sysid: int | None = vehicle.sysid, firmware: str | None = None,
+                   mission_type: int | None = None, seq: int | None = None, item: str = "",
+                   statustext: tuple[str, ...] = ()) -> VehicleResult:
+            return VehicleResult(**base, sysid=sysid, accepted=False, result=result, firmware=firmware,
+                                 mission_type=None if mission_type is None else _TYPE_NAME[MissionType(mission_type)],
+                                 seq=seq, item=item, reason=reason, statustext=statustext,
+                                 transfers=tuple(transfers), elapsed_s=time.monotonic() - t0)
+
+        try:
+            session = MavsdkSession(vehicle.connection, connect_timeout_s=opts.heartbeat_timeout_s,
+                                    gcs_sysid=opts.gcs_sysid, gcs_compid=opts.gcs_compid,
+                                    capability_timeout_s=opts.capability_timeout_s)
+            info = session.open(vehicle.sysid)
+        except LinkError as exc:
+            return failed("NO_HEARTBEAT", str(exc))
+        with session:
+            fw = info.firmware
+            if not opts.mission_only and not info.fence_supported:
+                why = ("does not advertise MISSION_FENCE in AUTOPILOT_VERSION" if info.capabilities is not None
+                       else f"sent no AUTOPILOT_VERSION within {opts.capability_timeout_s:g} s")
+                return failed("NO_FENCE_SUPPORT", f"vehicle {why}; refusing to fly it without a fence "
+                              "(use --mission-only for a vehicle that cannot take one)", sysid=info.sysid,
+                              firmware=fw)
+            lists: list[tuple[int, tuple[MissionItem, ...]]] = []
+            if not opts.mission_only:
+                lists += [(MissionType.FENCE, missions.fence), (MissionType.RALLY, missions.rally)]
+            lists.append((MissionType.MISSION, mission_for_firmware(missions, fw, vehicle.home)))
+            watch = session.watch("MISSION_CURRENT", "STATUSTEXT")
+            sent_total = 0
+            for mission_type, items in lists:
+                if mission_type != MissionType.MISSION and not items:
+                    continue
+                started = time.monotonic()
+                try:
+                    self._upload_waiting_no_space(session, items, mission_type, t0)
+                except MavsdkTransferError as exc:
+                    transfers.append(TransferSummary(_TYPE_NAME[mission_type], "upload", len(items),
+                                                     f"MAVSDK_{exc.result}", time.monotonic() - started))
+                    texts = tuple(str(f.get("text", "")) for f in watch.since(started, "STATUSTEXT"))
+                    return failed(f"MAVSDK_{exc.result}", f"{_TYPE_NAME[mission_type].lower()} upload refused: "
+                                  f"MAVSDK {exc.operation} returned {exc.result}" +
+                                  (f" ({texts[-1]})" if texts else ""), sysid=info.sysid, firmware=fw,
+                                  mission_type=mission_type, statustext=texts)
+                acked = time.monotonic()
+                transfers.append(TransferSummary(_TYPE_NAME[mission_type], "upload", len(items), "ACCEPTED",
+                                                 acked - started))
+                sent_total += len(items)
+                if opts.readback:
+                    try:
+                        got = session.download(mission_type)
+                    except MavsdkTransferError as exc:
+                        return failed(f"MAVSDK_{exc.result}", f"read-back of the {_TYPE_NAME[mission_type].lower()}"
+                                      f" failed: MAVSDK {exc.operation} returned {exc.result}", sysid=info.sysid,
+                                      firmware=fw, mission_type=mission_type)
+                    transfers.append(TransferSummary(_TYPE_NAME[mission_type], "download", len(got), "ACCEPTED",
+                                                     time.monotonic() - acked))
+                    sent_body = strip_vehicle_home(items, fw, mission_type)
+                    mismatch = compare_readback(sent_body, strip_vehicle_home(got, fw, mission_type))
+                    if mismatch is not None:
+                        home_offset = 1 if fw == Firmware.ARDUPILOT and mission_type == MissionType.MISSION else 0
+                        seq = None if mismatch.seq is None else mismatch.seq + home_offset
+                        item = describe(items[seq]) if seq is not None and seq < len(items) else ""
+                        return failed("READBACK_MISMATCH", mismatch.reason, sysid=info.sysid, firmware=fw,
+                                      mission_type=mission_type, seq=seq, item=item)
+                if mission_type == MissionType.MISSION and fw != Firmware.ARDUPILOT:
+                    rejected = self._feasibility_rejection(watch, acked)
+                    if rejected is not None:
+                        return failed("FEASIBILITY", rejected[0], sysid=info.sysid, firmware=fw,
+                                      mission_type=mission_type, statustext=rejected[1])
+        return VehicleResult(**base, sysid=info.sysid, accepted=True, result="ACCEPTED", firmware=fw,
+                             transfers=tuple(transfers), items_sent=sent_total, elapsed_s=time.monotonic() - t0)
+
+    def _upload_waiting_no_space(self, session: MavsdkSession, items: Sequence[MissionItem], mission_type: int,
+                                 t0_s: float) -> None:
+        """ArduPilot answers NO_SPACE (MAVSDK: TOO_MANY_MISSION_ITEMS) for ~3 s after boot: retry within
+        options.no_space_wait_s of the start of this vehicle's upload."""
+        while True:
+            try:
+                session.upload(items, mission_type)
+                return
+            except MavsdkTransferError as exc:
+                if exc.result != "TOO_MANY_MISSION_ITEMS" or time.monotonic() - t0_s > self.options.no_space_wait_s:
+                    raise
+                time.sleep(0.25)
+
+    def _feasibility_rejection(self, watch: MessageLog, acked_s: float) -> tuple[str, tuple[str, ...]] | None:
+        """A PX4-like vehicle drops a mission that fails its feasibility check after the ACK: MISSION_CURRENT
+        mission_state NO_MISSION within options.feasibility_wait_s. Returns (reason, statustexts) then."""
+        deadline = acked_s + self.options.feasibility_wait_s
+        while True:
+            states = [int(f.get("mission_state", 0)) for f in watch.since(acked_s, "MISSION_CURRENT")]
+            if MAV_MISSION_STATE_NO_MISSION in states:
+                texts = tuple(str(f.get("text", "")) for f in watch.since(acked_s, "STATUSTEXT"))
+                said = [t for t in texts if "reject" in t.lower()] or list(texts)
+                reason = said[-1] if said else "vehicle dropped the mission after accepting it (NO_MISSION)"
+                return reason, texts
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.05)
