@@ -1,0 +1,207 @@
+"""The thin loop between a protocol state machine and one vehicle's channel, plus the vehicle's telemetry.
+
+`VehicleSession` is used from one thread per vehicle (the project's one concurrency model): it pumps messages
+from its channel, keeps what it learns (heartbeat, capabilities, MISSION_CURRENT, positions, STATUSTEXTs) and runs
+transfers and commands to completion within their bounds. It never sleeps unbounded.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+from gcs_planner.errors import LinkError
+from gcs_planner.link.codec import MAV, decode, opaque_id
+from gcs_planner.link.connection import VehicleChannel
+from gcs_planner.mission.items import Firmware
+from gcs_planner.protocol.transfer import TIMEOUT, Transfer, TransferResult
+
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_MISSION_START = 300
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+MSG_AUTOPILOT_VERSION = 148
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
+CAP_MISSION_INT = 4
+CAP_MAVLINK2 = 8192
+CAP_MISSION_FENCE = 16384
+CAP_MISSION_RALLY = 32768
+MISSION_STATE_NO_MISSION = 1
+
+_HEARTBEAT_PERIOD_S = 1.0
+
+
+class VehicleSession:
+    """One vehicle as seen from the ground: a channel plus what its messages told us."""
+
+    def __init__(self, channel: VehicleChannel, clock: Callable[[], float] = time.monotonic) -> None:
+        self.channel = channel
+        self.clock = clock
+        self.heartbeat: Any | None = None
+        self.capabilities: int | None = None
+        self.mission_current: Any | None = None
+        self.mission_current_opaque_id = 0
+        self.position: Any | None = None
+        self.reached: list[int] = []
+        self.statustexts: list[str] = []
+        self.command_acks: dict[int, int] = {}
+        self.was_armed = False
+        self.observers: list[Callable[[VehicleSession, Any], None]] = []
+        self._last_hb_sent = -1e9
+
+    # -- facts --------------------------------------------------------------------------------------------
+    @property
+    def sysid(self) -> int | None:
+        return self.channel.sysid
+
+    @property
+    def autopilot(self) -> int | None:
+        return None if self.heartbeat is None else int(self.heartbeat.autopilot)
+
+    @property
+    def firmware(self) -> str:
+        """'ardupilot' for an ArduPilot heartbeat (autopilot 3), 'px4' for anything else."""
+        return Firmware.from_autopilot(self.autopilot if self.autopilot is not None else -1)
+
+    @property
+    def armed(self) -> bool:
+        return self.heartbeat is not None and bool(self.heartbeat.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+
+    # -- message loop -------------------------------------------------------------------------------------------
+    def keepalive(self) -> None:
+        """Our GCS heartbeat once a second: vehicles answer peers they have heard from."""
+        now = self.clock()
+        if now - self._last_hb_sent >= _HEARTBEAT_PERIOD_S:
+            self._last_hb_sent = now
+            try:
+                if self.channel.sysid is None:
+                    self.channel.link.send_heartbeat()
+                else:
+                    self.channel.link.send_heartbeat(self.channel.sysid)
+            except LinkError:
+                pass
+
+    def pump(self, timeout_s: float) -> Any | None:
+        """Wait up to `timeout_s` (s) for one message from the vehicle; record what it says; return it."""
+        self.keepalive()
+        msg = self.channel.recv(min(timeout_s, _HEARTBEAT_PERIOD_S))
+        if msg is not None:
+            self._observe(msg)
+        return msg
+
+    def _observe(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.heartbeat = msg
+            if self.armed:
+                self.was_armed = True
+        elif kind == "AUTOPILOT_VERSION":
+            self.capabilities = int(msg.capabilities)
+        elif kind == "MISSION_CURRENT":
+            self.mission_current = msg
+            self.mission_current_opaque_id = opaque_id(msg)
+        elif kind == "GLOBAL_POSITION_INT":
+            self.position = msg
+        elif kind == "MISSION_ITEM_REACHED":
+            self.reached.append(int(msg.seq))
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
+            self.statustexts.append(text.rstrip("\x00"))
+        elif kind == "COMMAND_ACK":
+            self.command_acks[int(msg.command)] = int(msg.result)
+        for fn in self.observers:
+            fn(self, msg)
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Pump messages until `predicate()` holds or `timeout_s` (s) passes."""
+        deadline = self.clock() + timeout_s
+        while not predicate():
+            remaining = deadline - self.clock()
+            if remaining <= 0:
+                return False
+            self.pump(remaining)
+        return True
+
+    def wait_heartbeat(self, timeout_s: float) -> bool:
+        """Wait for the vehicle's heartbeat (sending ours meanwhile); True when one arrived within `timeout_s`."""
+        return self.wait_for(lambda: self.heartbeat is not None, timeout_s)
+
+    # -- transfers and commands -------------------------------------------------------------------------------
+    def run(self, transfer: Transfer, max_duration_s: float | None = None) -> TransferResult:
+        """Drive `transfer` to its end; `max_duration_s` (s) bounds a vehicle that keeps re-requesting forever."""
+        start = self.clock()
+        limit = max_duration_s if max_duration_s is not None else _default_bound(transfer)
+        self._send_all(transfer.start(start))
+        overran = False
+        while not transfer.done:
+            now = self.clock()
+            if now - start > limit:
+                self._send_all(transfer.cancel(now))
+                overran = True
+                break
+            deadline = transfer.deadline_s if transfer.deadline_s is not None else now + 0.1
+            if now >= deadline:
+                self._send_all(transfer.poll(now))
+                continue
+            msg = self.pump(deadline - now)
+            if msg is None:
+                continue
+            value = decode(msg)
+            if value is not None:
+                self._send_all(transfer.receive(value, self.clock()))
+        result = transfer.result
+        assert result is not None
+        if overran:
+            result = replace(result, result=TIMEOUT,
+                             reason=f"transfer still not finished after its bound of {limit:g} s; cancelled")
+        return result
+
+    def _send_all(self, values: tuple) -> None:
+        for v in values:
+            self.channel.send(v)
+
+    def command(self, command: int, *params: float, timeout_s: float = 1.5, retries: int = 3) -> int | None:
+        """COMMAND_LONG and wait for its COMMAND_ACK; returns MAV_RESULT, or None when never acknowledged."""
+        for attempt in range(retries + 1):
+            self.command_acks.pop(command, None)
+            self.channel.command_long(command, *params, confirmation=attempt)
+            if self.wait_for(lambda: self.command_acks.get(command, MAV_RESULT_IN_PROGRESS) != MAV_RESULT_IN_PROGRESS,
+                             timeout_s):
+                return self.command_acks[command]
+        return None
+
+    def request_capabilities(self, timeout_s: float) -> int | None:
+        """AUTOPILOT_VERSION.capabilities via REQUEST_MESSAGE (512), falling back to the older
+        REQUEST_AUTOPILOT_CAPABILITIES (520); None when the vehicle sends neither within `timeout_s` (s)."""
+        if self.capabilities is not None:
+            return self.capabilities
+        half = max(timeout_s / 2, 0.05)
+        for cmd, params in ((MAV_CMD_REQUEST_MESSAGE, (MSG_AUTOPILOT_VERSION,)),
+                            (MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,))):
+            self.channel.command_long(cmd, *params)
+            if self.wait_for(lambda: self.capabilities is not None, half):
+                return self.capabilities
+        return None
+
+
+def _default_bound(transfer: Transfer) -> float:
+    cfg = transfer.config
+    n = len(getattr(transfer, "items", ())) or 1
+    return cfg.no_space_wait_s + cfg.timeout_s * (cfg.retries + 1) * 3 + 0.05 * n + 10.0
+
+
+def mode_auto_params(firmware: str) -> tuple[float, float, float]:
+    """DO_SET_MODE parameters for AUTO/mission: ArduCopter custom mode 3; PX4 main mode AUTO (4), sub MISSION (4)."""
+    if firmware == Firmware.ARDUPILOT:
+        return (1.0, 3.0, 0.0)  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AUTO
+    return (1.0, 4.0, 4.0)
+
+
+__all__ = ["CAP_MISSION_FENCE", "CAP_MISSION_RALLY", "MAV", "MAV_CMD_COMPONENT_ARM_DISARM", "MAV_CMD_DO_SET_MODE",
+           "MAV_CMD_MISSION_START", "MAV_RESULT_ACCEPTED", "MISSION_STATE_NO_MISSION", "VehicleSession",
+           "mode_auto_params"]

@@ -1,0 +1,218 @@
+"""The upload backend seam and the native (pymavlink + our protocol core) backend.
+
+A backend uploads one vehicle's fence, rally and mission and answers a `VehicleResult`; `upload_fleet` calls it
+from one thread per vehicle. Another backend (e.g. MAVSDK) only has to implement `Backend`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+from gcs_planner.errors import LinkError
+from gcs_planner.link.connection import MavLink, parse_connection
+from gcs_planner.link.driver import CAP_MISSION_FENCE, CAP_MISSION_RALLY, MISSION_STATE_NO_MISSION, VehicleSession
+from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
+from gcs_planner.mission.items import Firmware, MissionItem, MissionType, describe
+from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
+from gcs_planner.protocol.transfer import Download, TransferConfig, TransferResult, Upload, mission_type_name
+from gcs_planner.service.results import TransferSummary, UploadOptions, VehicleResult, VehicleTarget
+
+
+class Backend(Protocol):
+    """Uploads to one vehicle; must be safe to call from one thread per vehicle."""
+
+    name: str
+
+    def upload(self, vehicle: VehicleTarget, missions: VehicleMissions) -> VehicleResult: ...
+
+    def close(self) -> None: ...
+
+
+class _Rejected(Exception):
+    """Internal: ends one vehicle's upload with a verdict."""
+
+    def __init__(self, result: str, reason: str, mission_type: int | None = None, seq: int | None = None,
+                 item: str = "") -> None:
+        super().__init__(reason)
+        self.result, self.reason, self.mission_type, self.seq, self.item = result, reason, mission_type, seq, item
+
+
+class NativeBackend:
+    """pymavlink links + the sans-I/O protocol core. Vehicles sharing a connection string share one link and
+    are told apart by sysid; sessions stay open after upload so `flight.fly_fleet` can arm and start them."""
+
+    name = "native"
+
+    def __init__(self, targets: Sequence[VehicleTarget], options: UploadOptions | None = None) -> None:
+        self.options = options or UploadOptions()
+        self._targets = {t.vehicle_id: t for t in targets}
+        self._links: dict[str, MavLink] = {}
+        self.sessions: dict[int, VehicleSession] = {}
+        self._lock = threading.Lock()
+        counts: dict[str, int] = {}
+        for t in targets:
+            key = str(parse_connection(t.connection))
+            counts[key] = counts.get(key, 0) + 1
+        self._shared = {k for k, n in counts.items() if n > 1}
+
+    def session(self, target: VehicleTarget) -> VehicleSession:
+        """The vehicle's session (opening its link on first use)."""
+        with self._lock:
+            if target.vehicle_id in self.sessions:
+                return self.sessions[target.vehicle_id]
+            key = str(parse_connection(target.connection))
+            link = self._links.get(key)
+            if link is None:
+                link = MavLink(key, gcs_sysid=self.options.gcs_sysid, gcs_compid=self.options.gcs_compid,
+                               signing_key=self.options.signing_key)
+                self._links[key] = link
+            shared = key in self._shared
+            if shared and target.sysid is None:
+                raise LinkError(f"vehicle {target.vehicle_id}: several vehicles share {key}; each needs a sysid")
+            ch = link.channel(target.sysid if shared else None)
+            s = VehicleSession(ch)
+            self.sessions[target.vehicle_id] = s
+            return s
+
+    def close(self) -> None:
+        with self._lock:
+            for link in self._links.values():
+                link.close()
+            self._links.clear()
+
+    # -- one vehicle ------------------------------------------------------------------------------------------
+    def upload(self, vehicle: VehicleTarget, missions: VehicleMissions) -> VehicleResult:
+        t0 = time.monotonic()
+        transfers: list[TransferSummary] = []
+        sess: VehicleSession | None = None
+        sent = 0
+        try:
+            sess = self.session(vehicle)
+            opt = self.options
+            if not sess.wait_heartbeat(opt.heartbeat_timeout_s):
+                raise _Rejected("TIMEOUT", f"no HEARTBEAT from the vehicle at {vehicle.connection} within "
+                                           f"{opt.heartbeat_timeout_s:g} s (is it running? right port?)")
+            firmware = sess.firmware
+            caps = None
+            if not opt.mission_only:
+                caps = sess.request_capabilities(opt.capability_timeout_s)
+                if caps is None:
+                    raise _Rejected("NO_FENCE_SUPPORT", "vehicle sent no AUTOPILOT_VERSION, so its fence support is "
+                                                        "unknown; not flying without a fence (use --mission-only to "
+                                                        "upload the mission alone)", MissionType.FENCE)
+                if not caps & CAP_MISSION_FENCE:
+                    raise _Rejected("NO_FENCE_SUPPORT", f"vehicle does not advertise MISSION_FENCE (capabilities "
+                                                        f"{caps:#x}); not flying without a fence (use "
+                                                        f"--mission-only to upload the mission alone)",
+                                    MissionType.FENCE)
+            plan: list[tuple[int, tuple[MissionItem, ...]]] = []
+            if not opt.mission_only:
+                plan.append((MissionType.FENCE, missions.fence))
+                if caps is not None and caps & CAP_MISSION_RALLY:
+                    plan.append((MissionType.RALLY, missions.rally))
+            plan.append((MissionType.MISSION, mission_for_firmware(missions, firmware, vehicle.home)))
+            for mtype, items in plan:
+                sent += self._upload_one(sess, mtype, items, firmware, transfers)
+        except _Rejected as r:
+            return VehicleResult(
+                vehicle_id=vehicle.vehicle_id, sysid=sess.sysid if sess else vehicle.sysid,
+                connection=vehicle.connection, accepted=False, result=r.result,
+                firmware=sess.firmware if sess and sess.heartbeat is not None else None,
+                mission_type=None if r.mission_type is None else mission_type_name(r.mission_type), seq=r.seq,
+                item=r.item, reason=r.reason, statustext=tuple(sess.statustexts[-5:]) if sess else (),
+                transfers=tuple(transfers), items_sent=sent, elapsed_s=time.monotonic() - t0)
+        return VehicleResult(vehicle_id=vehicle.vehicle_id, sysid=sess.sysid, connection=vehicle.connection,
+                             accepted=True, result="ACCEPTED", firmware=sess.firmware,
+                             statustext=tuple(sess.statustexts[-5:]), transfers=tuple(transfers), items_sent=sent,
+                             elapsed_s=time.monotonic() - t0)
+
+    def _config(self) -> TransferConfig:
+        o = self.options
+        return TransferConfig(timeout_s=o.timeout_s, retries=o.retries, no_space_wait_s=o.no_space_wait_s)
+
+    def _upload_one(self, sess: VehicleSession, mtype: int, items: tuple[MissionItem, ...], firmware: str,
+                    transfers: list[TransferSummary]) -> int:
+        """Upload, read back, compare, (px4 mission) feasibility window. Raises _Rejected."""
+        texts_before = len(sess.statustexts)
+        watch_px4 = (mtype == MissionType.MISSION and firmware != Firmware.ARDUPILOT
+                     and self.options.feasibility_wait_s > 0)
+        seen: list[tuple[float, int, int]] = []  # (time, mission_state, mission_id) of each MISSION_CURRENT
+
+        def record(s: VehicleSession, msg: Any) -> None:
+            if msg.get_type() == "MISSION_CURRENT":
+                seen.append((s.clock(), int(msg.mission_state), s.mission_current_opaque_id))
+
+        if watch_px4:
+            sess.observers.append(record)
+        try:
+            up = sess.run(Upload(items, mtype, self._config()))
+            ack_at = sess.clock()
+            texts_at_ack = len(sess.statustexts)
+            transfers.append(_summary(up))
+            if not up.ok:
+                item = describe(items[up.seq]) if up.seq is not None and 0 <= up.seq < len(items) else ""
+                reason = up.reason
+                if up.result != "TIMEOUT":  # the vehicle usually explains a refusal in a STATUSTEXT
+                    sess.wait_for(lambda: len(sess.statustexts) > texts_before, 0.2)
+                news = [t for t in sess.statustexts[texts_before:] if t]
+                if news:
+                    reason += f"; vehicle says: {news[-1]}"
+                raise _Rejected(up.result, reason, mtype, up.seq, item)
+            if self.options.readback:
+                self._readback(sess, mtype, items, firmware, up, transfers)
+            if watch_px4:
+                self._feasibility(sess, up, ack_at, seen, texts_at_ack)
+        finally:
+            if watch_px4:
+                sess.observers.remove(record)
+        return len(items)
+
+    def _readback(self, sess: VehicleSession, mtype: int, items: tuple[MissionItem, ...], firmware: str,
+                  up: TransferResult, transfers: list[TransferSummary]) -> None:
+        down = sess.run(Download(mtype, self._config()))
+        transfers.append(_summary(down))
+        if not down.ok:
+            raise _Rejected(down.result, f"read-back failed: {down.reason}", mtype, down.seq)
+        mismatch = compare_readback(strip_vehicle_home(items, firmware, mtype),
+                                    strip_vehicle_home(down.items, firmware, mtype))
+        if mismatch is not None:
+            seq = mismatch.seq
+            if seq is not None and firmware == Firmware.ARDUPILOT and mtype == MissionType.MISSION:
+                seq += 1  # back to wire numbering
+            raise _Rejected("READBACK_MISMATCH", mismatch.reason, mtype, seq)
+        if up.opaque_id and down.opaque_id and up.opaque_id != down.opaque_id:
+            raise _Rejected("OPAQUE_ID_MISMATCH", f"ACK opaque_id {up.opaque_id:#x} differs from the download's "
+                                                  f"{down.opaque_id:#x}: the vehicle holds another "
+                                                  f"{mission_type_name(mtype)}", mtype)
+
+    def _feasibility(self, sess: VehicleSession, up: TransferResult, ack_at: float,
+                     seen: list[tuple[float, int, int]], texts_at_ack: int) -> None:
+        """PX4 checks a mission after ACCEPTED and drops it (mission_state NO_MISSION) when infeasible; accepted
+        only if that has not happened within feasibility_wait_s of the ACK."""
+
+        def dropped() -> bool:
+            for t, state, mission_id in seen:
+                # A MISSION_CURRENT sent before the ACK may still be in flight: trust only those clearly after
+                # it, or those already carrying the new mission's opaque id.
+                after = t - ack_at > 0.1 or (up.opaque_id != 0 and mission_id == up.opaque_id and t >= ack_at)
+                if after and state == MISSION_STATE_NO_MISSION:
+                    return True
+            return any("mission rejected" in x.lower() for x in sess.statustexts[texts_at_ack:])
+
+        remaining = ack_at + self.options.feasibility_wait_s - sess.clock()
+        if remaining > 0:
+            sess.wait_for(dropped, remaining)
+        if dropped():
+            texts = [x for x in sess.statustexts[texts_at_ack:] if "reject" in x.lower()] or \
+                sess.statustexts[texts_at_ack:]
+            why = texts[-1] if texts else "MISSION_CURRENT.mission_state fell to NO_MISSION"
+            raise _Rejected("FEASIBILITY", f"vehicle dropped the mission after accepting it: {why}",
+                            MissionType.MISSION)
+
+
+def _summary(r: TransferResult) -> TransferSummary:
+    return TransferSummary(mission_type_name(r.mission_type), r.kind, r.count, r.result, round(r.elapsed_s, 4),
+                           r.retries)

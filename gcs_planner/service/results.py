@@ -1,0 +1,123 @@
+"""What the upload / fly service takes and returns: frozen values, JSON-ready."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from gcs_planner.link.connection import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID
+from gcs_planner.protocol.transfer import DEFAULT_NO_SPACE_WAIT_S, DEFAULT_RETRIES, DEFAULT_TIMEOUT_S
+
+Home = tuple[float, float, float]  # (lat_deg, lon_deg, alt_amsl_m)
+
+
+@dataclass(frozen=True)
+class VehicleTarget:
+    """Where to find one vehicle: plan id, connection string, expected sysid (None: whoever answers on a
+    dedicated link) and its home (lat_deg, lon_deg, alt_amsl_m) for ArduPilot's seq-0 item."""
+
+    vehicle_id: int
+    connection: str
+    sysid: int | None
+    home: Home
+
+
+@dataclass(frozen=True)
+class UploadOptions:
+    """Knobs of an upload. Times in seconds. `feasibility_wait_s` is how long after the mission ACK a PX4-like
+    vehicle may still drop the mission (MISSION_CURRENT.mission_state = NO_MISSION)."""
+
+    timeout_s: float = DEFAULT_TIMEOUT_S
+    retries: int = DEFAULT_RETRIES
+    gcs_sysid: int = DEFAULT_GCS_SYSID
+    gcs_compid: int = DEFAULT_GCS_COMPID
+    mission_only: bool = False
+    signing_key: bytes | None = field(default=None, repr=False)
+    feasibility_wait_s: float = 2.0
+    heartbeat_timeout_s: float = 5.0
+    capability_timeout_s: float = 3.0
+    no_space_wait_s: float = DEFAULT_NO_SPACE_WAIT_S
+    readback: bool = True
+
+
+@dataclass(frozen=True)
+class TransferSummary:
+    """One transfer as it happened: mission type name, direction, item count, result name, seconds taken."""
+
+    mission_type: str
+    direction: str
+    count: int
+    result: str
+    elapsed_s: float
+    retries: int = 0
+
+
+@dataclass(frozen=True)
+class FlightOutcome:
+    """How one vehicle's flight went: armed, started, completed (last item reached, landed and disarmed)."""
+
+    armed: bool
+    started: bool
+    completed: bool
+    reached: tuple[int, ...] = ()
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class VehicleResult:
+    """One vehicle's verdict. `result` is ACCEPTED or the failure's name (a MAV_MISSION_RESULT name, TIMEOUT,
+    READBACK_MISMATCH, OPAQUE_ID_MISMATCH, FEASIBILITY, NO_FENCE_SUPPORT, CHECK_FAILED, NO_HEARTBEAT...);
+    `mission_type` and `seq` say which list and item (seq as sent on the wire)."""
+
+    vehicle_id: int
+    sysid: int | None
+    connection: str
+    accepted: bool
+    result: str
+    firmware: str | None = None
+    mission_type: str | None = None
+    seq: int | None = None
+    item: str = ""
+    reason: str = ""
+    statustext: tuple[str, ...] = ()
+    transfers: tuple[TransferSummary, ...] = ()
+    items_sent: int = 0
+    elapsed_s: float = 0.0
+    flight: FlightOutcome | None = None
+
+    @property
+    def completed(self) -> bool:
+        return self.flight is not None and self.flight.completed
+
+    def to_json(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["completed"] = self.completed
+        return out
+
+
+@dataclass(frozen=True)
+class FleetResult:
+    """Every vehicle's result, whether the fleet was flown and the minimum separation seen (m, None if not
+    flown or not measured)."""
+
+    vehicles: tuple[VehicleResult, ...]
+    flown: bool = False
+    min_separation_m: float | None = None
+    elapsed_s: float = 0.0
+    note: str = ""
+
+    @property
+    def all_accepted(self) -> bool:
+        return bool(self.vehicles) and all(v.accepted for v in self.vehicles)
+
+    @property
+    def all_completed(self) -> bool:
+        return self.all_accepted and all(v.completed for v in self.vehicles)
+
+    def to_json(self) -> dict[str, Any]:
+        sep = self.min_separation_m
+        return {"all_accepted": self.all_accepted, "all_completed": self.all_completed, "flown": self.flown,
+                "min_separation_m": None if sep is None or not math.isfinite(sep) else sep,
+                "elapsed_s": self.elapsed_s, "note": self.note,
+                "vehicles": [v.to_json() for v in self.vehicles]}

@@ -1,0 +1,170 @@
+"""Upload a plan directory to N vehicles at once: verify -> encode -> check -> fence, rally, mission -> read back.
+
+One thread per vehicle runs the backend's upload (the protocol core inside it is sans-I/O); a vehicle that is
+down or refuses only affects its own result. With `fly=True` the fleet is flown only if every vehicle accepted.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from gcs_planner.errors import FileFormatError, PlannerError, PlanningError
+from gcs_planner.mission.checks import check_missions
+from gcs_planner.mission.encode import VehicleMissions, encode_vehicle
+from gcs_planner.mission.fleet_file import FLEET_FILE, FleetFile, read_fleet
+from gcs_planner.planning.trajectories import Plan, read_plan
+from gcs_planner.service.backend import Backend, NativeBackend
+from gcs_planner.service.results import FleetResult, UploadOptions, VehicleResult, VehicleTarget
+
+TRAJECTORIES_FILE = "trajectories.json"
+ProgressFn = Callable[[int, str], None]  # (vehicle_id, "started" | "accepted" | result name)
+
+
+@dataclass(frozen=True)
+class PreparedUpload:
+    """A plan directory read, verified, encoded and checked: what would be sent to each vehicle."""
+
+    plan: Plan
+    fleet: FleetFile
+    missions: Mapping[int, VehicleMissions]
+    problems: Mapping[int, tuple[str, ...]]  # check failures per vehicle id (empty tuple: fit to send)
+
+
+def prepare_upload(plan_dir: str | Path) -> PreparedUpload:
+    """Read DIR/trajectories.json and DIR/fleet.json, refuse an unverified plan (PlanningError: nothing is
+    sent), encode every vehicle and run the pre-upload checks. FileFormatError for missing/malformed files."""
+    d = Path(plan_dir)
+    if not d.is_dir():
+        raise FileFormatError(f"{d} is not a plan directory (make one with: gcs-planner plan SCENARIO --out {d})")
+    for name in (TRAJECTORIES_FILE, FLEET_FILE):
+        if not (d / name).is_file():
+            raise FileFormatError(f"{d / name} is missing (make the directory with gcs-planner plan / export)")
+    plan = read_plan(d / TRAJECTORIES_FILE)
+    if plan.metrics is None or not plan.metrics.verified:
+        raise PlanningError(f"{d / TRAJECTORIES_FILE}: metrics.verified is "
+                            f"{None if plan.metrics is None else plan.metrics.verified}; an unverified plan is never "
+                            f"uploaded (run gcs-planner verify {d}); nothing was sent")
+    fleet = read_fleet(d / FLEET_FILE)
+    return prepare_from(plan, fleet)
+
+
+def prepare_from(plan: Plan, fleet: FleetFile) -> PreparedUpload:
+    """Encode and check `plan` for the vehicles of `fleet` (a verified plan; see prepare_upload)."""
+    drones = {dr.id: dr for dr in plan.drones}
+    missions: dict[int, VehicleMissions] = {}
+    problems: dict[int, tuple[str, ...]] = {}
+    for v in fleet.vehicles:
+        if v.id not in drones:
+            raise FileFormatError(f"fleet.json vehicle {v.id} has no trajectory in trajectories.json")
+        try:
+            vm = encode_vehicle(plan, drones[v.id])
+        except PlannerError as exc:
+            missions[v.id] = VehicleMissions(v.id, (), (), ())
+            problems[v.id] = (f"vehicle {v.id}: cannot encode: {exc}",)
+            continue
+        missions[v.id] = vm
+        problems[v.id] = tuple(p.text for p in check_missions(vm, fleet))
+    return PreparedUpload(plan, fleet, missions, problems)
+
+
+def targets_for(fleet: FleetFile, *, vehicles: Mapping[int, str] | None = None, base_port: int | None = None,
+                host: str = "127.0.0.1", sysid_from_fleet: bool = True) -> list[VehicleTarget]:
+    """Where each fleet vehicle is: `vehicles` maps id -> connection string (only those are uploaded), or
+    `base_port` P puts the k-th fleet vehicle at udpout:HOST:P+k (a `sitl-stub --base-port P` fleet)."""
+    if vehicles:
+        unknown = sorted(set(vehicles) - {v.id for v in fleet.vehicles})
+        if unknown:
+            raise FileFormatError(f"--vehicle {unknown[0]}: fleet.json has no such vehicle "
+                                  f"(vehicles: {', '.join(str(v.id) for v in fleet.vehicles)})")
+        return [VehicleTarget(v.id, vehicles[v.id], v.sysid if sysid_from_fleet else None, v.home)
+                for v in fleet.vehicles if v.id in vehicles]
+    if base_port is None:
+        raise FileFormatError("say where the vehicles are: --vehicle ID=CONNECTION ... or --fleet-base-port P")
+    if not 1 <= base_port <= 65535 - len(fleet.vehicles):
+        raise FileFormatError(f"--fleet-base-port {base_port} is out of range")
+    return [VehicleTarget(v.id, f"udpout:{host}:{base_port + k}", v.sysid, v.home)
+            for k, v in enumerate(fleet.vehicles)]
+
+
+def upload_fleet(prepared: PreparedUpload, targets: Sequence[VehicleTarget], options: UploadOptions | None = None,
+                 *, backend: Backend | None = None, fly: bool = False, flight_timeout_s: float | None = None,
+                 progress: ProgressFn | None = None) -> FleetResult:
+    """Upload to every target concurrently; with `fly`, arm and start the fleet only if all accepted.
+
+    Vehicles failing the pre-upload checks are refused before anything is sent to any vehicle of the fleet
+    (result CHECK_FAILED). Raises LinkError only for a connection that cannot be opened at all."""
+    options = options or UploadOptions()
+    t0 = time.monotonic()
+    own_backend = backend is None
+    be: Backend = backend if backend is not None else NativeBackend(targets, options)
+    results: dict[int, VehicleResult] = {}
+    failing = {t.vehicle_id for t in targets if prepared.problems.get(t.vehicle_id)}
+    try:
+        if failing:
+            for t in targets:
+                if t.vehicle_id in failing:
+                    probs = prepared.problems[t.vehicle_id]
+                    results[t.vehicle_id] = VehicleResult(
+                        t.vehicle_id, t.sysid, t.connection, False, "CHECK_FAILED",
+                        reason=f"{len(probs)} pre-upload check problem(s): " + "; ".join(probs[:3]))
+                else:
+                    results[t.vehicle_id] = VehicleResult(
+                        t.vehicle_id, t.sysid, t.connection, False, "NOT_SENT",
+                        reason="not sent: other vehicles of the fleet failed the pre-upload checks")
+        else:
+            _run_threads(be, prepared, targets, results, progress)
+        ordered = tuple(results[t.vehicle_id] for t in targets)
+        fleet_result = FleetResult(ordered, elapsed_s=time.monotonic() - t0)
+        if fly:
+            if not fleet_result.all_accepted:
+                refused = [str(v.vehicle_id) for v in ordered if not v.accepted]
+                return replace(fleet_result, note=f"not flown: vehicle(s) {', '.join(refused)} refused; the fleet "
+                                                  f"starts only as a whole, so none was armed")
+            from gcs_planner.service.flight import fly_fleet
+
+            if not isinstance(be, NativeBackend):
+                return replace(fleet_result, note=f"not flown: backend {be.name} cannot fly")
+            timeout = flight_timeout_s if flight_timeout_s is not None else _flight_timeout(prepared.plan, 1.0)
+            fleet_result = fly_fleet(be, targets, fleet_result, prepared.missions, timeout_s=timeout)
+            fleet_result = replace(fleet_result, elapsed_s=time.monotonic() - t0)
+        return fleet_result
+    finally:
+        if own_backend:
+            be.close()
+
+
+def _run_threads(be: Backend, prepared: PreparedUpload, targets: Sequence[VehicleTarget],
+                 results: dict[int, VehicleResult], progress: ProgressFn | None) -> None:
+    lock = threading.Lock()
+
+    def work(t: VehicleTarget) -> None:
+        if progress:
+            progress(t.vehicle_id, "started")
+        try:
+            r = be.upload(t, prepared.missions[t.vehicle_id])
+        except PlannerError as exc:
+            r = VehicleResult(t.vehicle_id, t.sysid, t.connection, False, type(exc).__name__, reason=str(exc))
+        except Exception as exc:  # a bug in one vehicle's thread must not hide the others' results
+            r = VehicleResult(t.vehicle_id, t.sysid, t.connection, False, "INTERNAL_ERROR",
+                              reason=f"{type(exc).__name__}: {exc}")
+        with lock:
+            results[t.vehicle_id] = r
+        if progress:
+            progress(t.vehicle_id, r.result)
+
+    threads = [threading.Thread(target=work, args=(t,), name=f"upload-{t.vehicle_id}", daemon=True)
+               for t in targets]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+
+
+def _flight_timeout(plan: Plan, speedup: float) -> float:
+    """Bound on a flight (s): the plan's duration at `speedup`, doubled, plus a margin for take-off and landing."""
+    duration = max((d.times_s[-1] for d in plan.drones), default=0.0)
+    return 2.0 * duration / max(speedup, 1e-6) + 30.0
