@@ -80,7 +80,7 @@ def _bisect(cells: np.ndarray, weights: np.ndarray, n: int) -> list[np.ndarray]:
     order = np.lexsort((cells[:, 1 - axis], cells[:, axis]))
     cells, weights = cells[order], weights[order]
     cum = np.cumsum(weights)
-    cut = int(np.searchsorted(cum, cum[-1] * n1 / n))
+    cut = int(np.argmin(np.abs(cum - cum[-1] * n1 / n))) + 1  # the first `cut` cells carry ~n1/n of the weight
     cut = min(max(cut, n1), len(cells) - (n - n1))  # every drone gets at least one cell
     return _bisect(cells[:cut], weights[:cut], n1) + _bisect(cells[cut:], weights[cut:], n - n1)
 

@@ -1,0 +1,115 @@
+"""Screening allocation: a partition of the street cells, balanced, with flyable presets and pad-to-pad flights."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from gcs_planner.errors import PlanningError
+from gcs_planner.world.allocation import allocate, reference_flight
+from gcs_planner.world.scenario import parse_scenario
+from gcs_planner.world.world import World, build_world
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+
+
+def _world(name: str, **changes: dict) -> World:
+    data = tomllib.loads((MISSIONS / f"{name}.toml").read_text())
+    for section, values in changes.items():
+        if section == "no_fly_zones":
+            data["no_fly_zones"] = values
+        else:
+            data.setdefault(section, {}).update(values)
+    return build_world(parse_scenario(data))
+
+
+def _check_partition(world: World, alloc) -> None:
+    owner = np.full(world.street_mask.shape, -1)
+    for task in alloc.tasks:
+        for i, j in task.share_cells:
+            assert world.street_mask[i, j], f"cell {(i, j)} of drone {task.id} is a building"
+            assert owner[i, j] == -1, f"cell {(i, j)} assigned twice"
+            owner[i, j] = task.id
+    assert np.all((owner >= 0) == world.street_mask), "some street cell is unassigned"
+    assert alloc.street_cells == int(world.street_mask.sum())
+
+
+@pytest.mark.parametrize("name", ["paper-5", "paper-10", "city-20"])
+def test_allocation_partitions_streets_and_presets_are_flyable(name: str) -> None:
+    world = _world(name)
+    alloc = allocate(world)
+    assert [t.id for t in alloc.tasks] == list(range(world.scenario.fleet.drones))
+    _check_partition(world, alloc)
+    sizes = [len(t.share_cells) for t in alloc.tasks]
+    assert max(sizes) - min(sizes) <= 2  # uniform weights: balanced to rounding at each cut
+    for task in alloc.tasks:
+        assert task.pad_m == world.pads_m[task.id]
+        p = np.asarray(task.presets_m)
+        assert len(p) == world.scenario.fleet.waypoints
+        assert world.flyable_mask(p[:, 0], p[:, 1], p[:, 2]).all()
+        assert not np.any(shapely.intersects_xy(world.forbidden, p[:, 0], p[:, 1])) if not world.forbidden.is_empty \
+            else True
+        # presets lie over the drone's own share: in its bounding box, within a lane spacing of its streets
+        cells = np.asarray(task.share_cells)
+        c = world.city.cell_m
+        centres = (cells + 0.5) * c
+        assert np.all(p[:, :2] >= centres.min(axis=0) - c) and np.all(p[:, :2] <= centres.max(axis=0) + c)
+        nearest = np.min(np.linalg.norm(p[:, None, :2] - centres[None], axis=2), axis=1)
+        assert nearest.max() <= task.lane_spacing_m
+        # lanes are spaced for the camera footprint at the sweep layer
+        assert task.lane_spacing_m == pytest.approx(
+            max(2 * task.layer_z_m * math.tan(math.radians(world.scenario.fov_deg) / 2), c))
+
+
+def test_neighbours_get_different_layers_when_there_is_room() -> None:
+    world = _world("paper-10")
+    alloc = allocate(world)
+    layers = {t.layer_z_m for t in alloc.tasks}
+    assert len(layers) == 3 and min(layers) >= world.altitude_min_m
+
+
+def test_pedestrian_weighting_keeps_partition_and_changes_shares() -> None:
+    world = _world("paper-5")
+    plain = allocate(world)
+    weighted = allocate(world, pedestrian_seed=4)
+    _check_partition(world, weighted)
+    assert [len(t.share_cells) for t in weighted.tasks] != [len(t.share_cells) for t in plain.tasks]
+
+
+def test_presets_avoid_no_fly_zone() -> None:
+    zone = [[5.0, 5.0], [45.0, 5.0], [45.0, 20.0], [5.0, 20.0]]
+    world = _world("paper-5", no_fly_zones=[{"polygon": zone}])
+    alloc = allocate(world)
+    _check_partition(world, alloc)  # cells under the zone are still assigned (screened from its edge)
+    poly = shapely.Polygon(zone)
+    for task in alloc.tasks:
+        for x, y, _ in task.presets_m:
+            assert not poly.contains(shapely.Point(x, y))
+
+
+def test_share_without_flyable_preset_is_refused() -> None:
+    zone = [[-10.0, -10.0], [60.0, -10.0], [60.0, 60.0], [-10.0, 60.0]]  # the whole area
+    world = _world("paper-5", fleet={"pads": [[-9.5, -9.5], [-9.5, 0.0], [-9.5, 10.0], [-9.5, 20.0], [-9.5, 30.0]]})
+    world = World(world.scenario, world.city, world.pads_m, world.tall_mask, world.keepout_mask, world.keepout,
+                  shapely.Polygon(zone), shapely.Polygon(zone))
+    with pytest.raises(PlanningError, match="no flyable preset"):
+        allocate(world)
+
+
+def test_reference_flight_is_pad_to_pad_at_fleet_speed() -> None:
+    world = _world("paper-5")
+    task = allocate(world).tasks[2]
+    f = reference_flight(world, task, start_time_s=3.0)
+    w = np.asarray(f.waypoints_m)
+    assert tuple(w[0]) == (*task.pad_m, 0.0) and tuple(w[-1]) == (*task.pad_m, 0.0)
+    assert w[1, :2].tolist() == list(task.pad_m) and w[1, 2] == task.presets_m[0][2]  # vertical climb
+    assert f.presets_m[:2] == (None, None) and f.presets_m[-2:] == (None, None)
+    assert f.presets_m[2:-2] == tuple((p[0], p[1]) for p in task.presets_m)
+    assert f.times_s[0] == 3.0
+    speed = np.linalg.norm(np.diff(w, axis=0), axis=1) / np.diff(f.times_s)
+    assert speed == pytest.approx(world.scenario.fleet.speed_mps)
