@@ -1,0 +1,219 @@
+"""Encoding: trajectory -> mission items (takeoff, nadir mount, speeds that keep the plan's timing, land)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gcs_planner.errors import EncodingError
+from gcs_planner.geo import geodetic_to_enu
+from gcs_planner.mission.encode import (
+    encode_plan,
+    encode_vehicle,
+    home_item,
+    mission_for_firmware,
+    pad_home,
+    strip_home,
+)
+from gcs_planner.mission.items import Command, Frame, MissionType, items_equal
+from gcs_planner.mission.samples import sample_plan
+from gcs_planner.planning.trajectories import DroneTrajectory
+
+
+def local(plan, item):
+    x, y, _ = geodetic_to_enu(plan.origin, item.x / 1e7, item.y / 1e7, plan.origin.alt_amsl_m)
+    return x, y
+
+
+def simulate(plan, items, start_s):
+    """Fly the items as a vehicle would (instant speed changes): arrival time and local position per waypoint."""
+    speed = math.nan
+    t = start_s
+    pos = None
+    out = []
+    for it in items:
+        if it.command == Command.DO_CHANGE_SPEED:
+            speed = it.param2
+        elif it.command == Command.NAV_TAKEOFF:
+            pos = (*local(plan, it), it.z)
+        elif it.command == Command.NAV_WAYPOINT:
+            new = (*local(plan, it), it.z)
+            t += math.dist(pos, new) / speed
+            out.append((t, new, speed))
+            t += it.param1
+            pos = new
+    return out
+
+
+def test_sample_mission_structure():
+    plan = sample_plan(2)
+    drone = plan.drones[0]
+    vm = encode_vehicle(plan, drone)
+    cmds = [it.command for it in vm.mission]
+    assert cmds[0] == Command.NAV_TAKEOFF and cmds[-1] == Command.NAV_LAND
+    assert cmds[1] == Command.DO_MOUNT_CONTROL and vm.mission[1].param1 == -90.0
+    assert Command.NAV_RETURN_TO_LAUNCH not in cmds
+    assert [it.seq for it in vm.mission] == list(range(len(vm.mission)))
+    assert all(it.mission_type == MissionType.MISSION for it in vm.mission)
+    # takeoff at the pad to the first airborne altitude; land at the pad
+    to, land = vm.mission[0], vm.mission[-1]
+    assert to.frame == Frame.GLOBAL_RELATIVE_ALT_INT and to.z == 25.0
+    for it in (to, land):
+        x, y = local(plan, it)
+        assert math.hypot(x - drone.pad_m[0], y - drone.pad_m[1]) < 0.02
+    # a DO_CHANGE_SPEED before the first waypoint, ground speed, throttle unchanged
+    first_wp = cmds.index(Command.NAV_WAYPOINT)
+    assert Command.DO_CHANGE_SPEED in cmds[:first_wp]
+    speeds = [it for it in vm.mission if it.command == Command.DO_CHANGE_SPEED]
+    assert all(s.param1 == 1.0 and s.param3 == -1.0 for s in speeds)
+    # the 2.5 s wait became a 2 s hold on the waypoint where the drone waits (whole seconds for ArduPilot)
+    holds = [it.param1 for it in vm.mission if it.command == Command.NAV_WAYPOINT and it.param1 > 0]
+    assert holds == [2.0]
+
+
+def test_waypoints_reached_at_plan_times():
+    plan = sample_plan(1)
+    drone = plan.drones[0]
+    vm = encode_vehicle(plan, drone)
+    arrivals = simulate(plan, vm.mission, start_s=drone.times_s[1])  # takeoff covers the climb to wp 1
+    expected = list(zip(drone.waypoints_m, drone.times_s, strict=True))
+    assert len(arrivals) == 4
+    for t, pos, _ in arrivals:
+        key = tuple(np.round(pos, 1))
+        match = [tt for w, tt in expected if np.allclose(w, pos, atol=0.02)]
+        assert match, key
+        # a waited-at waypoint is reached at its first time; positions visited twice match one of their times
+        assert min(abs(t - m) for m in match) < 0.01
+
+
+def test_positions_by_pymap3d_round_trip():
+    plan = sample_plan(1)
+    vm = encode_vehicle(plan, plan.drones[0])
+    wps = [it for it in vm.mission if it.command == Command.NAV_WAYPOINT]
+    planned = {tuple(w) for w in plan.drones[0].waypoints_m}
+    for it in wps:
+        x, y = local(plan, it)
+        assert min(math.dist((x, y, it.z), p) for p in planned) < 0.012  # 1e-7 deg is ~1.1 cm
+
+
+def test_firmware_profiles_and_strip_home():
+    plan = sample_plan(1)
+    d = plan.drones[0]
+    vm = encode_vehicle(plan, d)
+    home = pad_home(plan, d)
+    px4 = mission_for_firmware(vm, "px4", home)
+    ap = mission_for_firmware(vm, "ardupilot", home)
+    assert px4 == vm.mission and px4[0].command == Command.NAV_TAKEOFF and px4[0].seq == 0
+    assert len(ap) == len(px4) + 1
+    assert items_equal(ap[0], home_item(home)) and ap[0].frame == Frame.GLOBAL and ap[0].seq == 0
+    assert abs(ap[0].z - plan.origin.alt_amsl_m) < 0.01
+    assert ap[1].command == Command.NAV_TAKEOFF and ap[1].seq == 1
+    assert not any(math.isnan(v) for it in ap for v in (it.param1, it.param2, it.param3, it.param4, it.z))
+    assert any(math.isnan(it.param4) for it in px4)  # PX4: NaN yaw = keep the yaw mode
+    assert strip_home(px4, "px4") == px4
+    back = strip_home(ap, "ardupilot")
+    assert [it.seq for it in back] == list(range(len(px4)))
+    assert all(a.command == b.command and a.x == b.x and a.z == b.z for a, b in zip(back, px4, strict=True))
+    with pytest.raises(EncodingError, match="unknown firmware"):
+        mission_for_firmware(vm, "inav", home)
+
+
+def test_fence_and_rally():
+    zone = ((20.0, 20.0), (30.0, 20.0), (30.0, 30.0), (20.0, 30.0), (20.0, 20.0))  # closed ring
+    plan = sample_plan(1, no_fly_zones=(zone,))
+    vm = encode_vehicle(plan, plan.drones[0], return_point=True)
+    inc = [it for it in vm.fence if it.command == Command.FENCE_POLYGON_VERTEX_INCLUSION]
+    exc = [it for it in vm.fence if it.command == Command.FENCE_POLYGON_VERTEX_EXCLUSION]
+    assert len(inc) == 4 and all(it.param1 == 4 for it in inc)
+    assert len(exc) == 4 and all(it.param1 == 4 for it in exc)  # repeated closing vertex dropped
+    assert all(it.frame == Frame.GLOBAL and it.mission_type == MissionType.FENCE for it in inc + exc)
+    corners = sorted(tuple(round(c, 2) for c in local(plan, it)) for it in inc)
+    (x0, y0), (x1, y1) = plan.area_m
+    assert corners == sorted([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+    assert [it.command for it in vm.fence][-1] == Command.FENCE_RETURN_POINT
+    assert [it.seq for it in vm.fence] == list(range(len(vm.fence)))
+    (rally,) = vm.rally
+    assert rally.command == Command.NAV_RALLY_POINT and rally.mission_type == MissionType.RALLY
+    assert rally.z == plan.limits.altitude_min_m
+
+
+def _drone(wps, times):
+    return DroneTrajectory(id=7, pad_m=(wps[0][0], wps[0][1]), waypoints_m=tuple(wps), times_s=tuple(times),
+                           presets_m=tuple(None for _ in wps))
+
+
+def test_encoding_errors():
+    plan = sample_plan(1)
+    ground = _drone([(0, 0, 0), (1, 0, 0)], [0, 1])
+    with pytest.raises(EncodingError, match="drone 7: no waypoint above the ground"):
+        encode_vehicle(plan, ground)
+    relanding = _drone([(0, 0, 0), (0, 0, 30), (5, 0, 0), (5, 5, 30), (0, 0, 0)], [0, 1, 2, 3, 4])
+    with pytest.raises(EncodingError, match="waypoint 2 is on the ground"):
+        encode_vehicle(plan, relanding)
+    no_time = _drone([(0, 0, 0), (0, 0, 30), (5, 0, 30), (0, 0, 30), (0, 0, 0)], [0, 1, 1, 2, 3])
+    with pytest.raises(EncodingError, match="leg to waypoint 2 is 5.00 m long but has no time"):
+        encode_vehicle(plan, no_time)
+    off_pad = DroneTrajectory(id=3, pad_m=(9.0, 9.0), waypoints_m=((0, 0, 0), (0, 0, 30), (0, 0, 0)),
+                              times_s=(0, 1, 2), presets_m=(None, None, None))
+    with pytest.raises(EncodingError, match="not on the pad"):
+        encode_vehicle(plan, off_pad)
+
+
+def test_diagonal_climb_and_descent():
+    """First airborne waypoint not above the pad: takeoff straight up to its altitude, then fly to it."""
+    plan = sample_plan(1)
+    d = _drone([(0, 0, 0), (10, 0, 30), (10, 10, 30), (0, 0, 0)], [0, 10, 15, 30])
+    vm = encode_vehicle(plan, d)
+    cmds = [it.command for it in vm.mission]
+    assert cmds.count(Command.NAV_WAYPOINT) == 2 and cmds[-1] == Command.NAV_LAND
+    assert vm.mission[0].z == 30.0
+    speeds = [it.param2 for it in vm.mission if it.command == Command.DO_CHANGE_SPEED]
+    assert speeds[0] == pytest.approx(10 / 10) and speeds[1] == pytest.approx(10 / 5)
+
+
+def test_encode_plan_all_drones():
+    plan = sample_plan(4)
+    out = encode_plan(plan)
+    assert [vm.vehicle_id for vm in out] == [0, 1, 2, 3]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(20, 50), st.floats(0.2, 8.0),
+                          st.booleans()), min_size=1, max_size=8),
+       st.floats(20, 50))
+def test_timing_property(legs, climb_z):
+    """Random flights with waits: every emitted waypoint is reached at its planned time."""
+    wps = [(0.0, 0.0, 0.0), (0.0, 0.0, climb_z)]
+    times = [0.0, climb_z / 3.0]
+    for dx, dy, z, dt, wait in legs:
+        last = wps[-1]
+        nxt = (last[0] + dx, last[1] + dy, z)
+        if math.dist(nxt, last) < 0.1:
+            continue
+        wps.append(nxt)
+        times.append(times[-1] + dt)
+        if wait:
+            wps.append(nxt)
+            times.append(times[-1] + dt)
+    wps += [(0.0, 0.0, wps[-1][2]) if math.hypot(*wps[-1][:2]) > 0.1 else wps[-1], (0.0, 0.0, 0.0)]
+    times += [times[-1] + 5.0, times[-1] + 10.0]
+    if math.dist(wps[-3], wps[-2]) < 1e-9:
+        del wps[-2], times[-2]
+    plan = sample_plan(1)
+    d = _drone(wps, times)
+    vm = encode_vehicle(plan, d)
+    climb_end = 1
+    while climb_end + 1 < len(wps) and math.hypot(*wps[climb_end + 1][:2]) <= 0.05 and wps[climb_end + 1][2] > 0:
+        climb_end += 1
+    if climb_end == len(wps) - 2:  # the whole flight is above the pad: the encoder climbs to wp 1 only
+        climb_end = 1
+    arrivals = simulate(plan, vm.mission, start_s=times[climb_end])
+    for t, pos, speed in arrivals:
+        cands = [tt for w, tt in zip(wps, times, strict=True) if math.dist(w, pos) < 0.03]
+        assert cands
+        # 1e-7 deg coordinates move a point by up to ~1 cm: that much distance at the leg's speed
+        assert min(abs(t - c) for c in cands) < 1e-3 * max(1.0, t) + 0.03 / speed
