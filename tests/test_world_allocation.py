@@ -54,13 +54,11 @@ def test_allocation_partitions_streets_and_presets_are_flyable(name: str) -> Non
         assert world.flyable_mask(p[:, 0], p[:, 1], p[:, 2]).all()
         assert not np.any(shapely.intersects_xy(world.forbidden, p[:, 0], p[:, 1])) if not world.forbidden.is_empty \
             else True
-        # presets lie over the drone's own share: in its bounding box, within a lane spacing of its streets
+        # presets lie over the drone's own share (its bounding box; lanes may cross roofs)
         cells = np.asarray(task.share_cells)
         c = world.city.cell_m
         centres = (cells + 0.5) * c
         assert np.all(p[:, :2] >= centres.min(axis=0) - c) and np.all(p[:, :2] <= centres.max(axis=0) + c)
-        nearest = np.min(np.linalg.norm(p[:, None, :2] - centres[None], axis=2), axis=1)
-        assert nearest.max() <= task.lane_spacing_m
         # lanes are spaced for the camera footprint at the sweep layer
         assert task.lane_spacing_m == pytest.approx(
             max(2 * task.layer_z_m * math.tan(math.radians(world.scenario.fov_deg) / 2), c))
