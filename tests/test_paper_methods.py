@@ -10,7 +10,15 @@ import pytest
 from paper_fixtures import LIMITS, reference, tiny_city, tiny_inputs
 
 from gcs_planner.planning.method import IterationInfo
-from gcs_planner.planning.paper import ENHANCED, ORIGINAL, SCS, PaperInputs, run_paper_method, update_radius
+from gcs_planner.planning.paper import (
+    ENHANCED,
+    ENHANCED_PROSE,
+    ORIGINAL,
+    SCS,
+    PaperInputs,
+    run_paper_method,
+    update_radius,
+)
 from gcs_planner.planning.paper.model import HeightMap
 from gcs_planner.planning.paper.subproblem import Layout, build_subproblem, separation_pairs
 
@@ -55,6 +63,10 @@ def test_update_rule_follows_the_equations_not_the_prose():
     assert update_radius(4.0, 0.0, s) == pytest.approx(4.0 * s.c1)
     assert s.c2 > 1 > s.c1 > 0
     assert update_radius(4.0, 10.0, ORIGINAL) == 4.0 and update_radius(4.0, 0.0, ORIGINAL) == 4.0
+    assert update_radius(4.0, 10.0, SCS) == 4.0
+    # the prose variant (comparison only) is the mirror image
+    assert update_radius(4.0, s.eps_m * 2, ENHANCED_PROSE) == pytest.approx(4.0 * s.c1)
+    assert update_radius(4.0, 0.0, ENHANCED_PROSE) == pytest.approx(4.0 * s.c2)
 
 
 def test_enhanced_run_applies_the_update_rule_each_iteration():

@@ -15,10 +15,10 @@ from typing import Any
 from gcs_planner.planning.method import MethodResult, Progress
 from gcs_planner.planning.paper.loop import run_paper_method, update_radius
 from gcs_planner.planning.paper.model import PaperInputs, inputs_from_world
-from gcs_planner.planning.paper.settings import ENHANCED, ORIGINAL, SCS, PaperSettings
+from gcs_planner.planning.paper.settings import ENHANCED, ENHANCED_PROSE, ORIGINAL, SCS, PaperSettings
 
-__all__ = ["ENHANCED", "ORIGINAL", "SCS", "PaperInputs", "PaperSettings", "plan_enhanced", "plan_original",
-           "plan_scs", "run_paper_method", "update_radius"]
+__all__ = ["ENHANCED", "ENHANCED_PROSE", "ORIGINAL", "SCS", "PaperInputs", "PaperSettings", "plan_enhanced",
+           "plan_original", "plan_scs", "run_paper_method", "update_radius"]
 
 
 def plan_enhanced(world: Any, allocation: Any, *, progress: Progress | None = None,

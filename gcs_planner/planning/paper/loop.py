@@ -33,12 +33,15 @@ _SOLVED = {cp.OPTIMAL, cp.OPTIMAL_INACCURATE}
 def update_radius(radius_m: float, violation: float, settings: PaperSettings) -> float:
     """The paper's update EQUATIONS: delta * c2 (c2 > 1) if l(X) > eps, else delta * c1 (0 < c1 < 1).
 
-    (The paper's prose says the opposite, shrink when violated; we follow the equations.) Static and absent trust
-    regions keep their radius.
+    (The paper's prose says the opposite, shrink when violated; we follow the equations unless settings.rule is
+    "prose", which exists only to measure the difference.) Static and absent trust regions keep their radius.
     """
     if settings.trust_region != "adaptive":
         return radius_m
-    return radius_m * (settings.c2 if violation > settings.eps_m else settings.c1)
+    violated = violation > settings.eps_m
+    if settings.rule == "prose":
+        violated = not violated
+    return radius_m * (settings.c2 if violated else settings.c1)
 
 
 def run_paper_method(inputs: PaperInputs, settings: PaperSettings, progress: Progress | None = None) -> MethodResult:

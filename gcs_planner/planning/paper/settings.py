@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 TrustRegion = Literal["adaptive", "static", "none"]
+UpdateRule = Literal["equations", "prose"]
 
 
 @dataclass(frozen=True)
@@ -18,8 +19,9 @@ class PaperSettings:
     """One reproduced method: trust-region mode, filtering, solver and the paper's open constants.
 
     radius0_m: initial trust radius delta^0 (m, per waypoint, 3-D Euclidean).
-    c1 / c2: shrink (0 < c1 < 1) / grow (c2 > 1) factors of the adaptive update, by the paper's equations:
-        grow when the violation l(X^q) > eps_m, shrink otherwise.
+    c1 / c2: shrink (0 < c1 < 1) / grow (c2 > 1) factors of the adaptive update. rule "equations" (the
+        default, the paper's equations): grow when the violation l(X^q) > eps_m, shrink otherwise; rule "prose"
+        (the paper's text, for comparison only): shrink when violated, grow otherwise.
     eps_m: the violation threshold eps_rho (m).
     p / w_delta: the "higher-order soft trust region" term w_delta * delta^p added to the objective. delta is
         not a variable of the subproblem, so the term is a constant and cannot change the solution (kept anyway).
@@ -32,6 +34,7 @@ class PaperSettings:
     trust_region: TrustRegion
     filtering: bool
     solver: str
+    rule: UpdateRule = "equations"
     radius0_m: float = 5.0
     c1: float = 0.7
     c2: float = 1.5
@@ -47,7 +50,8 @@ class PaperSettings:
     def to_json(self) -> dict[str, Any]:
         return {
             "name": self.name, "trust_region": self.trust_region, "filtering": self.filtering,
-            "solver": self.solver, "radius0_m": self.radius0_m, "c1": self.c1, "c2": self.c2, "eps_m": self.eps_m,
+            "solver": self.solver, "rule": self.rule, "radius0_m": self.radius0_m, "c1": self.c1, "c2": self.c2,
+            "eps_m": self.eps_m,
             "p": self.p, "w_delta": self.w_delta, "soft_term": self.soft_term,
             "max_iterations": self.max_iterations, "step_tol_m": self.step_tol_m,
             "objective_rtol": self.objective_rtol, "solver_options": dict(self.solver_options),
@@ -61,3 +65,7 @@ ENHANCED = PaperSettings(name="paper-enhanced", trust_region="adaptive", filteri
 ORIGINAL = PaperSettings(name="paper-original", trust_region="static", filtering=False, solver="CLARABEL")
 # The SCS baseline: the same sequential linearisation with no trust region at all, solved by SCS.
 SCS = PaperSettings(name="paper-scs", trust_region="none", filtering=False, solver="SCS")
+# Not a registered planner: Enhanced with the update rule of the paper's prose, to measure what the contradiction
+# costs (README table --breakdown).
+ENHANCED_PROSE = PaperSettings(name="paper-enhanced-prose", trust_region="adaptive", filtering=True,
+                               solver="CLARABEL", soft_term=True, rule="prose")

@@ -14,6 +14,7 @@ import sys
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -96,6 +97,7 @@ class TimingRow:
     scenario: str
     method: str
     iterations: int
+    status: str
     total_s: float
     build_s: float
     compile_s: float
@@ -104,14 +106,18 @@ class TimingRow:
 
 def run_breakdown(scenarios: Sequence[Path] = DEFAULT_SCENARIOS,
                   methods: Sequence[str] = PAPER_METHODS) -> tuple[TimingRow, ...]:
-    """Run the methods directly (no verifier, no metrics) and split their iteration time by phase."""
+    """Run the methods directly (no verifier, no metrics) and split their iteration time by phase.
+
+    Besides the registered paper methods it knows "paper-enhanced-prose" (Enhanced with the prose's update rule).
+    """
     from gcs_planner.planning import paper
     from gcs_planner.world.allocation import allocate
     from gcs_planner.world.scenario import load_scenario
     from gcs_planner.world.world import build_world
 
     funcs = {"paper-enhanced": paper.plan_enhanced, "paper-original": paper.plan_original,
-             "paper-scs": paper.plan_scs}
+             "paper-scs": paper.plan_scs,
+             "paper-enhanced-prose": partial(paper.plan_enhanced, settings=paper.ENHANCED_PROSE)}
     rows = []
     for path in scenarios:
         scenario = load_scenario(path)
@@ -122,8 +128,9 @@ def run_breakdown(scenarios: Sequence[Path] = DEFAULT_SCENARIOS,
                 raise PlannerError(f"--breakdown: {method!r} is not a paper method ({', '.join(funcs)})")
             result = funcs[method](world, allocation)
             e = result.extra
-            rows.append(TimingRow(scenario.name, method, result.iterations, sum(result.iteration_times_s),
-                                  sum(e["build_time_s"]), _nansum(e["compile_time_s"]), _nansum(e["solver_time_s"])))
+            rows.append(TimingRow(scenario.name, method, result.iterations, result.status,
+                                  sum(result.iteration_times_s), sum(e["build_time_s"]),
+                                  _nansum(e["compile_time_s"]), _nansum(e["solver_time_s"])))
     return tuple(rows)
 
 
@@ -133,12 +140,12 @@ def _nansum(values: Sequence[float]) -> float:
 
 def render_breakdown(rows: Sequence[TimingRow]) -> str:
     """Markdown: per method, total iteration time and the share spent outside the solver (cvxpy build+compile)."""
-    head = ("scenario", "method", "iterations", "iteration time (s)", "cvxpy build (s)", "cvxpy compile (s)",
+    head = ("scenario", "method", "status", "iterations", "iteration time (s)", "cvxpy build (s)", "cvxpy compile (s)",
             "solver (s)", "cvxpy share")
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
     for r in rows:
         share = (r.build_s + r.compile_s) / r.total_s if r.total_s > 0 else math.nan
-        lines.append("| " + " | ".join((r.scenario, r.method, str(r.iterations), _num(r.total_s, 2),
+        lines.append("| " + " | ".join((r.scenario, r.method, r.status, str(r.iterations), _num(r.total_s, 2),
                                          _num(r.build_s, 2), _num(r.compile_s, 2), _num(r.solver_s, 2),
                                          _num(100.0 * share, 0) + " %")) + " |")
     return "\n".join(lines) + "\n"
