@@ -62,7 +62,7 @@ def read_wpl(text: str) -> tuple[MissionItem, ...]:
         raise FileFormatError(f"line 1: expected header {HEADER!r}, got {got!r}")
     items = []
     for n, raw in enumerate(lines[1:], start=2):
-        if not raw.strip():
+        if not raw.strip() or raw.startswith("#"):
             continue
         f = raw.split()
         if len(f) != 12:
