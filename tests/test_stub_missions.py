@@ -1,0 +1,102 @@
+"""sitl_stub mission protocol over real UDP: accepted uploads and downloads for every type and profile."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from _stub_gcs import Gcs, e7, opaque_of, simple_mission, square_fence, wp
+
+from sitl_stub import FleetConfig, StubFleet
+
+pytestmark = pytest.mark.timeout(60)
+
+RALLY = [(6, 5100, 0.0, 0.0, 0.0, 0.0, *wp(10.0, 10.0, 0.0)[6:8], 15.0)]
+
+
+def _fleet(profile: str, **kw) -> StubFleet:
+    kw.setdefault("no_space_s", 0.0)
+    return StubFleet(FleetConfig(vehicles=1, profile=profile, **kw))
+
+
+@pytest.mark.parametrize("profile", ["ardupilot", "px4"])
+@pytest.mark.parametrize("mission_type", [0, 1, 2])
+def test_upload_then_download_each_type(profile: str, mission_type: int) -> None:
+    items = {0: simple_mission(), 1: square_fence(200.0), 2: RALLY}[mission_type]
+    if profile == "ardupilot" and mission_type == 0:
+        items = [(0, 16, 0, 0, 0, 0, e7(1.0), e7(2.0), 3.0)] + items  # seq 0 = home slot
+    with _fleet(profile) as fleet, Gcs() as gcs:
+        addr, sysid = fleet.addresses[0], fleet.sysids[0]
+        ack, seen = gcs.upload(addr, sysid, items, mission_type)
+        assert ack is not None and ack.type == 0, gcs.texts()
+        assert ack.mission_type == mission_type
+        expected_request = "MISSION_REQUEST" if profile == "ardupilot" else "MISSION_REQUEST_INT"
+        assert set(seen) == {expected_request} and len(seen) == len(items)
+        count, got = gcs.download(addr, sysid, mission_type)
+        assert count is not None and count.count == len(items) == len(got)
+        for k, (sent, item) in enumerate(zip(items, got, strict=True)):
+            assert item.seq == k and item.mission_type == mission_type
+            if profile == "ardupilot" and mission_type == 0 and k == 0:
+                home = fleet.report()["vehicles"][0]["home"]
+                assert item.x == e7(home["lat"]) and item.y == e7(home["lon"])  # seq 0 is the vehicle's home
+                assert item.z == pytest.approx(home["alt_amsl_m"], abs=0.01)
+                continue
+            frame, cmd, p1, p2, p3, p4, x, y, z = sent
+            assert (item.command, item.x, item.y) == (cmd, x, y)
+            assert item.z == pytest.approx(z, abs=1e-3)
+            assert item.param1 == pytest.approx(p1) and item.param2 == pytest.approx(p2)
+            if profile == "ardupilot" and frame == 6:
+                assert item.frame == 3  # ArduPilot hands frames back in the non-INT numbering
+            else:
+                assert item.frame == frame
+        stored = fleet.stored_mission(0, mission_type)
+        assert len(stored) == len(items)
+        if profile == "px4":
+            assert opaque_of(ack) != 0 and opaque_of(count) == opaque_of(ack)
+        assert fleet.wait_until(lambda r: r["vehicles"][0]["transfers"][-1]["result"] != "PENDING", 2.0)
+        rep = fleet.report()["vehicles"][0]
+        directions = [(t["direction"], t["result"]) for t in rep["transfers"]]
+        assert directions == [("upload", "ACCEPTED"), ("download", "ACCEPTED")]
+
+
+@pytest.mark.parametrize("profile", ["ardupilot", "px4"])
+def test_legacy_request_is_answered_with_item_int_and_clear_all(profile: str) -> None:
+    with _fleet(profile) as fleet, Gcs() as gcs:
+        addr, sysid = fleet.addresses[0], fleet.sysids[0]
+        items = simple_mission(2)
+        if profile == "ardupilot":
+            items = [items[0]] + items
+        ack, _ = gcs.upload(addr, sysid, items)
+        assert ack is not None and ack.type == 0
+        count, got = gcs.download(addr, sysid, 0, legacy=True)
+        assert len(got) == len(items) and all(m.get_type() == "MISSION_ITEM_INT" for m in got)
+        gcs.send(gcs.mav.mission_clear_all_encode(sysid, 1, 255), addr)
+        ack = gcs.recv("MISSION_ACK", 2.0, src=sysid)
+        assert ack is not None and ack.type == 0 and ack.mission_type == 255
+        left = fleet.stored_mission(0, 0)
+        assert len(left) == (1 if profile == "ardupilot" else 0)  # ArduPilot keeps home
+
+
+def test_nan_param4_survives_round_trip_on_waypoint() -> None:
+    with _fleet("ardupilot") as fleet, Gcs() as gcs:
+        addr, sysid = fleet.addresses[0], fleet.sysids[0]
+        item = list(wp(10, 10, 10))
+        item[5] = math.nan
+        ack, _ = gcs.upload(addr, sysid, [tuple(item), tuple(item)])
+        assert ack is not None and ack.type == 0
+        _, got = gcs.download(addr, sysid)
+        assert math.isnan(got[1].param4)
+        assert fleet.stored_mission(0)[1]["param4"] is None
+
+
+def test_px4_opaque_id_in_mission_current_and_changes_with_items() -> None:
+    with _fleet("px4") as fleet, Gcs() as gcs:
+        addr, sysid = fleet.addresses[0], fleet.sysids[0]
+        ack1, _ = gcs.upload(addr, sysid, simple_mission(2))
+        ack2, _ = gcs.upload(addr, sysid, simple_mission(3))
+        assert ack1.type == ack2.type == 0
+        assert opaque_of(ack1) != opaque_of(ack2)
+        gcs.drain(0.05)
+        cur = gcs.recv("MISSION_CURRENT", 3.0, src=sysid)
+        assert cur is not None and opaque_of(cur) == opaque_of(ack2)
+        assert cur.mission_state == 2  # NOT_STARTED: feasible
