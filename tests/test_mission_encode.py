@@ -42,7 +42,7 @@ def simulate(plan, items, start_s):
             pos = (*local(plan, it), it.z)
         elif it.command == Command.NAV_WAYPOINT:
             new = (*local(plan, it), it.z)
-            t += math.dist(pos, new) / speed
+            t += math.dist(pos[:2], new[:2]) / speed  # ground speed is horizontal
             out.append((t, new, speed))
             t += it.param1
             pos = new
@@ -175,6 +175,15 @@ def test_diagonal_climb_and_descent():
     assert speeds[0] == pytest.approx(10 / 10) and speeds[1] == pytest.approx(10 / 5)
 
 
+def test_speed_is_horizontal():
+    """A climbing leg: ground speed = horizontal length / time (the climb rides along)."""
+    plan = sample_plan(1)
+    d = _drone([(0, 0, 0), (0, 0, 20), (30, 40, 45), (0, 0, 45), (0, 0, 0)], [0, 5, 15, 25, 35])
+    vm = encode_vehicle(plan, d)
+    speeds = [it.param2 for it in vm.mission if it.command == Command.DO_CHANGE_SPEED]
+    assert speeds == [pytest.approx(50 / 10)]
+
+
 def test_encode_plan_all_drones():
     plan = sample_plan(4)
     out = encode_plan(plan)
@@ -192,8 +201,8 @@ def test_timing_property(legs, climb_z):
     for dx, dy, z, dt, wait in legs:
         last = wps[-1]
         nxt = (last[0] + dx, last[1] + dy, z)
-        if math.dist(nxt, last) < 0.1:
-            continue
+        if math.hypot(dx, dy) < 0.1:
+            continue  # vertical legs fly at the vehicle's climb rate: no timing to check
         wps.append(nxt)
         times.append(times[-1] + dt)
         if wait:

@@ -7,8 +7,10 @@ Mission, in order (profile-neutral, seq from 0, no home item):
 * ``DO_MOUNT_CONTROL`` pitch -90 deg (thermal camera at nadir), mount mode MAVLINK_TARGETING. Chosen over
   ``DO_GIMBAL_MANAGER_PITCHYAW`` because both ArduPilot (AP_Mission) and PX4 (navigator) accept it in a mission on
   every release still flown; the gimbal-manager command needs ArduPilot >= 4.3 / PX4 >= 1.13.
-* per leg, ``DO_CHANGE_SPEED`` (ground speed, m/s = leg length / leg time, throttle -1) before each
+* per leg, ``DO_CHANGE_SPEED`` (ground speed, m/s = horizontal leg length / leg time, throttle -1) before each
   ``NAV_WAYPOINT`` whose speed differs from the one already commanded, so waypoint t is reached at ``times_s[t]``.
+  Ground speed is horizontal on both autopilots (the climb rides along); a purely vertical leg gets no speed item
+  (it climbs or descends at the vehicle's own rate, WPNAV_SPEED_UP/DN or MPC_Z_V_AUTO_*).
   A leg shorter than ``MIN_LEG_M`` is a wait: it becomes hold time (param1) on the waypoint before it. ArduPilot
   stores the hold as whole seconds, so holds are whole seconds and the fraction is added to the next leg's time.
 * ``NAV_WAYPOINT`` lat/lon = degrees * 1e7 (pymap3d via gcs_planner.geo), alt relative to home = local z.
@@ -163,10 +165,12 @@ def encode_mission(plan: Plan, drone: DroneTrajectory) -> tuple[MissionItem, ...
             raise EncodingError(f"{where}: leg to waypoint {t} is {length:.2f} m long but has no time "
                                 f"(reached at {times[t]} s, leaves the previous point at {at_s + encoded_hold} s); "
                                 "the plan's timing is broken")
-        speed = length / dt
-        if not (math.isfinite(commanded) and abs(speed - commanded) <= 1e-4 * max(1.0, commanded)):
-            items.append(_speed_item(speed))
-            commanded = speed
+        horizontal = _hdist(position, target)
+        if horizontal >= MIN_LEG_M:  # ground speed is horizontal; a vertical leg climbs at the vehicle's own rate
+            speed = horizontal / dt
+            if not (math.isfinite(commanded) and abs(speed - commanded) <= 1e-4 * max(1.0, commanded)):
+                items.append(_speed_item(speed))
+                commanded = speed
         pending = _nav(Command.NAV_WAYPOINT, plan.origin, target[0], target[1], target[2])
         position, at_s, hold_s = target, times[t], 0.0
     flush()
