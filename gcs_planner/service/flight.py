@@ -53,7 +53,17 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
         return uploaded
     h = targets[0].home
     tracker = SeparationTracker(Origin(h[0], h[1], h[2]))
-    barrier = threading.Barrier(len(targets))
+    sessions = [backend.sessions[t.vehicle_id] for t in targets]
+
+    def start_all() -> None:
+        # Run by the last thread to arm: every MISSION_START leaves within microseconds of the others. At a
+        # simulated 200x, 10 ms of skew would be 2 s of flight, i.e. metres of lost separation.
+        for s in sessions:
+            s.command_acks.pop(MAV_CMD_MISSION_START, None)
+        for s in sessions:
+            s.channel.command_long(MAV_CMD_MISSION_START, 0.0, 0.0)
+
+    barrier = threading.Barrier(len(targets), action=start_all)
     outcomes: dict[int, FlightOutcome] = {}
     lock = threading.Lock()
 
@@ -98,7 +108,11 @@ def _fly_one(sess: VehicleSession, barrier: threading.Barrier, last_seq: int, ti
     except threading.BrokenBarrierError:
         sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
         return FlightOutcome(True, False, False, reason="another vehicle failed to arm: disarmed, not started")
-    start = sess.command(MAV_CMD_MISSION_START, 0.0, 0.0)
+    # start_all() has sent MISSION_START; wait for its ACK, then retry on our own if it got lost.
+    sess.wait_for(lambda: MAV_CMD_MISSION_START in sess.command_acks, 1.5)
+    start = sess.command_acks.get(MAV_CMD_MISSION_START)
+    if start is None:
+        start = sess.command(MAV_CMD_MISSION_START, 0.0, 0.0)
     if start != MAV_RESULT_ACCEPTED:
         start = sess.command(MAV_CMD_DO_SET_MODE, *mode_auto_params(sess.firmware))
     if start != MAV_RESULT_ACCEPTED:

@@ -1,0 +1,87 @@
+"""Shared rendering of per-vehicle upload / flight results for the `upload` and `fly` commands."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+from gcs_planner.service.results import FleetResult, VehicleResult
+
+
+def _where(v: VehicleResult) -> str:
+    if v.mission_type is None:
+        return ""
+    out = v.mission_type.lower()
+    if v.seq is not None:
+        out += f" seq {v.seq}"
+    if v.item:
+        out += f" ({v.item.split(' ', 2)[-1]})"
+    return out
+
+
+def _flight(v: VehicleResult) -> str:
+    if v.flight is None:
+        return "-"
+    if v.flight.completed:
+        return "completed"
+    return v.flight.reason or ("started" if v.flight.started else "not started")
+
+
+def render_table(result: FleetResult, title: str) -> None:
+    """A per-vehicle table (rich on a terminal, plain lines otherwise) plus a one-line fleet summary."""
+    rows = [(str(v.vehicle_id), "-" if v.sysid is None else str(v.sysid), v.firmware or "?",
+             v.result, _where(v), v.reason if not v.accepted else "", f"{v.items_sent}", f"{v.elapsed_s:.2f}",
+             _flight(v)) for v in result.vehicles]
+    heads = ("vehicle", "sysid", "firmware", "result", "where", "reason", "items", "time s", "flight")
+    if sys.stdout.isatty():
+        from rich.console import Console
+        from rich.table import Table
+
+        table = Table(title=title)
+        for h in heads:
+            table.add_column(h, overflow="fold")
+        for r, v in zip(rows, result.vehicles, strict=True):
+            style = "green" if v.accepted and (v.flight is None or v.flight.completed) else "red"
+            table.add_row(*r, style=style)
+        Console().print(table)
+    else:
+        print(title)
+        for r in rows:
+            line = f"  vehicle {r[0]} (sysid {r[1]}, {r[2]}): {r[3]}"
+            if r[4]:
+                line += f" at {r[4]}"
+            if r[5]:
+                line += f": {r[5]}"
+            line += f" [{r[6]} items, {r[7]} s]"
+            if r[8] != "-":
+                line += f", flight: {r[8]}"
+            print(line)
+    n_ok = sum(v.accepted for v in result.vehicles)
+    summary = f"{n_ok}/{len(result.vehicles)} accepted in {result.elapsed_s:.2f} s"
+    if result.flown:
+        n_done = sum(v.completed for v in result.vehicles)
+        summary += f"; {n_done}/{len(result.vehicles)} completed"
+        if result.min_separation_m is not None:
+            summary += f"; min separation {result.min_separation_m:.2f} m"
+    if result.note:
+        summary += f"; {result.note}"
+    print(summary)
+
+
+@contextmanager
+def progress_bar(total: int, label: str, enabled: bool) -> Iterator[Callable[[int, str], None]]:
+    """A rich progress bar advanced once per finished vehicle; a no-op when not enabled (not a TTY / --json)."""
+    if not enabled or not sys.stdout.isatty():
+        yield lambda vehicle_id, state: None
+        return
+    from rich.progress import Progress
+
+    with Progress(transient=True) as bar:
+        task = bar.add_task(label, total=total)
+
+        def step(vehicle_id: int, state: str) -> None:
+            if state != "started":
+                bar.advance(task)
+
+        yield step

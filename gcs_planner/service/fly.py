@@ -1,0 +1,173 @@
+"""The main job: plan a scenario, write the plan directory, start an embedded simulated fleet on the pads,
+upload, fly at high simulated speed and report (`gcs-planner fly`).
+
+The simulated fleet (`sitl_stub`) runs in this process on its own thread; the vehicles are reached over real
+UDP on 127.0.0.1 exactly like a field fleet would be.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from gcs_planner.errors import PlannerError, PlanningError, ScenarioError
+from gcs_planner.files import write_json_atomic
+from gcs_planner.mission.export import export_plan_dir
+from gcs_planner.mission.fleet_file import FLEET_FILE, read_fleet
+from gcs_planner.mission.items import Firmware
+from gcs_planner.planning.trajectories import Plan, write_plan
+from gcs_planner.service.results import FleetResult, UploadOptions, VehicleTarget
+from gcs_planner.service.upload import TRAJECTORIES_FILE, ProgressFn, prepare_from, upload_fleet
+
+DEFAULT_SCENARIO = "missions/paper-5.toml"
+REPORT_FILE = "report.json"
+PLOT_FILE = "plan.png"
+
+
+def default_scenario_path() -> Path:
+    """missions/paper-5.toml: from the working directory, else beside the package (an editable install)."""
+    here = Path(DEFAULT_SCENARIO)
+    if here.is_file():
+        return here
+    repo = Path(__file__).resolve().parents[2] / DEFAULT_SCENARIO
+    return repo if repo.is_file() else here
+
+
+@dataclass(frozen=True)
+class FlyReport:
+    """Everything `fly` found out; `ok` = every vehicle accepted and completed its flight."""
+
+    scenario: str
+    method: str
+    profile: str
+    speedup: float
+    out_dir: str
+    fleet: FleetResult
+    stub_report: dict[str, Any]
+    separation_required_m: float
+    min_separation_m: float | None
+    breaches: int
+    plan_metrics: dict[str, Any] = field(default_factory=dict)
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.fleet.all_completed
+
+    def to_json(self) -> dict[str, Any]:
+        sep = self.min_separation_m
+        return {"scenario": self.scenario, "method": self.method, "profile": self.profile, "speedup": self.speedup,
+                "out_dir": self.out_dir, "ok": self.ok, "separation_required_m": self.separation_required_m,
+                "min_separation_m": None if sep is None or not math.isfinite(sep) else sep,
+                "breaches": self.breaches, "plan_metrics": self.plan_metrics, "timings_s": self.timings_s,
+                "fleet": self.fleet.to_json(), "stub": self.stub_report}
+
+
+def plan_for(scenario_path: Path | None, method: str,
+             progress: Callable[[Any], None] | None = None) -> tuple[Plan, str]:
+    """Load and plan the scenario (default missions/paper-5.toml); returns (plan, scenario name)."""
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    path = scenario_path if scenario_path is not None else default_scenario_path()
+    if not Path(path).is_file():
+        raise ScenarioError(f"scenario file {path} not found (default: {DEFAULT_SCENARIO} in the repository)")
+    scenario = load_scenario(path)
+    return plan_scenario(scenario, method, progress), scenario.name
+
+
+def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, method: str = "trsco",
+        profile: str = Firmware.ARDUPILOT, speedup: float = 200.0, options: UploadOptions | None = None,
+        plan: Plan | None = None, stub: Mapping[str, Any] | None = None, flight_timeout_s: float | None = None,
+        progress: ProgressFn | None = None) -> FlyReport:
+    """Plan (or take `plan`), write DIR (trajectories.json, plan.png, fleet.json, .plan, .waypoints), start a
+    StubFleet with each vehicle on its pad, upload, fly, write DIR/report.json.
+
+    `stub` adds FleetConfig fields (e.g. overrides, no_space_s) for tests. Raises PlanningError for a plan the
+    verifier rejected (written, never uploaded), ScenarioError for a bad scenario."""
+    from sitl_stub import FleetConfig, StubFleet
+
+    if profile not in Firmware.ALL:
+        raise ScenarioError(f"--profile {profile!r} unknown (known: {', '.join(Firmware.ALL)})")
+    if not speedup > 0:
+        raise ScenarioError(f"--speedup must be > 0, got {speedup}")
+    timings: dict[str, float] = {}
+    t0 = time.monotonic()
+    name = plan.scenario if plan is not None else ""
+    if plan is None:
+        plan, name = plan_for(scenario_path, method)
+    timings["plan_s"] = time.monotonic() - t0
+    out = Path(out_dir) if out_dir is not None else Path("out") / f"fly-{name or 'plan'}"
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"--out {out} exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    write_plan(out / TRAJECTORIES_FILE, plan)
+    _plot(plan, out / PLOT_FILE)
+    if plan.metrics is None or not plan.metrics.verified:
+        raise PlanningError(f"the plan for {name!r} did not pass the independent verifier; written to {out} but "
+                            f"never uploaded or flown (see gcs-planner verify {out})")
+    export_plan_dir(plan, out, profile)
+    fleet_file = read_fleet(out / FLEET_FILE)
+    prepared = prepare_from(plan, fleet_file)
+    timings["write_s"] = time.monotonic() - t0 - timings["plan_s"]
+    options = options or UploadOptions()
+    extra = dict(stub or {})
+    config = FleetConfig(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
+                         homes_file=str(out / FLEET_FILE), **extra)
+    duration = max((d.times_s[-1] for d in plan.drones), default=0.0)
+    timeout = flight_timeout_s if flight_timeout_s is not None else 3.0 * duration / speedup + 20.0
+    with StubFleet(config) as fleet:
+        targets = [VehicleTarget(v.id, f"udpout:{host}:{port}", sysid, v.home)
+                   for v, (host, port), sysid in zip(fleet_file.vehicles, fleet.addresses, fleet.sysids, strict=True)]
+        t1 = time.monotonic()
+        result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=timeout, progress=progress)
+        timings["upload_and_flight_s"] = time.monotonic() - t1
+        if result.flown:
+            fleet.wait_until(lambda r: _all_landed(r), 2.0)  # let the stub's last samples land in its report
+        stub_report = fleet.report()
+    stub_sep = stub_report.get("min_separation_m", (stub_report.get("fleet") or {}).get("min_separation_m"))
+    min_sep = float(stub_sep) if isinstance(stub_sep, int | float) else result.min_separation_m
+    breaches = sum(int((v.get("flight") or {}).get("breaches") or 0) for v in stub_report.get("vehicles", []))
+    result = replace(result, min_separation_m=min_sep)
+    timings["total_s"] = time.monotonic() - t0
+    report = FlyReport(scenario=name, method=plan.method or method, profile=profile, speedup=speedup,
+                       out_dir=str(out), fleet=result, stub_report=stub_report,
+                       separation_required_m=plan.limits.separation_m, min_separation_m=min_sep, breaches=breaches,
+                       plan_metrics=plan.metrics.to_json(), timings_s={k: round(v, 3) for k, v in timings.items()})
+    write_json_atomic(out / REPORT_FILE, _json_safe(report.to_json()))
+    return report
+
+
+def _all_landed(report: dict[str, Any]) -> bool:
+    vs = report.get("vehicles", [])
+    return bool(vs) and all(not (v.get("flight") or {}).get("armed", False) for v in vs)
+
+
+def _plot(plan: Plan, path: Path) -> None:
+    try:
+        from gcs_planner.planning.plot import plot_plan
+    except ModuleNotFoundError:  # plotting not built: the rest still works
+        return
+    try:
+        plot_plan(plan, path)
+    except PlannerError:
+        raise
+    except Exception as exc:  # a plotting failure must not stop a flight
+        raise PlanningError(f"cannot draw {path}: {exc}") from None
+
+
+def _json_safe(obj: Any) -> Any:
+    """NaN/inf -> None, tuples -> lists, bytes -> hex: report.json is strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, bytes):
+        return obj.hex()
+    return obj
