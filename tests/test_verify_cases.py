@@ -200,3 +200,34 @@ def test_fast_enough_for_benchmarks() -> None:
     elapsed = time.perf_counter() - t0
     assert not r.ok  # the naive flight clips buildings
     assert elapsed < 0.25, f"verify took {elapsed * 1000:.0f} ms"
+
+
+def test_verify_minima_match_dense_sampling_on_random_plans() -> None:
+    rng = np.random.default_rng(11)
+    ii, jj = np.nonzero(HEIGHTS > 0)
+    lo = np.stack([ii * 2.0, jj * 2.0, np.zeros(len(ii))], axis=1)
+    hi = np.stack([(ii + 1) * 2.0, (jj + 1) * 2.0, HEIGHTS[ii, jj]], axis=1)
+    for _ in range(6):
+        drones = []
+        for did in range(3):
+            pts = [tuple(rng.uniform([-8, -8, 0], [28, 28, 45])) for _ in range(6)]
+            drones.append(drone(did, pts, speed=rng.uniform(2.0, 5.0)))
+        r = verify_plan(plan(*drones))
+        dense_clear, samples = math.inf, []
+        t_all = np.linspace(0.0, max(d.times_s[-1] for d in drones), 40001)
+        for d in drones:
+            w = np.asarray(d.waypoints_m)
+            for a, b in zip(w[:-1], w[1:], strict=True):
+                p = a + np.linspace(0, 1, 2001)[:, None] * (b - a)
+                g = np.maximum(np.maximum(lo[None] - p[:, None], p[:, None] - hi[None]), 0.0)
+                dense_clear = min(dense_clear, float(np.sqrt((g ** 2).sum(axis=2)).min()))
+            samples.append(np.stack([np.interp(t_all, d.times_s, w[:, k]) for k in range(3)], axis=1))
+        dense_sep = min(float(np.linalg.norm(samples[x] - samples[y], axis=1).min())
+                        for x in range(3) for y in range(x + 1, 3))
+        if math.isfinite(r.min_clearance_m):
+            assert r.min_clearance_m <= dense_clear + 1e-9 and dense_clear - r.min_clearance_m < 0.05
+        else:
+            assert dense_clear >= LIMITS.clearance_m + 2.0 - 1e-9  # nothing within clearance + one cell
+        assert r.min_separation_m <= dense_sep + 1e-9 and dense_sep - r.min_separation_m < 0.05
+        assert any(v.kind == "clearance" for v in r.violations) == (dense_clear < LIMITS.clearance_m - 0.05) or \
+            abs(dense_clear - LIMITS.clearance_m) < 0.05

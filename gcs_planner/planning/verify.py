@@ -180,6 +180,24 @@ def _segment_box_distance(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.n
     return np.sqrt((gap * gap).sum(axis=2).min(axis=1))
 
 
+def _clip_to_box(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Parameter interval [s0, s1] of each segment a->b inside the box [lo, hi] (s0 > s1: misses it)."""
+    d = b - a
+    s0 = np.zeros(len(a))
+    s1 = np.ones(len(a))
+    for k in range(3):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_lo = (lo[k] - a[:, k]) / d[:, k]
+            t_hi = (hi[k] - a[:, k]) / d[:, k]
+        still = d[:, k] == 0
+        inside = (a[:, k] >= lo[k]) & (a[:, k] <= hi[k])
+        enter = np.where(still, np.where(inside, 0.0, 2.0), np.minimum(t_lo, t_hi))
+        leave = np.where(still, np.where(inside, 1.0, -1.0), np.maximum(t_lo, t_hi))
+        s0 = np.maximum(s0, np.nan_to_num(enter, nan=0.0))
+        s1 = np.minimum(s1, np.nan_to_num(leave, nan=1.0))
+    return s0, s1
+
+
 def _check_clearance(plan: Plan) -> tuple[list[Violation], float]:
     c = plan.limits.clearance_m
     cell = plan.cell_m
@@ -188,9 +206,19 @@ def _check_clearance(plan: Plan) -> tuple[list[Violation], float]:
     reach = c + cell  # prefilter radius: violations need < c; the extra cell makes min_clearance_m informative
     a_list, b_list, owner, segidx = [], [], [], []
     sub_len = max(2.0 * cell, c, 1e-3)
+    # only the part of a segment near the city can come close to a building: clip to the city box + reach
+    box_lo = np.array([-reach, -reach, -np.inf])
+    box_hi = np.array([n * cell + reach, n * cell + reach, float(heights.max()) + reach])
     for d in plan.drones:
         w = np.asarray(d.waypoints_m, float)
-        a, b = w[:-1], w[1:]
+        a0, b0 = w[:-1], w[1:]
+        s0, s1 = _clip_to_box(a0, b0, box_lo, box_hi)
+        keep = s1 >= s0
+        seg_ids = np.nonzero(keep)[0]
+        a = a0[keep] + s0[keep, None] * (b0 - a0)[keep]
+        b = a0[keep] + s1[keep, None] * (b0 - a0)[keep]
+        if len(a) == 0:
+            continue
         length = np.linalg.norm(b - a, axis=1)
         parts = np.maximum(1, np.ceil(length / sub_len)).astype(int)
         rep = np.repeat(np.arange(len(a)), parts)
@@ -199,7 +227,7 @@ def _check_clearance(plan: Plan) -> tuple[list[Violation], float]:
         a_list.append(a[rep] + (k / tot)[:, None] * (b - a)[rep])
         b_list.append(a[rep] + ((k + 1) / tot)[:, None] * (b - a)[rep])
         owner.append(np.full(len(rep), d.id))
-        segidx.append(rep)
+        segidx.append(seg_ids[rep])
     if not a_list or not np.any(heights > 0):
         return [], math.inf
     A, B = np.concatenate(a_list), np.concatenate(b_list)
