@@ -1,0 +1,119 @@
+"""`--method trsco`: the planner we ship. Safe construction first, then a trust-region SCP that only improves it.
+
+1. `airspace`: a conservative fine floor raster (buildings + clearance, area edge, no-fly zones).
+2. `build`: per drone pad -> vertical climb -> transit -> sweep -> transit -> descent, every leg repaired
+   (raised) or routed around keep-out, so it clears every building before any optimisation.
+3. `schedule`: greedy departure delays (a hover at the climb top) so drones are separated in continuous time.
+4. `scp` + `region`: trust-region SCP over all waypoints with inner convex approximations (corridor boxes,
+   separating planes, speed boxes, deviation boxes, band), accepted by the true merit.
+5. A final self-check on the result; the independent verifier in the service has the last word.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs_planner.planning.method import MethodResult, Progress
+from gcs_planner.planning.trajectories import DroneTrajectory
+from gcs_planner.planning.trsco.airspace import Airspace, build_airspace
+from gcs_planner.planning.trsco.build import NoSafePoint, Path, build_path
+from gcs_planner.planning.trsco.region import RegionSettings, trust_region
+from gcs_planner.planning.trsco.schedule import schedule
+from gcs_planner.planning.trsco.scp import Fleet, Weights, make_fleet, merit, solve_step, violation
+from gcs_planner.world.allocation import Allocation
+from gcs_planner.world.world import World
+
+
+@dataclass(frozen=True)
+class TrscoSettings:
+    """speed_factor: planned speed as a share of speed_mps (slack for the optimiser); solver: QP backend."""
+
+    speed_factor: float = 0.9
+    region: RegionSettings = RegionSettings()
+    weights: Weights = Weights()
+    solver: str = "piqp"
+    optimise: bool = True
+
+
+def _building_deficit(air: Airspace, pts: np.ndarray) -> float:
+    """1.0 if some non-pad segment of one flight is not clear of buildings / area / no-fly zones, else -1.0."""
+    for s in range(1, len(pts) - 2):
+        if not air.clear(pts[s], pts[s + 1]):
+            return 1.0
+    return -1.0
+
+
+def plan(world: World, allocation: Allocation, *, progress: Progress | None = None,
+         settings: TrscoSettings = TrscoSettings()) -> MethodResult:
+    """Plan every drone of the allocation; status "no_safe_plan" (with the reason) when no safe plan was found."""
+    started = time.perf_counter()
+    lim = world.scenario.limits
+    speed = world.scenario.fleet.speed_mps
+    air = build_airspace(world)
+    paths: list[Path] = []
+    for task in allocation.tasks:
+        try:
+            paths.append(build_path(air, task.id, task.pad_m, task.presets_m, lim.deviation_m))
+        except NoSafePoint as exc:
+            return MethodResult((), "no_safe_plan", 0, reason=str(exc),
+                                extra={"setup_time_s": time.perf_counter() - started})
+    timed_paths, delays, unscheduled = schedule(paths, speed * settings.speed_factor, lim.separation_m)
+    times, presets, fixed = [], [], []
+    for path, (pts, ts) in zip(paths, timed_paths, strict=True):
+        pre = list(path.presets_m)
+        fx = list(path.fixed)
+        if len(pts) > len(path.points_m):  # the hover at the climb top
+            pre.insert(1, None)
+            fx.insert(1, True)
+        times.append(ts)
+        presets.append(np.array([[np.nan, np.nan] if p is None else p for p in pre], dtype=float))
+        fixed.append(np.array(fx, dtype=bool))
+    fleet: Fleet = make_fleet(times, presets, fixed, air, speed, lim.separation_m, lim.deviation_m, settings.weights)
+    x0 = np.concatenate([pts.ravel() for pts, _ in timed_paths])
+    setup_s = time.perf_counter() - started
+    x = x0
+    iterations, iter_times, status = 0, (), "constructed"
+    if settings.optimise:
+        res = trust_region(x0, lambda xx, r: solve_step(fleet, xx, r, settings.solver),
+                           lambda xx: merit(fleet, xx), lambda xx: violation(fleet, xx), settings.region, progress)
+        x, iterations, iter_times, status = res.x, res.iterations, res.iteration_times_s, res.status
+    # self-check; fall back to the construction if the optimised plan is somehow worse
+    reason = ""
+
+    def problems(xx: np.ndarray) -> tuple[float, float]:
+        return violation(fleet, xx), max(_building_deficit(air, p) for p in fleet.split(xx))
+
+    viol, deficit = problems(x)
+    if (viol > 1e-6 or deficit > 0.0) and x is not x0:
+        v0, d0 = problems(x0)
+        if v0 <= viol and d0 <= max(deficit, 0.0):
+            x, viol, deficit = x0, v0, d0
+    if viol > 1e-6 or deficit > 0.0:
+        status = "no_safe_plan"
+        parts = []
+        if unscheduled:
+            parts.append(f"drones {unscheduled} could not be separated by any departure delay")
+        if viol > 1e-6:
+            parts.append(f"residual separation/speed/deviation violation {viol:.3f} m")
+        if deficit > 0.0:
+            parts.append("a leg is too close to a building or leaves the flyable area")
+        reason = "; ".join(parts)
+    drones = []
+    for k, pts in enumerate(fleet.split(x)):
+        path = paths[k]
+        pre = tuple(None if np.isnan(p[0]) else (float(p[0]), float(p[1])) for p in fleet.presets[k])
+        wps = [(float(a), float(b), float(c)) for a, b, c in pts]
+        wps[0] = (path.pad_m[0], path.pad_m[1], 0.0)
+        wps[-1] = (path.pad_m[0], path.pad_m[1], 0.0)
+        drones.append(DroneTrajectory(path.drone_id, path.pad_m, tuple(wps), tuple(float(t) for t in fleet.times[k]),
+                                      pre))
+    return MethodResult(tuple(drones), status, iterations, tuple(iter_times), reason,
+                        extra={"setup_time_s": setup_s, "delays_s": delays,
+                               "dropped_presets": sum(p.dropped_presets for p in paths), "solver": settings.solver,
+                               "constructed_merit": merit(fleet, x0), "merit": merit(fleet, x)})
+
+
+__all__ = ["TrscoSettings", "plan"]

@@ -1,0 +1,300 @@
+"""A conservative raster of the airspace that the planner's own constraints are built on.
+
+`floor_m[u, v]` on a fine grid (cell `h_m`, usually finer than the city's) is a z above which EVERY point of
+fine cell (u, v) is >= clearance_m from every building: roof + sqrt(c^2 - d_min^2) with d_min the smallest
+box-to-box distance, so it over-estimates the exact floor by at most one fine cell of horizontal slack. Cells not
+wholly inside the operating area, or touching a no-fly zone, are +inf. Because the floor is a function of (x, y)
+only, raising any waypoint never breaks clearance: every repair in `build` relies on that monotonicity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy import ndimage
+from scipy.sparse import csgraph, csr_matrix
+
+from gcs_planner.world.world import World
+
+_TINY = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Airspace:
+    """Fine floor raster plus the band; all methods are pure queries."""
+
+    origin_m: tuple[float, float]
+    h_m: float
+    floor_m: np.ndarray  # [u, v] = x index, y index
+    altitude_min_m: float
+    altitude_max_m: float
+    blocked_m: np.ndarray  # 0 where the fine cell is inside the area and clear of no-fly zones, else inf
+    heights_m: np.ndarray  # the city, for the exact second opinion
+    cell_m: float
+    clearance_m: float
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.floor_m.shape[0]), int(self.floor_m.shape[1]))
+
+    def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
+        u = int(math.floor((x_m - self.origin_m[0]) / self.h_m))
+        v = int(math.floor((y_m - self.origin_m[1]) / self.h_m))
+        return (u, v)
+
+    def floor_at(self, x_m: float, y_m: float) -> float:
+        """Conservative floor at a point: the max over the fine cells touching it (inf outside the raster)."""
+        return self.box_floor(x_m, y_m, x_m, y_m)
+
+    def box_floor(self, x0_m: float, y0_m: float, x1_m: float, y1_m: float, raster: np.ndarray | None = None) -> float:
+        """Max floor over every fine cell the closed box [x0, x1] x [y0, y1] touches (inf if it leaves the raster)."""
+        ox, oy = self.origin_m
+        h = self.h_m
+        u0 = math.floor((x0_m - ox) / h - _TINY)
+        u1 = math.floor((x1_m - ox) / h + _TINY)
+        v0 = math.floor((y0_m - oy) / h - _TINY)
+        v1 = math.floor((y1_m - oy) / h + _TINY)
+        nu, nv = self.shape
+        if u0 < 0 or v0 < 0 or u1 >= nu or v1 >= nv:
+            return math.inf
+        grid = self.floor_m if raster is None else raster
+        return float(grid[u0:u1 + 1, v0:v1 + 1].max())
+
+    def clear(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Is the segment a->b clear? The raster first; where it says no, an exact segment-to-box distance."""
+        if self.segment_deficit(a, b) <= 0.0:
+            return True
+        if self.segment_deficit(a, b, self.blocked_m) > 0.0:
+            return False
+        return self.exact_distance(a, b) >= self.clearance_m + 1e-3
+
+    def exact_distance(self, a: np.ndarray, b: np.ndarray) -> float:
+        """Smallest 3-D distance from segment a->b to any building box (inf when none is within clearance)."""
+        c = self.cell_m
+        n = self.heights_m.shape[0]
+        reach = self.clearance_m + c
+        lo_xy = np.minimum(a[:2], b[:2]) - reach
+        hi_xy = np.maximum(a[:2], b[:2]) + reach
+        i0, j0 = max(0, math.floor(lo_xy[0] / c)), max(0, math.floor(lo_xy[1] / c))
+        i1, j1 = min(n - 1, math.floor(hi_xy[0] / c)), min(n - 1, math.floor(hi_xy[1] / c))
+        if i0 > i1 or j0 > j1:
+            return math.inf
+        sub = self.heights_m[i0:i1 + 1, j0:j1 + 1]
+        ii, jj = np.nonzero(sub > 0)
+        if ii.size == 0:
+            return math.inf
+        lo = np.stack([(ii + i0) * c, (jj + j0) * c, np.zeros(ii.size)], axis=1)
+        hi = np.stack([(ii + i0 + 1) * c, (jj + j0 + 1) * c, sub[ii, jj]], axis=1)
+        return float(np.sqrt(_segment_box_dist2(a, b, lo, hi).min()))
+
+    def point_floor(self, x_m: float, y_m: float) -> float:
+        """Exact lowest clear z at a point (inf where the area or a no-fly zone forbids it)."""
+        if self.box_floor(x_m, y_m, x_m, y_m) == math.inf:
+            return math.inf
+        c = self.cell_m
+        n = self.heights_m.shape[0]
+        k = int(math.ceil(self.clearance_m / c)) + 1
+        i, j = math.floor(x_m / c), math.floor(y_m / c)
+        best = 0.0
+        for ii in range(max(0, i - k), min(n, i + k + 1)):
+            dx = max(ii * c - x_m, x_m - (ii + 1) * c, 0.0)
+            for jj in range(max(0, j - k), min(n, j + k + 1)):
+                h = self.heights_m[ii, jj]
+                if h <= 0:
+                    continue
+                dy = max(jj * c - y_m, y_m - (jj + 1) * c, 0.0)
+                d2 = dx * dx + dy * dy
+                c2 = (self.clearance_m + 2e-3) ** 2
+                if d2 < c2:
+                    best = max(best, h + math.sqrt(c2 - d2))
+        return best
+
+    def segment_deficit(self, a: np.ndarray, b: np.ndarray, raster: np.ndarray | None = None) -> float:
+        """max over fine cells the segment a->b crosses of (floor - lowest z of the segment inside that cell).
+
+        <= 0 means the whole segment is >= clearance from every building (and inside the area, outside no-fly
+        zones). Exact on the raster: the segment is cut at every grid line it crosses.
+        """
+        ox, oy = self.origin_m
+        h = self.h_m
+        d = b - a
+        ts = [np.array([0.0, 1.0])]
+        for k, o in ((0, ox), (1, oy)):
+            if abs(d[k]) > 1e-12:
+                g0, g1 = sorted(((a[k] - o) / h, (b[k] - o) / h))
+                lines = np.arange(math.ceil(g0), math.floor(g1) + 1, dtype=float)
+                if lines.size:
+                    ts.append((lines * h + o - a[k]) / d[k])
+        t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
+        z = a[2] + t * d[2]
+        zmin = np.minimum(z[:-1], z[1:]) if t.size > 1 else z[:1]
+        nu, nv = self.shape
+        grid = self.floor_m if raster is None else raster
+        worst = -math.inf
+        # each sub-interval lies in one cell (its midpoint's); the end points are checked in every touching cell
+        if t.size > 1:
+            tm = 0.5 * (t[:-1] + t[1:])
+            u = np.floor((a[0] + tm * d[0] - ox) / h).astype(np.int64)
+            v = np.floor((a[1] + tm * d[1] - oy) / h).astype(np.int64)
+            if np.any((u < 0) | (v < 0) | (u >= nu) | (v >= nv)):
+                return math.inf
+            worst = float(np.max(grid[u, v] - zmin))
+        for p in (a, b):
+            worst = max(worst, self.box_floor(p[0], p[1], p[0], p[1], grid) - p[2])
+        return worst
+
+    def layer_mask(self, z_m: float) -> np.ndarray:
+        """Fine cells flyable at altitude z_m."""
+        return self.floor_m <= z_m
+
+    def route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
+              z_m: float) -> list[tuple[float, float]] | None:
+        """Shortest 8-connected path through fine cells flyable at z_m, string-pulled; None when disconnected.
+
+        Returns intermediate corner points (start and goal excluded) such that every horizontal leg at z_m is
+        clear by `segment_deficit`.
+        """
+        free = self.layer_mask(z_m)
+        su, sv = self.cell_of(*start_xy)
+        gu, gv = self.cell_of(*goal_xy)
+        nu, nv = self.shape
+        if not (0 <= su < nu and 0 <= sv < nv and 0 <= gu < nu and 0 <= gv < nv):
+            return None
+        free = free.copy()
+        free[su, sv] = free[gu, gv] = True
+        graph = _grid_graph(free, self.h_m)
+        dist, pred = csgraph.dijkstra(graph, indices=su * nv + sv, return_predecessors=True, directed=False)
+        goal = gu * nv + gv
+        if not np.isfinite(dist[goal]):
+            return None
+        cells = [goal]
+        while cells[-1] != su * nv + sv:
+            cells.append(int(pred[cells[-1]]))
+        cells.reverse()
+        ox, oy = self.origin_m
+        pts = [np.array([start_xy[0], start_xy[1], z_m])]
+        pts += [np.array([ox + (c // nv + 0.5) * self.h_m, oy + (c % nv + 0.5) * self.h_m, z_m]) for c in cells[1:-1]]
+        pts.append(np.array([goal_xy[0], goal_xy[1], z_m]))
+        # string pulling: from each kept point, jump to the farthest point still visible (the raster decides
+        # between cell centres; the exact test is needed only for legs that touch the start or the goal)
+        out: list[tuple[float, float]] = []
+        last = len(pts) - 1
+
+        def visible(i: int, j: int) -> bool:
+            if self.segment_deficit(pts[i], pts[j]) <= 0.0:
+                return True
+            return (i == 0 or j == last) and self.clear(pts[i], pts[j])
+
+        i = 0
+        while i < last:
+            if not visible(i, i + 1):
+                return None
+            j = i + 1
+            while j < last and visible(i, j + 1):
+                j += 1
+            if j != last:
+                out.append((float(pts[j][0]), float(pts[j][1])))
+            i = j
+        return out
+
+
+def _segment_box_dist2(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Exact squared distance from the segment a->b to each box [lo_i, hi_i] (rows).
+
+    Along the segment the squared distance is a convex piecewise quadratic whose pieces change where the point
+    crosses a face plane; its minimum is at an end, a break point, or a piece's own stationary point.
+    """
+    d = b - a
+    m = lo.shape[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        brk = np.concatenate([(lo - a) / d, (hi - a) / d], axis=1)  # m x 6
+    brk = np.where(np.isfinite(brk), np.clip(brk, 0.0, 1.0), 0.0)
+    s = np.sort(np.concatenate([np.zeros((m, 1)), brk, np.ones((m, 1))], axis=1), axis=1)  # m x 8
+
+    def dist2(t: np.ndarray) -> np.ndarray:  # t: m x K
+        p = a[None, None, :] + t[:, :, None] * d[None, None, :]
+        g = np.maximum(np.maximum(lo[:, None, :] - p, p - hi[:, None, :]), 0.0)
+        return np.einsum("ijk,ijk->ij", g, g)
+
+    mid = 0.5 * (s[:, :-1] + s[:, 1:])
+    pm = a[None, None, :] + mid[:, :, None] * d[None, None, :]
+    below = pm < lo[:, None, :]
+    above = pm > hi[:, None, :]
+    bound = np.where(below, lo[:, None, :], np.where(above, hi[:, None, :], 0.0))
+    active = below | above
+    num = -np.sum(np.where(active, d[None, None, :] * (a[None, None, :] - bound), 0.0), axis=2)
+    den = np.sum(np.where(active, d[None, None, :] ** 2, 0.0), axis=2)
+    star = np.where(den > 1e-18, num / np.where(den > 1e-18, den, 1.0), mid)
+    star = np.clip(star, s[:, :-1], s[:, 1:])
+    return np.minimum(dist2(s).min(axis=1), dist2(star).min(axis=1))
+
+
+def _grid_graph(free: np.ndarray, h: float) -> csr_matrix:
+    """8-connected graph over free cells; a diagonal step needs both cells beside it free (no corner cutting)."""
+    nu, nv = free.shape
+    idx = np.arange(nu * nv).reshape(nu, nv)
+
+    def src(n: int, d: int) -> slice:
+        return slice(max(0, -d), n - max(0, d))
+
+    def dst(n: int, d: int) -> slice:
+        return slice(max(0, d), n - max(0, -d))
+
+    rows, cols, w = [], [], []
+    for du, dv in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        su, sv, tu, tv = src(nu, du), src(nv, dv), dst(nu, du), dst(nv, dv)
+        ok = free[su, sv] & free[tu, tv]
+        if du and dv:
+            ok &= free[tu, sv] & free[su, tv]
+        rows.append(idx[su, sv][ok])
+        cols.append(idx[tu, tv][ok])
+        w.append(np.full(int(ok.sum()), h * math.hypot(du, dv)))
+    r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
+    return csr_matrix((ww, (r, c)), shape=(nu * nv, nu * nv))
+
+
+def build_airspace(world: World) -> Airspace:
+    """Rasterise the world's buildings, area and no-fly zones into the conservative fine floor."""
+    city = world.city
+    lim = world.scenario.limits
+    cell = city.cell_m
+    factor = max(2, math.ceil(cell / 1.25 - 1e-9))
+    h = cell / factor
+    (ax0, ay0), (ax1, ay1) = world.area_m
+    pad_lo_x = math.ceil(-ax0 / h - 1e-9)
+    pad_lo_y = math.ceil(-ay0 / h - 1e-9)
+    pad_hi_x = math.ceil((ax1 - city.size_m) / h - 1e-9)
+    pad_hi_y = math.ceil((ay1 - city.size_m) / h - 1e-9)
+    fine = np.kron(city.heights_m, np.ones((factor, factor)))
+    fine = np.where(fine > 0, fine, -np.inf)
+    fine = np.pad(fine, ((pad_lo_x, pad_hi_x), (pad_lo_y, pad_hi_y)), constant_values=-np.inf)
+    c = lim.clearance_m
+    k = int(math.ceil(c / h)) + 1
+    a = np.arange(-k, k + 1)
+    dmin = h * np.hypot(np.maximum(np.abs(a)[:, None] - 1, 0), np.maximum(np.abs(a)[None, :] - 1, 0))
+    footprint = dmin < c
+    structure = np.where(footprint, np.sqrt(np.maximum(c * c - dmin * dmin, 0.0)), 0.0)
+    floor = ndimage.grey_dilation(fine, footprint=footprint, structure=structure, mode="constant", cval=-np.inf)
+    floor = np.where(np.isfinite(floor), floor, 0.0)
+    floor = np.maximum(floor, np.where(np.isfinite(fine), fine + c, 0.0))
+    ox, oy = -pad_lo_x * h, -pad_lo_y * h
+    nu, nv = floor.shape
+    x_lo = ox + np.arange(nu) * h
+    y_lo = oy + np.arange(nv) * h
+    outside = ((x_lo < ax0 - 1e-9) | (x_lo + h > ax1 + 1e-9))[:, None] | \
+        ((y_lo < ay0 - 1e-9) | (y_lo + h > ay1 + 1e-9))[None, :]
+    floor[outside] = np.inf
+    blocked = np.where(outside, np.inf, 0.0)
+    if not world.no_fly.is_empty:
+        xc, yc = np.meshgrid(x_lo + h / 2, y_lo + h / 2, indexing="ij")
+        grown = world.no_fly.buffer(h * 0.7072 + 1e-6)
+        inside = np.asarray(shapely.intersects_xy(grown, xc.ravel(), yc.ravel()), bool).reshape(nu, nv)
+        floor[inside] = np.inf
+        blocked[inside] = np.inf
+    floor.setflags(write=False)
+    blocked.setflags(write=False)
+    return Airspace((ox, oy), h, floor, lim.altitude_min_m, lim.altitude_max_m, blocked, city.heights_m, cell,
+                    lim.clearance_m)

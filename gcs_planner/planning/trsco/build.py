@@ -1,0 +1,195 @@
+"""A safe initial flight per drone: pad -> vertical climb -> transit -> sweep -> transit -> vertical descent.
+
+Every leg is checked against the conservative airspace raster. A leg that clips a building is repaired by
+raising its end points (raising never breaks clearance), and a leg that crosses keep-out (tall buildings,
+no-fly zones, the area edge) is routed around it at the top transit layer. The result is safe for buildings
+before any optimisation; separation between drones is the scheduler's job (`schedule.py`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs_planner.planning.trsco.airspace import Airspace
+
+MARGIN_M = 0.1  # height kept above the conservative floor
+TOP_MARGIN_M = 0.02  # and below the band top
+
+
+@dataclass(frozen=True)
+class Path:
+    """One drone's waypoints (n x 3), the preset (x, y) per waypoint or None, and which waypoints are pinned."""
+
+    drone_id: int
+    pad_m: tuple[float, float]
+    points_m: np.ndarray
+    presets_m: tuple[tuple[float, float] | None, ...]
+    fixed: tuple[bool, ...]
+    dropped_presets: int = 0
+
+    @property
+    def length_m(self) -> float:
+        return float(np.linalg.norm(np.diff(self.points_m, axis=0), axis=1).sum())
+
+
+class NoSafePoint(Exception):
+    """A preset or leg of one drone has no safe point within reach (carries the certificate text)."""
+
+
+def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float, drone: int,
+                 index: int) -> np.ndarray:
+    """The preset at a safe altitude; if its column is unflyable, the nearest flyable spot within the deviation."""
+    top = air.altitude_max_m - TOP_MARGIN_M
+    low = air.altitude_min_m + MARGIN_M
+    x, y, z = preset
+    z = min(z, top)  # the allocation's altitude is a wish; the band top with our margin wins
+    need = max(z, low, min(air.floor_at(x, y), air.point_floor(x, y)) + MARGIN_M)
+    if need <= top:
+        return np.array([x, y, need])
+    best: tuple[float, np.ndarray] | None = None
+    reach = 0.95 * dev_m
+    steps = max(2, int(math.ceil(reach / (air.h_m / 2))))
+    for gx in np.linspace(-reach, reach, 2 * steps + 1):
+        for gy in np.linspace(-reach, reach, 2 * steps + 1):
+            r = math.hypot(gx, gy)
+            if r > reach:
+                continue
+            f = max(z, low, min(air.floor_at(x + gx, y + gy), air.point_floor(x + gx, y + gy)) + MARGIN_M)
+            if f <= top and (best is None or r < best[0]):
+                best = (r, np.array([x + gx, y + gy, f]))
+    if best is None:
+        raise NoSafePoint(
+            f"drone {drone}: preset {index} at ({x:.1f}, {y:.1f}) has no safe point within deviation_m {dev_m:g} "
+            f"(every column there is keep-out, a no-fly zone or outside the area)")
+    return best[1]
+
+
+def _horizontal_need(air: Airspace, a: np.ndarray, b: np.ndarray) -> float:
+    """Lowest altitude at which the horizontal leg between a and b (x, y) is clear."""
+    lo = np.array([a[0], a[1], 0.0])
+    hi = np.array([b[0], b[1], 0.0])
+    return max(0.0, air.segment_deficit(lo, hi)) + MARGIN_M
+
+
+def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str) -> list[np.ndarray]:
+    """Intermediate points that make a -> b safe (a and b flyable, in the band), possibly none.
+
+    May raise a and/or b IN PLACE (a is the last point already placed): raising an end point never breaks the
+    clearance of the legs before it, and costs less length than vertical detours. Order of attempts: direct;
+    raise b; raise both to the level the horizontal leg needs (then to the band top); route around keep-out.
+    """
+    if air.clear(a, b):
+        return []
+    top = air.altitude_max_m - TOP_MARGIN_M
+    need = min(_horizontal_need(air, a, b), top)
+    for level in np.unique(np.linspace(b[2], max(need, b[2]), 4)[1:]):
+        if air.clear(a, np.array([b[0], b[1], level])):
+            b[2] = level
+            return []
+    for level in ((need, top) if need < top else (top,)):
+        a2 = np.array([a[0], a[1], max(a[2], level)])
+        b2 = np.array([b[0], b[1], max(b[2], level)])
+        if air.clear(a2, b2):
+            a[2], b[2] = a2[2], b2[2]
+            return []
+    best: tuple[float, list[np.ndarray]] | None = None
+    low = max(a[2], b[2])
+    for level in sorted({low, 0.5 * (low + top), top}):
+        corners = air.route((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), level)
+        if corners is None:
+            continue
+        route = [np.array([a[0], a[1], level]), *[np.array([cx, cy, level]) for cx, cy in corners],
+                 np.array([b[0], b[1], level])]
+        full = [a, *route, b]
+        length = float(sum(np.linalg.norm(q - p) for p, q in zip(full, full[1:], strict=False)))
+        if best is None or length < best[0]:
+            best = (length, route)
+    if best is None:
+        raise NoSafePoint(f"drone {drone}: {what} from ({a[0]:.1f}, {a[1]:.1f}) to ({b[0]:.1f}, {b[1]:.1f}) is cut "
+                          f"off by keep-out (tall buildings, no-fly zones or the area edge) at every altitude")
+    return [p for p in best[1] if not (np.allclose(p, a) or np.allclose(p, b))]
+
+
+def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
+               presets: tuple[tuple[float, float, float], ...], dev_m: float) -> Path:
+    """The safe initial flight of one drone. Raises NoSafePoint with a certificate when none can be built."""
+    sweep, kept = [], []
+    problems = []
+    for k, p in enumerate(presets):
+        try:
+            sweep.append(_lift_preset(air, p, dev_m, drone_id, k))
+            kept.append(k)
+        except NoSafePoint as exc:
+            problems.append(str(exc))
+    presets = tuple(presets[k] for k in kept)
+    pts: list[np.ndarray] = []
+    pre: list[tuple[float, float] | None] = []
+    fixed: list[bool] = []
+
+    def add(p: np.ndarray, preset: tuple[float, float] | None, pin: bool = False) -> None:
+        if pts and np.allclose(pts[-1], p, atol=1e-9):
+            if preset is not None:
+                pre[-1] = preset
+            return
+        pts.append(np.array(p, dtype=float))
+        pre.append(preset)
+        fixed.append(pin)
+
+    ground = np.array([pad[0], pad[1], 0.0])
+    climb = _climb_point(air, pad, sweep[0])
+    add(ground, None, True)
+    add(climb, None, True)
+    prev = climb
+    kept_sweep = 0
+    for k, s in enumerate(sweep):
+        what = "transit to the first preset" if prev is climb else f"sweep leg to preset {kept[k]}"
+        s = s.copy()
+        z_prev = float(pts[-1][2])
+        try:
+            mid = _connect(air, pts[-1], s, drone_id, what)
+        except NoSafePoint as exc:
+            pts[-1][2] = z_prev
+            problems.append(str(exc))  # the preset is walled in on the raster: skip it
+            continue
+        for p in mid:
+            add(p, None)
+        add(s, (presets[k][0], presets[k][1]))
+        prev = pts[-1]
+        kept_sweep += 1
+    if kept_sweep == 0 or len(problems) > max(1, len(kept) // 10):
+        raise NoSafePoint(f"drone {drone_id}: {len(problems)} of {len(kept)} presets cannot be reached safely; "
+                          f"first: {problems[0]}")
+    back = _climb_point(air, pad, prev)
+    for p in _connect(air, pts[-1], back, drone_id, "transit back to the pad"):
+        add(p, None)
+    add(back, None, True)
+    add(ground, None, True)
+    return Path(drone_id, pad, np.array(pts), tuple(pre), tuple(fixed), len(problems))
+
+
+def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> np.ndarray:
+    """Top of the vertical climb above the pad: the target's altitude, or higher if that makes the leg clear."""
+    top = air.altitude_max_m - TOP_MARGIN_M
+    z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), top)
+    for z in (z0, *np.linspace(z0, top, 5)[1:]):
+        p = np.array([pad[0], pad[1], z])
+        if air.clear(p, target):
+            return p
+    return np.array([pad[0], pad[1], z0])
+
+
+def timed(points: np.ndarray, speed_mps: float, start_delay_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Times at `speed_mps` along the points; a positive delay becomes a hover at the top of the climb.
+
+    The hover is a repeated second point (the climb top above the pad), so the take-off stays one vertical
+    segment and a mission encoder can turn the repeat into a hold time.
+    """
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    t = np.concatenate([[0.0], np.cumsum(seg / speed_mps)])
+    if start_delay_s > 0:
+        pts = np.vstack([points[:2], points[1:]])
+        return pts, np.concatenate([t[:2], t[1:] + start_delay_s])
+    return points, t

@@ -1,0 +1,70 @@
+"""Drone-to-drone separation in continuous time, and departure delays that establish it.
+
+Motion is linear in time between waypoints; a drone waits at its first point before its first time and at its
+last point after its last time. Over each interval between the merged breakpoints of two drones the relative
+position is linear, so the minimum distance is a closed-form clipped quadratic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs_planner.planning.trsco.build import Path, timed
+
+
+def _at(times: np.ndarray, points: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(t, times, points[:, k]) for k in range(3)], axis=1)
+
+
+def interval_distances(ta: np.ndarray, pa: np.ndarray, tb: np.ndarray,
+                       pb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merged breakpoints and the minimum distance over each interval between them."""
+    t = np.unique(np.concatenate([ta, tb]))
+    ra = _at(ta, pa, t) - _at(tb, pb, t)
+    if t.size == 1:
+        return t, np.linalg.norm(ra, axis=1)
+    r0, r1 = ra[:-1], ra[1:]
+    d = r1 - r0
+    dd = np.einsum("ij,ij->i", d, d)
+    s = np.where(dd > 1e-18, np.clip(-np.einsum("ij,ij->i", r0, d) / np.maximum(dd, 1e-18), 0.0, 1.0), 0.0)
+    closest = r0 + s[:, None] * d
+    return t, np.linalg.norm(closest, axis=1)
+
+
+def min_distance(ta: np.ndarray, pa: np.ndarray, tb: np.ndarray, pb: np.ndarray) -> float:
+    """Smallest distance (m) between two timed polylines over all time."""
+    return float(interval_distances(ta, pa, tb, pb)[1].min())
+
+
+def _boxes_apart(pa: np.ndarray, pb: np.ndarray, gap: float) -> bool:
+    lo_a, hi_a = pa.min(axis=0), pa.max(axis=0)
+    lo_b, hi_b = pb.min(axis=0), pb.max(axis=0)
+    return bool(np.any(lo_a > hi_b + gap) or np.any(lo_b > hi_a + gap))
+
+
+def schedule(paths: list[Path], speed_mps: float, separation_m: float, *, step_s: float | None = None,
+             max_delay_s: float = 600.0) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[float], list[int]]:
+    """Greedy departure delays: each drone in turn takes the smallest delay that keeps it separated.
+
+    Returns per drone (points, times), the chosen delays (s), and the ids of drones for which no delay up to
+    `max_delay_s` worked (they keep the largest tried delay; the SCP then works on the residual violation).
+    """
+    gap = separation_m + 0.3
+    step = step_s if step_s is not None else max(0.5, (separation_m + 1.0) / speed_mps)
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    delays: list[float] = []
+    failed: list[int] = []
+    for path in paths:
+        near = [k for k, (pts, _) in enumerate(out) if not _boxes_apart(pts, path.points_m, gap)]
+        delay = 0.0
+        while True:
+            pts, ts = timed(path.points_m, speed_mps, delay)
+            if all(min_distance(ts, pts, out[k][1], out[k][0]) >= gap for k in near):
+                break
+            delay += step
+            if delay > max_delay_s:
+                failed.append(path.drone_id)
+                break
+        out.append((pts, ts))
+        delays.append(delay)
+    return out, delays, failed

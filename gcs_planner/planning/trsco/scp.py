@@ -1,0 +1,359 @@
+"""The SCP subproblem over all drones' waypoints: convex INNER approximations, so every accepted step is safe.
+
+Per waypoint everything becomes bounds: the trust box, the altitude band, the deviation box (a box inside the
+deviation disc that holds the current point), and for each adjacent segment a building-free corridor box that
+holds the current segment (both end points inside it => the whole segment inside it => clear). Rows: speed (a box
+in the segment's own frame inscribed in the speed ball) and, per close pair of drones and overlapping time
+interval, a separating plane along the current closest-approach direction applied at both interval ends (so the
+relative motion, linear in between, stays on the far side), with an L1-penalised slack for recovery. Only pairs
+and segments that can become active inside the trust region enter (filtering).
+
+Objective: the paper's length and smoothness terms, each norm replaced by its tight quadratic majoriser
+||v|| <= (||v||^2 + a^2) / 2a at the current point, plus a quadratic tracking term to the presets (keeps the
+screened area: the length term alone pulls neighbouring lanes together).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from gcs_planner.planning.qp import QPProblem
+from gcs_planner.planning.qp import solve as qp_solve
+from gcs_planner.planning.trsco.airspace import Airspace
+from gcs_planner.planning.trsco.schedule import interval_distances
+
+CORRIDOR_MARGIN_M = 0.05
+SEP_MARGIN_M = 0.05
+_SQRT3 = math.sqrt(3.0)
+
+
+@dataclass(frozen=True)
+class Weights:
+    length: float = 1.0
+    smooth: float = 1.0
+    track: float = 2.0
+    penalty: float = 100.0
+
+
+@dataclass(frozen=True, eq=False)
+class Fleet:
+    """Fixed data of the problem: per drone its times, presets, pins; offsets into the stacked variable.
+
+    Also the stacked forms the assembly uses every iteration: first/second difference operators on the
+    3n-vector (within drones only), the segment end indices, presets and pins over all waypoints.
+    """
+
+    times: tuple[np.ndarray, ...]
+    presets: tuple[np.ndarray, ...]  # n_k x 2, NaN where no preset
+    fixed: tuple[np.ndarray, ...]  # bool n_k
+    offsets: tuple[int, ...]
+    sizes: tuple[int, ...]
+    air: Airspace
+    speed_mps: float
+    separation_m: float
+    deviation_m: float
+    weights: Weights
+    d1: sp.csr_matrix  # (segments * 3) x 3n
+    d2: sp.csr_matrix
+    seg_a: np.ndarray  # global waypoint index of each segment's start
+    seg_dt: np.ndarray
+    all_presets: np.ndarray
+    all_fixed: np.ndarray
+
+    def split(self, x: np.ndarray) -> list[np.ndarray]:
+        return [x[o:o + 3 * n].reshape(n, 3) for o, n in zip(self.offsets, self.sizes, strict=True)]
+
+
+def make_fleet(times: list[np.ndarray], presets: list[np.ndarray], fixed: list[np.ndarray], air: Airspace,
+               speed_mps: float, separation_m: float, deviation_m: float, weights: Weights = Weights()) -> Fleet:
+    sizes = tuple(len(t) for t in times)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+    offsets = tuple(int(3 * v) for v in starts)
+    total = int(sum(sizes))
+    d1_blocks, d2_blocks = [], []
+    seg_a, seg_dt = [], []
+    for st, n, t in zip(starts, sizes, times, strict=True):
+        d1_blocks.append(_diff_matrix(n, 1))
+        d2_blocks.append(_diff_matrix(n, 2) if n > 2 else sp.csr_matrix((0, n)))
+        seg_a.append(st + np.arange(n - 1))
+        seg_dt.append(np.diff(t))
+    d1 = sp.block_diag(d1_blocks, format="csr")
+    d2 = sp.block_diag(d2_blocks, format="csr")
+    eye3 = sp.eye(3, format="csr")
+    return Fleet(tuple(times), tuple(presets), tuple(fixed), offsets, sizes, air, speed_mps, separation_m,
+                 deviation_m, weights, sp.kron(d1, eye3, format="csr"), sp.kron(d2, eye3, format="csr"),
+                 np.concatenate(seg_a).astype(int), np.concatenate(seg_dt), np.vstack(presets),
+                 np.concatenate(fixed)) if total else None  # type: ignore[return-value]
+
+
+# --- true objective and violations --------------------------------------------------------------------
+
+def objective(fleet: Fleet, x: np.ndarray) -> float:
+    """Paper-style length + smoothness (norms, not squares) + tracking, over all drones."""
+    w = fleet.weights
+    total = 0.0
+    for pts, pre in zip(fleet.split(x), fleet.presets, strict=True):
+        d1 = np.diff(pts, axis=0)
+        total += w.length * float(np.linalg.norm(d1, axis=1).sum())
+        if len(pts) > 2:
+            total += w.smooth * float(np.linalg.norm(np.diff(d1, axis=0), axis=1).sum())
+        m = ~np.isnan(pre[:, 0])
+        total += w.track * float(((pts[m, :2] - pre[m]) ** 2).sum())
+    return total
+
+
+def close_pairs(fleet: Fleet, x: np.ndarray, reach_m: float) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
+    """Drone pairs whose bounding boxes come within reach_m, with their merged times and interval distances."""
+    pts = fleet.split(x)
+    lo = np.array([p.min(axis=0) for p in pts])
+    hi = np.array([p.max(axis=0) for p in pts])
+    out = []
+    for a in range(len(pts)):
+        apart = np.any((lo[a + 1:] > hi[a] + reach_m) | (lo[a] > hi[a + 1:] + reach_m), axis=1)
+        for b in np.flatnonzero(~apart) + a + 1:
+            t, dist = interval_distances(fleet.times[a], pts[a], fleet.times[b], pts[b])
+            out.append((a, int(b), t, dist))
+    return out
+
+
+def violation(fleet: Fleet, x: np.ndarray) -> float:
+    """Sum of true violations (m) that corridors do not already exclude: separation, speed, deviation, band."""
+    v = 0.0
+    for _, _, _, dist in close_pairs(fleet, x, fleet.separation_m):
+        v += float(np.maximum(fleet.separation_m - dist, 0.0).sum())
+    air = fleet.air
+    for pts, t, pre in zip(fleet.split(x), fleet.times, fleet.presets, strict=True):
+        length = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        v += float(np.maximum(length - fleet.speed_mps * np.diff(t), 0.0).sum())
+        m = ~np.isnan(pre[:, 0])
+        dev = np.linalg.norm(pts[m, :2] - pre[m], axis=1)
+        v += float(np.maximum(dev - fleet.deviation_m, 0.0).sum())
+        z = pts[1:-1, 2]
+        v += float(np.maximum(air.altitude_min_m - z, 0.0).sum() + np.maximum(z - air.altitude_max_m, 0.0).sum())
+    return v
+
+
+def merit(fleet: Fleet, x: np.ndarray) -> float:
+    return objective(fleet, x) + fleet.weights.penalty * violation(fleet, x)
+
+
+# --- the subproblem -----------------------------------------------------------------------------------
+
+def _diff_matrix(n: int, order: int) -> sp.csr_matrix:
+    d = sp.eye(n, format="csr")
+    for _ in range(order):
+        d = (d[1:] - d[:-1]).tocsr()
+    return d
+
+
+def _corridor(air: Airspace, a: np.ndarray, b: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """A building-free box holding the segment a-b, grown by up to r horizontally; None if even r = 0 fails."""
+    zmin = min(a[2], b[2])
+    lo_xy = np.minimum(a[:2], b[:2])
+    hi_xy = np.maximum(a[:2], b[:2])
+    for grow in (r, 0.5 * r, 0.0):
+        lo, hi = lo_xy - grow, hi_xy + grow
+        floor = air.box_floor(lo[0], lo[1], hi[0], hi[1]) + CORRIDOR_MARGIN_M
+        if floor <= zmin:
+            return np.array([lo[0], lo[1], floor]), np.array([hi[0], hi[1], np.inf])
+    return None
+
+
+def _frames(v: np.ndarray) -> np.ndarray:
+    """Per row of v (m x 3) an orthonormal frame: [m, 3 rows e1 (along v), e2, e3, 3]."""
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    e1 = np.where(n > 1e-9, v / np.maximum(n, 1e-12), np.array([1.0, 0.0, 0.0]))
+    helper = np.where(np.abs(e1[:, 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    e2 = np.cross(e1, helper)
+    e2 /= np.linalg.norm(e2, axis=1, keepdims=True)
+    return np.stack([e1, e2, np.cross(e1, e2)], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class Subproblem:
+    qp: QPProblem
+    n_x: int  # trajectory variables; the rest are separation slacks
+    model_at_current: float
+    constant: float
+    rows_separation: int
+    rows_speed: int
+
+
+def _bounds(fleet: Fleet, pts: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-waypoint box: trust box, band, deviation box and the corridor boxes of both adjacent segments."""
+    band_lo = fleet.air.altitude_min_m + CORRIDOR_MARGIN_M
+    band_hi = fleet.air.altitude_max_m - CORRIDOR_MARGIN_M
+    lo = pts - r
+    hi = pts + r
+    lo[:, 2] = np.maximum(lo[:, 2], np.minimum(band_lo, pts[:, 2]))
+    hi[:, 2] = np.minimum(hi[:, 2], np.maximum(band_hi, pts[:, 2]))
+    pre = fleet.all_presets
+    m = ~np.isnan(pre[:, 0])
+    if m.any():
+        dev = 0.999 * fleet.deviation_m
+        half = dev / math.sqrt(2.0)
+        off = np.abs(pts[m, :2] - pre[m])
+        bx = np.where(off[:, 0] > half, off[:, 0], np.where(off[:, 1] > half,
+                      np.sqrt(np.maximum(dev * dev - off[:, 1] ** 2, 0.0)), half))
+        by = np.where(off[:, 0] > half, np.sqrt(np.maximum(dev * dev - off[:, 0] ** 2, 0.0)),
+                      np.where(off[:, 1] > half, off[:, 1], half))
+        lo[m, 0] = np.maximum(lo[m, 0], pre[m, 0] - bx)
+        hi[m, 0] = np.minimum(hi[m, 0], pre[m, 0] + bx)
+        lo[m, 1] = np.maximum(lo[m, 1], pre[m, 1] - by)
+        hi[m, 1] = np.minimum(hi[m, 1], pre[m, 1] + by)
+    pin = fleet.all_fixed.copy()
+    a_idx = fleet.seg_a
+    live = ~(pin[a_idx] & pin[a_idx + 1])
+    air = fleet.air
+    for a in a_idx[live]:
+        box = _corridor(air, pts[a], pts[a + 1], r)
+        if box is None:
+            pin[a] = pin[a + 1] = True
+            continue
+        lo[a:a + 2] = np.maximum(lo[a:a + 2], box[0])
+        hi[a:a + 2] = np.minimum(hi[a:a + 2], box[1])
+    lo[pin] = pts[pin]
+    hi[pin] = pts[pin]
+    return np.minimum(lo, pts), np.maximum(hi, pts)  # the current point is always feasible (guards round-off)
+
+
+def _position_rows(fleet: Fleet, drone: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For times t: global waypoint indices i, i+1 and weight alpha so that position = (1-a) p_i + a p_i+1."""
+    tk = fleet.times[drone]
+    n = len(tk)
+    base = fleet.offsets[drone] // 3
+    i = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, n - 1)
+    j = np.minimum(i + 1, n - 1)
+    span = tk[j] - tk[i]
+    alpha = np.where(span > 0, np.clip((t - tk[i]) / np.where(span > 0, span, 1.0), 0.0, 1.0), 0.0)
+    return base + i, base + j, alpha
+
+
+def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
+    """Assemble the sparse QP around the current stacked waypoints x with trust radius r (m)."""
+    w = fleet.weights
+    pts = x.reshape(-1, 3)
+    n_x = x.size
+    lo, hi = _bounds(fleet, pts, r)
+    # objective: majorised length and smoothness (weights 1/a per row), exact tracking
+    const = 0.0
+    p_terms = []
+    for d, weight in ((fleet.d1, w.length), (fleet.d2, w.smooth)):
+        if d.shape[0] == 0:
+            continue
+        v = (d @ x).reshape(-1, 3)
+        a = np.maximum(np.linalg.norm(v, axis=1), 1e-2)
+        p_terms.append(d.T @ sp.diags(np.repeat(weight / a, 3)) @ d)
+        const += float(0.5 * weight * a.sum())
+    pre = fleet.all_presets
+    m = ~np.isnan(pre[:, 0])
+    t_diag = np.zeros((len(pts), 3))
+    t_diag[m, :2] = 2.0 * w.track
+    qk = np.zeros((len(pts), 3))
+    qk[m, :2] = -2.0 * w.track * pre[m]
+    const += float(w.track * (pre[m] ** 2).sum())
+    p_x = sum(p_terms[1:], p_terms[0]) + sp.diags(t_diag.ravel())
+    rows: list[np.ndarray] = []
+    cols: list[np.ndarray] = []
+    vals: list[np.ndarray] = []
+    g_lo: list[np.ndarray] = []
+    g_hi: list[np.ndarray] = []
+    n_rows = 0
+    # speed: a box in each segment's frame inscribed in the ball of radius v dt; only where it can bind
+    a_idx = fleet.seg_a
+    d0 = pts[a_idx + 1] - pts[a_idx]
+    cur = np.linalg.norm(d0, axis=1)
+    big_r = fleet.speed_mps * fleet.seg_dt * (1.0 - 1e-6)
+    need = ~(fleet.all_fixed[a_idx] & fleet.all_fixed[a_idx + 1]) & (cur + 2.0 * _SQRT3 * r > big_r)
+    if need.any():
+        sa, c0, br = a_idx[need], cur[need], big_r[need]
+        a_half = np.maximum(c0, np.minimum(br, c0 + 0.5 * (br - c0)))
+        b_half = np.sqrt(np.maximum(br * br - a_half * a_half, 0.0) / 2.0)
+        fr = _frames(d0[need])  # m x 3 x 3
+        k = len(sa)
+        row_id = n_rows + np.arange(3 * k).reshape(k, 3)
+        col_a = 3 * sa[:, None] + np.arange(3)[None, :]  # k x 3
+        for e in range(3):
+            rows.append(np.repeat(row_id[:, e], 6))
+            cols.append(np.concatenate([col_a, col_a + 3], axis=1).ravel())
+            vals.append(np.concatenate([-fr[:, e, :], fr[:, e, :]], axis=1).ravel())
+        half = np.stack([a_half, b_half, b_half], axis=1)
+        order = np.argsort(np.concatenate([row_id[:, e] for e in range(3)]))
+        g_lo.append((-half.T.ravel())[order])
+        g_hi.append(half.T.ravel()[order])
+        n_rows += 3 * k
+    speed_rows = n_rows
+    # separation: per close pair and interval, one plane applied at both interval ends, one slack per interval
+    reach = fleet.separation_m + 2.0 * _SQRT3 * r + SEP_MARGIN_M
+    sep_req = fleet.separation_m + SEP_MARGIN_M
+    n_s = 0
+    model_slack = 0.0
+    for da, db, t, dist in close_pairs(fleet, x, reach):
+        if t.size < 2:
+            continue
+        js = np.flatnonzero(dist < reach)
+        if js.size == 0:
+            continue
+        ends = [t[js], t[js + 1]]
+        rel = []
+        parts = []
+        for tt in ends:
+            ia, ja, al_a = _position_rows(fleet, da, tt)
+            ib, jb, al_b = _position_rows(fleet, db, tt)
+            rel.append((1 - al_a)[:, None] * pts[ia] + al_a[:, None] * pts[ja]
+                       - (1 - al_b)[:, None] * pts[ib] - al_b[:, None] * pts[jb])
+            parts.append(((ia, 1 - al_a), (ja, al_a), (ib, -(1 - al_b)), (jb, -al_b)))
+        r0, r1 = rel
+        dd = r1 - r0
+        den = np.einsum("ij,ij->i", dd, dd)
+        s_star = np.where(den > 1e-18, np.clip(-np.einsum("ij,ij->i", r0, dd) / np.maximum(den, 1e-18), 0, 1), 0.0)
+        closest = r0 + s_star[:, None] * dd
+        nrm = np.linalg.norm(closest, axis=1)
+        ok = nrm > 1e-6
+        if not ok.any():
+            continue
+        normal = closest[ok] / nrm[ok, None]
+        k = int(ok.sum())
+        slack_cols = n_x + n_s + np.arange(k)
+        for part in parts:
+            row_id = n_rows + np.arange(k)
+            for idx, coef in part:
+                c = 3 * idx[ok][:, None] + np.arange(3)[None, :]
+                rows.append(np.repeat(row_id, 3))
+                cols.append(c.ravel())
+                vals.append((coef[ok][:, None] * normal).ravel())
+            rows.append(row_id)
+            cols.append(slack_cols)
+            vals.append(np.ones(k))
+            g_lo.append(np.full(k, sep_req))
+            g_hi.append(np.full(k, np.inf))
+            n_rows += k
+        model_slack += w.penalty * float(np.maximum(sep_req - nrm[ok], 0.0).sum())
+        n_s += k
+    n_all = n_x + n_s
+    p = sp.block_diag([p_x, sp.csr_matrix((n_s, n_s))], format="csc") if n_s else sp.csc_matrix(p_x)
+    qv = np.concatenate([qk.ravel(), np.full(n_s, w.penalty)])
+    lbv = np.concatenate([lo.ravel(), np.zeros(n_s)])
+    ubv = np.concatenate([hi.ravel(), np.full(n_s, np.inf)])
+    if n_rows:
+        g = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_rows, n_all))
+        prob = QPProblem.build(p, qv, G=g, g_l=np.concatenate(g_lo), g_u=np.concatenate(g_hi), x_l=lbv, x_u=ubv)
+    else:
+        prob = QPProblem.build(p, qv, x_l=lbv, x_u=ubv)
+    x0 = np.concatenate([x, np.zeros(n_s)])
+    model_cur = prob.objective(x0) + const + model_slack
+    return Subproblem(prob, n_x, model_cur, const, n_rows - speed_rows, speed_rows)
+
+
+def solve_step(fleet: Fleet, x: np.ndarray, r: float, solver: str = "piqp") -> tuple[np.ndarray, float]:
+    """One subproblem solve: the new stacked waypoints (clipped into their bounds) and the predicted decrease."""
+    sub = build_subproblem(fleet, x, r)
+    sol = qp_solve(sub.qp, solver)
+    z = np.clip(sol.x, sub.qp.x_l, sub.qp.x_u)
+    x_new = z[:sub.n_x]
+    predicted = sub.model_at_current - (sub.qp.objective(z) + sub.constant)
+    return x_new, float(predicted)
