@@ -53,6 +53,7 @@ class VehicleSession:
         self.was_armed = False
         self.observers: list[Callable[[VehicleSession, Any], None]] = []
         self._last_hb_sent = -1e9
+        self._text_id = 0
 
     # -- facts --------------------------------------------------------------------------------------------
     @property
@@ -111,7 +112,13 @@ class VehicleSession:
             self.reached.append(int(msg.seq))
         elif kind == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
-            self.statustexts.append(text.rstrip("\x00"))
+            text = text.rstrip("\x00")
+            chunk_id = int(getattr(msg, "id", 0) or 0)
+            if chunk_id and chunk_id == self._text_id and self.statustexts:
+                self.statustexts[-1] += text  # MAVLink 2 long text: chunks of 50 characters share an id
+            else:
+                self.statustexts.append(text)
+            self._text_id = chunk_id
         elif kind == "COMMAND_ACK":
             self.command_acks[int(msg.command)] = int(msg.result)
         for fn in self.observers:

@@ -1,0 +1,131 @@
+"""Loopback end to end against sitl_stub: upload to a fleet, read back, fly; refusals; a silent vehicle.
+
+Real UDP on 127.0.0.1, free ports, embedded StubFleet; every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from _e2e_plans import strip_plan
+
+from gcs_planner.cli.main import main
+from gcs_planner.mission.export import export_plan_dir
+from gcs_planner.mission.fleet_file import read_fleet
+from gcs_planner.planning.trajectories import write_plan
+from gcs_planner.service.fly import fly
+from gcs_planner.service.results import UploadOptions, VehicleTarget
+from gcs_planner.service.upload import prepare_from, prepare_upload, upload_fleet
+
+FAST = UploadOptions(timeout_s=0.5, retries=3, feasibility_wait_s=0.6, heartbeat_timeout_s=2.0,
+                     capability_timeout_s=1.0, no_space_wait_s=2.0)
+STUB = {"no_space_s": 0.3}
+
+
+@pytest.mark.parametrize("profile", ["ardupilot", "px4"])
+def test_fleet_accepted_read_back_and_flown(tmp_path: Path, profile: str) -> None:
+    plan = strip_plan(3)
+    rep = fly(plan=plan, out_dir=tmp_path, profile=profile, speedup=100.0, options=FAST, stub=STUB,
+              flight_timeout_s=20.0)
+    fleet = rep.fleet
+    assert fleet.all_accepted, [v.reason for v in fleet.vehicles]
+    for v in fleet.vehicles:
+        assert v.firmware == profile
+        kinds = [(t.mission_type, t.direction, t.result) for t in v.transfers]
+        assert kinds == [(m, d, "ACCEPTED") for m in ("FENCE", "RALLY", "MISSION") for d in ("upload", "download")]
+        assert v.flight is not None and v.flight.completed, v.flight
+    assert fleet.all_completed and rep.ok
+    assert rep.breaches == 0
+    assert rep.min_separation_m is not None and rep.min_separation_m >= plan.limits.separation_m
+    # the stub holds what we sent, and agrees the flights completed
+    for sv in rep.stub_report["vehicles"]:
+        assert sv["flight"]["completed"] and sv["flight"]["breaches"] == 0
+    saved = json.loads((tmp_path / "report.json").read_text())
+    assert saved["ok"] is True and len(saved["fleet"]["vehicles"]) == 3
+    for name in ("trajectories.json", "plan.png", "fleet.json", "vehicle-0.plan", "vehicle-2.waypoints"):
+        assert (tmp_path / name).is_file()
+
+
+@pytest.mark.parametrize("profile,result", [("ardupilot", "INVALID_PARAM7"), ("px4", "FEASIBILITY")])
+def test_vehicle_with_low_ceiling_refuses_others_accept_none_armed(tmp_path: Path, profile: str,
+                                                                     result: str) -> None:
+    plan = strip_plan(3)
+    stub = {**STUB, "overrides": {1: {"altitude_ceiling_m": 15.0}}}
+    rep = fly(plan=plan, out_dir=tmp_path, profile=profile, speedup=100.0, options=FAST, stub=stub,
+              flight_timeout_s=10.0)
+    by_id = {v.vehicle_id: v for v in rep.fleet.vehicles}
+    bad = by_id[1]
+    assert not bad.accepted and bad.result == result
+    assert bad.mission_type == "MISSION"
+    if profile == "ardupilot":  # refused at upload: the item is named, and the vehicle's reason
+        assert bad.seq == 1 and "NAV_TAKEOFF" in bad.item and "ceiling" in bad.reason
+    else:  # accepted, then dropped by the feasibility check
+        assert "Mission rejected" in bad.reason and "ceiling 15.0 m" in bad.reason
+    assert by_id[0].accepted and by_id[2].accepted
+    assert rep.fleet.flown is False and "none was armed" in rep.fleet.note
+    assert all(not sv["flight"]["armed"] and not sv["flight"]["started"] for sv in rep.stub_report["vehicles"])
+    assert not rep.ok
+
+
+def test_silent_vehicle_times_out_within_bound_others_succeed(tmp_path: Path) -> None:
+    from sitl_stub import FleetConfig, StubFleet
+
+    plan = strip_plan(3)
+    export_plan_dir(plan, tmp_path, "px4")
+    fleet_file = read_fleet(tmp_path / "fleet.json")
+    prepared = prepare_from(plan, fleet_file)
+    cfg = FleetConfig(vehicles=3, profile="px4", homes_file=str(tmp_path / "fleet.json"),
+                      overrides={2: {"silent": True}}, **STUB)
+    with StubFleet(cfg) as stub:
+        targets = [VehicleTarget(v.id, f"udpout:{h}:{p}", s, v.home)
+                   for v, (h, p), s in zip(fleet_file.vehicles, stub.addresses, stub.sysids, strict=True)]
+        t0 = time.monotonic()
+        res = upload_fleet(prepared, targets, FAST)
+        took = time.monotonic() - t0
+    by_id = {v.vehicle_id: v for v in res.vehicles}
+    assert by_id[0].accepted and by_id[1].accepted
+    assert not by_id[2].accepted and by_id[2].result == "TIMEOUT" and "HEARTBEAT" in by_id[2].reason
+    assert took < FAST.heartbeat_timeout_s + 3.0
+
+
+def _plan_dir(tmp_path: Path, verified: bool = True) -> Path:
+    plan = strip_plan(2)
+    if not verified:
+        assert plan.metrics is not None
+        plan = plan.with_metrics(replace(plan.metrics, verified=False))
+    write_plan(tmp_path / "trajectories.json", plan)
+    export_plan_dir(plan, tmp_path, "ardupilot")
+    return tmp_path
+
+
+def test_upload_cli_json_against_stub(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sitl_stub import FleetConfig, StubFleet
+
+    d = _plan_dir(tmp_path)
+    with StubFleet(FleetConfig(vehicles=2, homes_file=str(d / "fleet.json"), **STUB)) as stub:
+        args = ["upload", str(d), "--json", "--timeout-ms", "500", "--feasibility-wait-ms", "0"]
+        for k, (h, p) in enumerate(stub.addresses):
+            args += ["--vehicle", f"{k}=udpout:{h}:{p}"]
+        code = main(args)
+        out = json.loads(capsys.readouterr().out)
+        stored = stub.stored_mission(0)
+    assert code == 0 and out["all_accepted"] is True
+    assert [v["result"] for v in out["vehicles"]] == ["ACCEPTED", "ACCEPTED"]
+    n_sent = prepare_upload(d).missions[0].mission
+    assert len(stored) == len(n_sent) + 1  # ardupilot: home at seq 0
+
+
+def test_upload_cli_refuses_unverified_plan_and_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    d = _plan_dir(tmp_path, verified=False)
+    assert main(["upload", str(d), "--vehicle", "0=udpout:127.0.0.1:9"]) == 1
+    assert "never uploaded" in capsys.readouterr().err
+    d2 = _plan_dir(tmp_path / "ok")
+    assert main(["upload", str(d2), "--vehicle", "zero=udpout:127.0.0.1:9"]) == 2
+    assert "ID=CONNECTION" in capsys.readouterr().err
+    assert main(["upload", str(d2), "--vehicle", "7=udpout:127.0.0.1:9"]) == 2
+    assert "no such vehicle" in capsys.readouterr().err
+    assert main(["upload", str(tmp_path / "nope"), "--fleet-base-port", "14550"]) == 2
