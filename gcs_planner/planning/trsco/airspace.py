@@ -69,7 +69,7 @@ class Airspace:
             return True
         if self.segment_deficit(a, b, self.blocked_m) > 0.0:
             return False
-        return self.exact_distance(a, b) >= self.clearance_m + 1e-3
+        return self.exact_distance(a, b) >= self.clearance_m
 
     def exact_distance(self, a: np.ndarray, b: np.ndarray) -> float:
         """Smallest 3-D distance from segment a->b to any building box (inf when none is within clearance)."""
