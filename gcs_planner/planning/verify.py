@@ -243,7 +243,11 @@ def _check_clearance(plan: Plan) -> tuple[list[Violation], float]:
     jj = j0[:, None, None] + offs[None, None, :]
     ok = (ii <= i1[:, None, None]) & (jj <= j1[:, None, None]) & (ii >= 0) & (jj >= 0) & (ii < n) & (jj < n)
     h = np.where(ok, heights[np.clip(ii, 0, n - 1), np.clip(jj, 0, n - 1)], 0.0)
-    ok &= (h > 0) & (h > mn[:, 2, None, None] - reach)
+    # keep a cell only if its box is within `reach` of the sub-segment's bounding box (3-D box-to-box distance)
+    gx = np.maximum(np.maximum(ii * cell - mx[:, 0, None, None], mn[:, 0, None, None] - (ii + 1) * cell), 0.0)
+    gy = np.maximum(np.maximum(jj * cell - mx[:, 1, None, None], mn[:, 1, None, None] - (jj + 1) * cell), 0.0)
+    gz = np.maximum(mn[:, 2, None, None] - h, 0.0)
+    ok &= (h > 0) & (gx * gx + gy * gy + gz * gz < reach * reach)
     sub, wi, wj = np.nonzero(ok)
     if len(sub) == 0:
         return [], math.inf
