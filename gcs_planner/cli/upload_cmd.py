@@ -22,7 +22,15 @@ from gcs_planner.service.upload import prepare_upload, targets_for, upload_fleet
 # --backend NAME -> factory(targets, options). Other backends register here.
 BACKENDS: dict[str, Callable[[Sequence[VehicleTarget], UploadOptions], Backend]] = {
     "native": lambda targets, options: NativeBackend(targets, options),
+    "mavsdk": lambda targets, options: _mavsdk_backend(targets, options),
 }
+
+
+def _mavsdk_backend(targets: Sequence[VehicleTarget], options: UploadOptions) -> Backend:
+    """MAVSDK's MissionRaw does the transfers; imported only when chosen (it loads MAVSDK's native library)."""
+    from gcs_planner.service.mavsdk_backend import MavsdkBackend
+
+    return MavsdkBackend(targets, options)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

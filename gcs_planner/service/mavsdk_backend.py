@@ -159,6 +159,10 @@ class VehicleInfo:
     def fence_supported(self) -> bool:
         return self.capabilities is not None and bool(self.capabilities & MAV_PROTOCOL_CAPABILITY_MISSION_FENCE)
 
+    @property
+    def rally_supported(self) -> bool:
+        return self.capabilities is not None and bool(self.capabilities & MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+
 
 class MavsdkSession:
     """One vehicle through its own MAVSDK ground-station instance (a context manager; closing frees it all).
@@ -325,8 +329,12 @@ class MavsdkBackend:
 
     name = "mavsdk"
 
-    def __init__(self, options: UploadOptions | None = None) -> None:
+    def __init__(self, targets: Sequence[VehicleTarget] = (), options: UploadOptions | None = None) -> None:
         self.options = options or UploadOptions()
+        self._targets = tuple(targets)  # unused: every upload opens (and closes) its own MAVSDK instance
+
+    def close(self) -> None:
+        """Nothing stays open between uploads (each vehicle's MAVSDK instance is closed when its upload ends)."""
 
     def upload(self, vehicle: VehicleTarget, missions: VehicleMissions) -> VehicleResult:
         """Fence, rally, mission (fence and rally skipped with options.mission_only), each read back.
@@ -350,7 +358,7 @@ class MavsdkBackend:
                                     capability_timeout_s=opts.capability_timeout_s)
             info = session.open(vehicle.sysid)
         except LinkError as exc:
-            return failed("NO_HEARTBEAT", str(exc))
+            return failed("TIMEOUT", str(exc))
         with session:
             fw = info.firmware
             if not opts.mission_only and not info.fence_supported:
@@ -358,10 +366,12 @@ class MavsdkBackend:
                        else f"sent no AUTOPILOT_VERSION within {opts.capability_timeout_s:g} s")
                 return failed("NO_FENCE_SUPPORT", f"vehicle {why}; refusing to fly it without a fence "
                               "(use --mission-only for a vehicle that cannot take one)", sysid=info.sysid,
-                              firmware=fw)
+                              firmware=fw, mission_type=MissionType.FENCE)
             lists: list[tuple[int, tuple[MissionItem, ...]]] = []
             if not opts.mission_only:
-                lists += [(MissionType.FENCE, missions.fence), (MissionType.RALLY, missions.rally)]
+                lists.append((MissionType.FENCE, missions.fence))
+                if info.rally_supported:  # as the native backend: rally only where advertised
+                    lists.append((MissionType.RALLY, missions.rally))
             lists.append((MissionType.MISSION, mission_for_firmware(missions, fw, vehicle.home)))
             watch = session.watch("MISSION_CURRENT", "STATUSTEXT")
             sent_total = 0
