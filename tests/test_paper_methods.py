@@ -47,7 +47,8 @@ def test_each_method_returns_pad_to_pad_trajectories(settings):
         assert t[0] == 0.0 and np.all(np.diff(t) >= 0)
         seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
         dt = np.diff(t)
-        assert np.all(seg <= inputs.speed_mps * dt + 1e-9)
+        assert np.all(seg <= inputs.speed_mps * dt)
+        assert np.all(np.where(dt > 0, seg / np.where(dt > 0, dt, 1.0), 0.0) <= inputs.speed_mps)
         assert math.isclose(t[-1], seg.sum() / inputs.speed_mps, rel_tol=1e-9)
         for p, pre in zip(w[2:-2], d.presets_m[2:-2], strict=True):
             assert LIMITS.altitude_min_m - 1e-3 <= p[2] <= LIMITS.altitude_max_m + 1e-3
@@ -165,3 +166,18 @@ def test_paper_inputs_refuse_an_empty_fleet():
     with pytest.raises(PlanningError, match="no drones"):
         PaperInputs(heights_m=tiny_city(), cell_m=1.0, limits=LIMITS, area_m=((-1.0, -1.0), (13.0, 13.0)),
                     speed_mps=5.0, references=())
+
+
+def test_times_never_exceed_speed_even_on_near_duplicate_waypoints():
+    from gcs_planner.planning.paper.loop import _trajectories
+
+    inputs = tiny_inputs(1)
+    layout = Layout.from_inputs(inputs)
+    x = inputs.references[0].as_array().copy()
+    x[3] = x[2] + np.array([3e-8, -2e-8, 1e-8])  # a solver's near-duplicate waypoint, late in the flight
+    x[4] = x[3] + np.array([1e-9, 0.0, 0.0])
+    (d,) = _trajectories(inputs, layout, x)
+    w, t = d.as_array(), np.asarray(d.times_s)
+    seg, dt = np.linalg.norm(np.diff(w, axis=0), axis=1), np.diff(t)
+    assert np.all(dt[seg > 0] > 0)
+    assert np.all(seg[seg > 0] / dt[seg > 0] <= inputs.speed_mps)

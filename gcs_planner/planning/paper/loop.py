@@ -129,7 +129,10 @@ def _trajectories(inputs: PaperInputs, layout: Layout, x: np.ndarray) -> tuple[D
     for ref, start, n in zip(inputs.references, layout.offsets, layout.lengths, strict=True):
         w = x[start:start + n]
         seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
-        t = ref.times_s[0] + np.concatenate([[0.0], np.cumsum(seg / inputs.speed_mps)])
+        # 1 ns of slack per moving segment: a solver's near-duplicate waypoints (segments of ~1e-8 m) would
+        # otherwise come out a hair above speed_mps after the float rounding of the cumulative times.
+        dt = seg / inputs.speed_mps + np.where(seg > 0.0, 1e-9, 0.0)
+        t = ref.times_s[0] + np.concatenate([[0.0], np.cumsum(dt)])
         out.append(DroneTrajectory(
             id=ref.id, pad_m=ref.pad_m,
             waypoints_m=tuple((float(p[0]), float(p[1]), float(p[2])) for p in w),
