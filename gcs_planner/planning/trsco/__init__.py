@@ -40,10 +40,9 @@ class TrscoSettings:
 
 def _building_deficit(air: Airspace, pts: np.ndarray) -> float:
     """1.0 if some non-pad segment of one flight is not clear of buildings / area / no-fly zones, else -1.0."""
-    for s in range(1, len(pts) - 2):
-        if not air.clear(pts[s], pts[s + 1]):
-            return 1.0
-    return -1.0
+    if len(pts) < 4:
+        return -1.0
+    return 1.0 if not air.clear_many(pts[1:-2], pts[2:-1]).all() else -1.0
 
 
 def plan(world: World, allocation: Allocation, *, progress: Progress | None = None,

@@ -90,6 +90,57 @@ class Airspace:
         hi = np.stack([(ii + i0 + 1) * c, (jj + j0 + 1) * c, sub[ii, jj]], axis=1)
         return float(np.sqrt(_segment_box_dist2(a, b, lo, hi).min()))
 
+    def deficits(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Batched `segment_deficit` for segments a[i] -> b[i] (m x 3 arrays); same exact raster test."""
+        a = np.asarray(a, float)
+        b = np.asarray(b, float)
+        m = a.shape[0]
+        if m == 0:
+            return np.zeros(0)
+        ox, oy = self.origin_m
+        h = self.h_m
+        d = b - a
+        parts = [np.zeros((m, 1)), np.ones((m, 1))]
+        for k, o in ((0, ox), (1, oy)):
+            g0 = (np.minimum(a[:, k], b[:, k]) - o) / h
+            g1 = (np.maximum(a[:, k], b[:, k]) - o) / h
+            first = np.ceil(g0)
+            count = np.where(np.abs(d[:, k]) > 1e-12, np.maximum(np.floor(g1) - first + 1, 0), 0).astype(int)
+            width = int(count.max()) if m else 0
+            if width:
+                lines = first[:, None] + np.arange(width)[None, :]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t = (lines * h + o - a[:, k:k + 1]) / d[:, k:k + 1]
+                t = np.where(np.arange(width)[None, :] < count[:, None], t, 1.0)
+                parts.append(np.clip(t, 0.0, 1.0))
+        t = np.sort(np.concatenate(parts, axis=1), axis=1)
+        z = a[:, 2:3] + t * d[:, 2:3]
+        zmin = np.minimum(z[:, :-1], z[:, 1:])
+        tm = 0.5 * (t[:, :-1] + t[:, 1:])
+        u = np.floor((a[:, 0:1] + tm * d[:, 0:1] - ox) / h).astype(np.int64)
+        v = np.floor((a[:, 1:2] + tm * d[:, 1:2] - oy) / h).astype(np.int64)
+        nu, nv = self.shape
+        inside = (u >= 0) & (v >= 0) & (u < nu) & (v < nv)
+        fl = np.where(inside, self.floor_m[np.clip(u, 0, nu - 1), np.clip(v, 0, nv - 1)], np.inf)
+        worst = np.max(fl - zmin, axis=1)
+        # end points: every fine cell they touch (they may sit on a grid line)
+        for p in (a, b):
+            for du in (-1e-9, 1e-9):
+                for dv in (-1e-9, 1e-9):
+                    uu = np.floor((p[:, 0] - ox) / h + du).astype(np.int64)
+                    vv = np.floor((p[:, 1] - oy) / h + dv).astype(np.int64)
+                    ok = (uu >= 0) & (vv >= 0) & (uu < nu) & (vv < nv)
+                    f = np.where(ok, self.floor_m[np.clip(uu, 0, nu - 1), np.clip(vv, 0, nv - 1)], np.inf)
+                    worst = np.maximum(worst, f - p[:, 2])
+        return worst
+
+    def clear_many(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Batched `clear`: the raster for all segments at once, the exact test only where the raster says no."""
+        ok = self.deficits(a, b) <= 0.0
+        for i in np.flatnonzero(~ok):
+            ok[i] = self.clear(a[i], b[i])
+        return ok
+
     def point_floor(self, x_m: float, y_m: float) -> float:
         """Exact lowest clear z at a point (inf where the area or a no-fly zone forbids it)."""
         if self.box_floor(x_m, y_m, x_m, y_m) == math.inf:
@@ -157,44 +208,54 @@ class Airspace:
         Returns intermediate corner points (start and goal excluded) such that every horizontal leg at z_m is
         clear by `segment_deficit`.
         """
-        free = self.layer_mask(z_m)
         su, sv = self.cell_of(*start_xy)
         gu, gv = self.cell_of(*goal_xy)
         nu, nv = self.shape
         if not (0 <= su < nu and 0 <= sv < nv and 0 <= gu < nu and 0 <= gv < nv):
             return None
-        free = free.copy()
-        free[su, sv] = free[gu, gv] = True
-        graph = _grid_graph(free, self.h_m)
-        dist, pred = csgraph.dijkstra(graph, indices=su * nv + sv, return_predecessors=True, directed=False)
-        goal = gu * nv + gv
-        if not np.isfinite(dist[goal]):
+        # search a window around the two ends first (small graph), the whole raster only if that fails
+        span = max(abs(su - gu), abs(sv - gv))
+        cells = None
+        for pad in (max(8, span // 2 + 4), max(nu, nv)):
+            u0, u1 = max(0, min(su, gu) - pad), min(nu, max(su, gu) + pad + 1)
+            v0, v1 = max(0, min(sv, gv) - pad), min(nv, max(sv, gv) + pad + 1)
+            free = self.floor_m[u0:u1, v0:v1] <= z_m
+            free[su - u0, sv - v0] = free[gu - u0, gv - v0] = True
+            wn = v1 - v0
+            graph = _grid_graph(free, self.h_m)
+            src, dst = (su - u0) * wn + (sv - v0), (gu - u0) * wn + (gv - v0)
+            dist, pred = csgraph.dijkstra(graph, indices=src, return_predecessors=True, directed=False)
+            if np.isfinite(dist[dst]):
+                chain = [dst]
+                while chain[-1] != src:
+                    chain.append(int(pred[chain[-1]]))
+                chain.reverse()
+                cells = [((c // wn) + u0, (c % wn) + v0) for c in chain]
+                break
+            if u0 == 0 and v0 == 0 and u1 == nu and v1 == nv:
+                break
+        if cells is None:
             return None
-        cells = [goal]
-        while cells[-1] != su * nv + sv:
-            cells.append(int(pred[cells[-1]]))
-        cells.reverse()
         ox, oy = self.origin_m
         pts = [np.array([start_xy[0], start_xy[1], z_m])]
-        pts += [np.array([ox + (c // nv + 0.5) * self.h_m, oy + (c % nv + 0.5) * self.h_m, z_m]) for c in cells[1:-1]]
+        pts += [np.array([ox + (cu + 0.5) * self.h_m, oy + (cv + 0.5) * self.h_m, z_m]) for cu, cv in cells[1:-1]]
         pts.append(np.array([goal_xy[0], goal_xy[1], z_m]))
         # string pulling: from each kept point, jump to the farthest point still visible (the raster decides
         # between cell centres; the exact test is needed only for legs that touch the start or the goal)
         out: list[tuple[float, float]] = []
         last = len(pts) - 1
 
-        def visible(i: int, j: int) -> bool:
-            if self.segment_deficit(pts[i], pts[j]) <= 0.0:
-                return True
-            return (i == 0 or j == last) and self.clear(pts[i], pts[j])
-
         i = 0
         while i < last:
-            if not visible(i, i + 1):
+            cand = np.array(pts[i + 1:])
+            vis = self.deficits(np.repeat(pts[i][None, :], len(cand), axis=0), cand) <= 0.0
+            if not vis[-1]:
+                vis[-1] = self.clear(pts[i], pts[last])
+            if not vis[0] and i == 0:
+                vis[0] = self.clear(pts[0], pts[1])
+            if not vis[0]:
                 return None
-            j = i + 1
-            while j < last and visible(i, j + 1):
-                j += 1
+            j = last if vis[-1] else i + int(np.argmin(vis))  # farthest point of the visible prefix
             if j != last:
                 out.append((float(pts[j][0]), float(pts[j][1])))
             i = j

@@ -74,14 +74,15 @@ def _horizontal_need(air: Airspace, a: np.ndarray, b: np.ndarray) -> float:
     return max(0.0, air.segment_deficit(lo, hi)) + MARGIN_M
 
 
-def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str) -> list[np.ndarray]:
+def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
+             known_clear: bool = False) -> list[np.ndarray]:
     """Intermediate points that make a -> b safe (a and b flyable, in the band), possibly none.
 
     May raise a and/or b IN PLACE (a is the last point already placed): raising an end point never breaks the
     clearance of the legs before it, and costs less length than vertical detours. Order of attempts: direct;
     raise b; raise both to the level the horizontal leg needs (then to the band top); route around keep-out.
     """
-    if air.clear(a, b):
+    if known_clear or air.clear(a, b):
         return []
     top = air.altitude_max_m - TOP_MARGIN_M
     need = min(_horizontal_need(air, a, b), top)
@@ -144,12 +145,17 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     add(climb, None, True)
     prev = climb
     kept_sweep = 0
+    # one batched raster test of every direct leg at its lifted altitude; a leg that passes stays clear when
+    # its end points are raised later (monotonicity), so only the failures take the slow path
+    sw = np.array(sweep)
+    direct_ok = air.deficits(np.vstack([climb[None, :], sw[:-1]]), sw) <= 0.0
+    last_kept = -1
     for k, s in enumerate(sweep):
         what = "transit to the first preset" if prev is climb else f"sweep leg to preset {kept[k]}"
         s = s.copy()
         z_prev = float(pts[-1][2])
         try:
-            mid = _connect(air, pts[-1], s, drone_id, what)
+            mid = _connect(air, pts[-1], s, drone_id, what, bool(direct_ok[k]) and last_kept == k - 1)
         except NoSafePoint as exc:
             pts[-1][2] = z_prev
             problems.append(str(exc))  # the preset is walled in on the raster: skip it
@@ -159,6 +165,7 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
         add(s, (presets[k][0], presets[k][1]))
         prev = pts[-1]
         kept_sweep += 1
+        last_kept = k
     if kept_sweep == 0 or len(problems) > max(1, len(kept) // 10):
         raise NoSafePoint(f"drone {drone_id}: {len(problems)} of {len(kept)} presets cannot be reached safely; "
                           f"first: {problems[0]}")
