@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,10 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
-def _progress(console: Any, status: Any):  # noqa: ANN202 - returns the progress callback
+def _progress(status: Any) -> Callable[[IterationInfo], None]:
+    """A progress callback that rewrites the rich status line with the latest iteration."""
+
     def show(info: IterationInfo) -> None:
         parts = [f"iteration {info.iteration}", f"{info.time_s:.2f} s"]
-        if info.radius_m == info.radius_m:
+        if info.radius_m == info.radius_m:  # not NaN
             parts.append(f"radius {info.radius_m:.2f} m")
         if info.violation_m == info.violation_m:
             parts.append(f"violation {info.violation_m:.3f} m")
@@ -56,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
 
         console = Console(stderr=True)
         with console.status(f"planning {scenario.name} with {args.method} ...") as status:
-            outcome = plan_scenario_full(scenario, args.method, _progress(console, status))
+            outcome = plan_scenario_full(scenario, args.method, _progress(status))
     else:
         outcome = plan_scenario_full(scenario, args.method)
     plan = outcome.plan
