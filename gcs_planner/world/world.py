@@ -145,26 +145,48 @@ class World:
 
 def _clearance_floor(city: City, clearance_m: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """max over nearby building cells of roof + sqrt(c^2 - d^2) (d = horizontal distance to the cell box)."""
+    shape = np.broadcast(x, y).shape
+    xf = np.broadcast_to(x, shape).ravel()
+    yf = np.broadcast_to(y, shape).ravel()
     cell = city.cell_m
     n = city.size_cells
     k = int(math.ceil(clearance_m / cell)) + 1
+    di, dj = (a.ravel() for a in np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij"))
+    c2 = clearance_m * clearance_m
+    heights = city.heights_m
+    if len(xf) * len(di) > 200_000:  # many points: loop over the offsets, vectorised over points
+        return _clearance_floor_by_offset(city, clearance_m, xf, yf, k).reshape(shape)
+    px, py = xf[:, None], yf[:, None]  # few points: all (point, offset) pairs at once
+    ii = np.floor(px / cell).astype(np.int64) + di[None, :]
+    jj = np.floor(py / cell).astype(np.int64) + dj[None, :]
+    valid = (ii >= 0) & (ii < n) & (jj >= 0) & (jj < n)
+    h = np.where(valid, heights[np.clip(ii, 0, n - 1), np.clip(jj, 0, n - 1)], 0.0)
+    dx = np.maximum(np.maximum(ii * cell - px, px - (ii + 1) * cell), 0.0)
+    dy = np.maximum(np.maximum(jj * cell - py, py - (jj + 1) * cell), 0.0)
+    d2 = dx * dx + dy * dy
+    near = (h > 0) & ((d2 < c2) | (d2 <= 0.0))
+    out = np.where(near, h + np.sqrt(np.maximum(c2 - d2, 0.0)), 0.0).max(axis=1, initial=0.0)
+    return out.reshape(shape)
+
+
+def _clearance_floor_by_offset(city: City, clearance_m: float, x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
+    cell = city.cell_m
+    n = city.size_cells
     hp = np.pad(city.heights_m, k)
     i0 = np.floor(x / cell).astype(np.int64)
     j0 = np.floor(y / cell).astype(np.int64)
-    out = np.zeros(np.broadcast(x, y).shape)
+    out = np.zeros(len(x))
     c2 = clearance_m * clearance_m
     for di in range(-k, k + 1):
         ii = i0 + di
-        lo_x = ii * cell
-        dx = np.maximum(np.maximum(lo_x - x, x - (lo_x + cell)), 0.0)
+        dx = np.maximum(np.maximum(ii * cell - x, x - (ii + 1) * cell), 0.0)
         vi = (ii >= 0) & (ii < n)
         for dj in range(-k, k + 1):
             jj = j0 + dj
             valid = vi & (jj >= 0) & (jj < n)
             if not np.any(valid):
                 continue
-            lo_y = jj * cell
-            dy = np.maximum(np.maximum(lo_y - y, y - (lo_y + cell)), 0.0)
+            dy = np.maximum(np.maximum(jj * cell - y, y - (jj + 1) * cell), 0.0)
             d2 = dx * dx + dy * dy
             h = np.where(valid, hp[np.clip(ii + k, 0, n + 2 * k - 1), np.clip(jj + k, 0, n + 2 * k - 1)], 0.0)
             near = (h > 0) & ((d2 < c2) | (d2 <= 0.0))
