@@ -52,6 +52,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     lim = world.scenario.limits
     speed = world.scenario.fleet.speed_mps
     air = build_airspace(world)
+    marks = {"airspace_s": time.perf_counter() - started}
     paths: list[Path] = []
     for task in allocation.tasks:
         try:
@@ -59,6 +60,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
         except NoSafePoint as exc:
             return MethodResult((), "no_safe_plan", 0, reason=str(exc),
                                 extra={"setup_time_s": time.perf_counter() - started})
+    marks["build_s"] = time.perf_counter() - started
     timed_paths, delays, unscheduled = schedule(paths, speed * settings.speed_factor, lim.separation_m)
     times, presets, fixed = [], [], []
     for path, (pts, ts) in zip(paths, timed_paths, strict=True):
@@ -73,12 +75,14 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     fleet: Fleet = make_fleet(times, presets, fixed, air, speed, lim.separation_m, lim.deviation_m, settings.weights)
     x0 = np.concatenate([pts.ravel() for pts, _ in timed_paths])
     setup_s = time.perf_counter() - started
+    marks["schedule_s"] = setup_s
     x = x0
     iterations, iter_times, status = 0, (), "constructed"
     if settings.optimise:
         res = trust_region(x0, lambda xx, r: solve_step(fleet, xx, r, settings.solver),
                            lambda xx: merit(fleet, xx), lambda xx: violation(fleet, xx), settings.region, progress)
         x, iterations, iter_times, status = res.x, res.iterations, res.iteration_times_s, res.status
+    marks["scp_s"] = time.perf_counter() - started
     # self-check; fall back to the construction if the optimised plan is somehow worse
     reason = ""
 
@@ -100,6 +104,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
         if deficit > 0.0:
             parts.append("a leg is too close to a building or leaves the flyable area")
         reason = "; ".join(parts)
+    marks["check_s"] = time.perf_counter() - started
     drones = []
     for k, pts in enumerate(fleet.split(x)):
         path = paths[k]
@@ -110,7 +115,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
         drones.append(DroneTrajectory(path.drone_id, path.pad_m, tuple(wps), tuple(float(t) for t in fleet.times[k]),
                                       pre))
     return MethodResult(tuple(drones), status, iterations, tuple(iter_times), reason,
-                        extra={"setup_time_s": setup_s, "delays_s": delays,
+                        extra={"setup_time_s": setup_s, "delays_s": delays, "marks_s": marks,
                                "dropped_presets": sum(p.dropped_presets for p in paths), "solver": settings.solver,
                                "constructed_merit": merit(fleet, x0), "merit": merit(fleet, x)})
 

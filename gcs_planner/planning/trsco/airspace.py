@@ -86,6 +86,15 @@ class Airspace:
         ii, jj = np.nonzero(sub > 0)
         if ii.size == 0:
             return math.inf
+        # keep only cells whose centre is within clearance + half a diagonal of the segment (horizontally)
+        cx, cy = (ii + i0 + 0.5) * c, (jj + j0 + 0.5) * c
+        d2 = b[:2] - a[:2]
+        den = float(d2 @ d2)
+        tt = np.clip(((cx - a[0]) * d2[0] + (cy - a[1]) * d2[1]) / den, 0.0, 1.0) if den > 1e-18 else np.zeros(ii.size)
+        near = np.hypot(cx - a[0] - tt * d2[0], cy - a[1] - tt * d2[1]) <= self.clearance_m + 0.7072 * c + 1e-9
+        ii, jj = ii[near], jj[near]
+        if ii.size == 0:
+            return math.inf
         lo = np.stack([(ii + i0) * c, (jj + j0) * c, np.zeros(ii.size)], axis=1)
         hi = np.stack([(ii + i0 + 1) * c, (jj + j0 + 1) * c, sub[ii, jj]], axis=1)
         return float(np.sqrt(_segment_box_dist2(a, b, lo, hi).min()))
@@ -216,7 +225,7 @@ class Airspace:
         # search a window around the two ends first (small graph), the whole raster only if that fails
         span = max(abs(su - gu), abs(sv - gv))
         cells = None
-        for pad in (max(8, span // 2 + 4), max(nu, nv)):
+        for pad in (max(8, span // 2 + 4), max(16, span + 8), max(nu, nv)):
             u0, u1 = max(0, min(su, gu) - pad), min(nu, max(su, gu) + pad + 1)
             v0, v1 = max(0, min(sv, gv) - pad), min(nv, max(sv, gv) + pad + 1)
             free = self.floor_m[u0:u1, v0:v1] <= z_m
@@ -245,14 +254,18 @@ class Airspace:
         out: list[tuple[float, float]] = []
         last = len(pts) - 1
 
+        exact_start = self.box_floor(start_xy[0], start_xy[1], start_xy[0], start_xy[1]) > z_m
+        exact_goal = self.box_floor(goal_xy[0], goal_xy[1], goal_xy[0], goal_xy[1]) > z_m
         i = 0
         while i < last:
             cand = np.array(pts[i + 1:])
             vis = self.deficits(np.repeat(pts[i][None, :], len(cand), axis=0), cand) <= 0.0
-            if not vis[-1]:
+            if not vis[-1] and (exact_goal or (i == 0 and exact_start)):
                 vis[-1] = self.clear(pts[i], pts[last])
-            if not vis[0] and i == 0:
+            if not vis[0] and i == 0 and exact_start:
                 vis[0] = self.clear(pts[0], pts[1])
+            if not vis[0] and i + 1 == last and exact_goal:
+                vis[0] = vis[-1]
             if not vis[0]:
                 return None
             j = last if vis[-1] else i + int(np.argmin(vis))  # farthest point of the visible prefix

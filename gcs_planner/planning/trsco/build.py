@@ -82,23 +82,33 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     clearance of the legs before it, and costs less length than vertical detours. Order of attempts: direct;
     raise b; raise both to the level the horizontal leg needs (then to the band top); route around keep-out.
     """
-    if known_clear or air.clear(a, b):
+    if known_clear:
         return []
     top = air.altitude_max_m - TOP_MARGIN_M
     need = min(_horizontal_need(air, a, b), top)
-    for level in np.unique(np.linspace(b[2], max(need, b[2]), 4)[1:]):
-        if air.clear(a, np.array([b[0], b[1], level])):
-            b[2] = level
-            return []
-    for level in ((need, top) if need < top else (top,)):
-        a2 = np.array([a[0], a[1], max(a[2], level)])
-        b2 = np.array([b[0], b[1], max(b[2], level)])
-        if air.clear(a2, b2):
-            a[2], b[2] = a2[2], b2[2]
-            return []
+    # candidates, cheapest in length first: direct; b raised; both raised to the needed level; both to the top
+    cands = [(a[2], b[2])]
+    cands += [(a[2], float(z)) for z in np.unique(np.linspace(b[2], max(need, b[2]), 4)[1:])]
+    cands += [(max(a[2], lv), max(b[2], lv)) for lv in ((need, top) if need < top else (top,))]
+    starts = np.array([[a[0], a[1], za] for za, _ in cands])
+    ends = np.array([[b[0], b[1], zb] for _, zb in cands])
+    raster_ok = air.deficits(starts, ends) <= 0.0
+    order = [0] if raster_ok[0] else []
+    if not raster_ok[0] and air.clear(starts[0], ends[0]):  # the raster is conservative: ask the exact test
+        order = [0]
+    if not order:
+        order = [k for k in range(len(cands)) if raster_ok[k]]
+    if not order:
+        order = [k for k in range(1, len(cands)) if air.clear(starts[k], ends[k])][:1]
+    if order:
+        a[2], b[2] = cands[order[0]]
+        return []
     best: tuple[float, list[np.ndarray]] | None = None
     low = max(a[2], b[2])
+    flat = float(np.hypot(b[0] - a[0], b[1] - a[1]))
     for level in sorted({low, 0.5 * (low + top), top}):
+        if best is not None and flat + 2 * level - a[2] - b[2] >= best[0]:
+            break  # even a straight leg at this level would be longer than the best route found
         corners = air.route((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), level)
         if corners is None:
             continue

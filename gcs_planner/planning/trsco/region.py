@@ -29,7 +29,7 @@ class RegionSettings:
     shrink_ratio: float = 0.25
     grow: float = 2.0
     shrink: float = 0.25
-    max_iterations: int = 8
+    max_iterations: int = 3
     step_tol_m: float = 0.05
     decrease_tol: float = 1e-4
 
