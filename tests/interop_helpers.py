@@ -256,3 +256,25 @@ class MavsdkVehicle:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def write_verified_plan_dir(out_dir: Path, *, drones: int = 2, firmware: str = "ardupilot",
+                            no_fly_zones: tuple = ()) -> object:
+    """A plan directory for `gcs-planner upload`: the mission layer's sample plan, verified by the real verifier
+    (metrics.verified from verify_plan), trajectories.json + fleet.json + per-vehicle files. Returns the Plan."""
+    from gcs_planner.mission.export import export_plan_dir
+    from gcs_planner.mission.samples import sample_plan
+    from gcs_planner.planning.trajectories import Metrics, write_plan
+    from gcs_planner.planning.verify import verify_plan
+
+    plan = sample_plan(drones, no_fly_zones=no_fly_zones)
+    report = verify_plan(plan)
+    assert report.ok, report
+    plan = plan.with_metrics(Metrics(path_length_m=0.0, smoothness=0.0, coverage_m2=0.0, coverage_fraction=0.0,
+                                     paper_coverage_m2=0.0, solve_time_s=0.0, iterations=0, verified=True,
+                                     min_clearance_m=report.min_clearance_m,
+                                     min_separation_m=report.min_separation_m))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_plan(out_dir / "trajectories.json", plan)
+    export_plan_dir(plan, out_dir, firmware)
+    return plan
