@@ -1,0 +1,97 @@
+"""`gcs-planner bench`: planners side by side on the same generated scenarios, or (--upload) the upload benchmark.
+
+Exit 0 when the benchmark ran (whatever the figures), 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+from pathlib import Path
+
+from gcs_planner.errors import ScenarioError
+from gcs_planner.files import write_json_atomic, write_text_atomic
+
+
+def _ints(text: str, what: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise ScenarioError(f"bench: {what} must be comma-separated integers, got {text!r}") from None
+    if not values or any(v < 1 for v in values):
+        raise ScenarioError(f"bench: {what} must list positive integers, got {text!r}")
+    return values
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--drones", default="5,10", help="fleet sizes, comma-separated [5,10]")
+    parser.add_argument("--seeds", type=int, default=20, help="scenarios (city seeds) per fleet size [20]")
+    parser.add_argument("--methods", default="trsco,paper-enhanced",
+                        help="methods, comma-separated [trsco,paper-enhanced]")
+    parser.add_argument("--paper-seeds", type=int, default=5, help="seeds for the slow paper-* methods [5]")
+    parser.add_argument("--paper-max-drones", type=int, default=10, help="largest fleet for paper-* methods [10]")
+    parser.add_argument("--scenario", type=Path, default=None,
+                        help="benchmark this scenario's class (city seeds 0..K-1) instead of the paper class")
+    parser.add_argument("--out", type=Path, default=None, help="directory for bench.json and bench.md")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of the markdown table")
+    parser.add_argument("--quiet", action="store_true", help="no per-run progress lines on stderr")
+    up = parser.add_argument_group("upload benchmark")
+    up.add_argument("--upload", action="store_true", help="benchmark uploads to a simulated fleet instead")
+    up.add_argument("--vehicles", default="1,10,50", help="fleet sizes for --upload [1,10,50]")
+    up.add_argument("--items", type=int, default=100, help="mission items per vehicle for --upload [100]")
+    up.add_argument("--profile", default="px4", choices=("px4", "ardupilot"), help="stub profile for --upload")
+    up.add_argument("--runs", type=int, default=3, help="repetitions per fleet size for --upload [3]")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.upload:
+        from gcs_planner.service.upload_bench import run_upload_bench
+
+        return int(run_upload_bench(args))
+    from gcs_planner.planning.bench import BenchSpec, render_markdown, run_bench, to_json
+    from gcs_planner.planning.methods import METHODS
+    from gcs_planner.world.scenario import load_scenario
+
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+    for m in methods:
+        if m not in METHODS:
+            raise ScenarioError(f"bench: unknown method {m!r} (known: {', '.join(METHODS)})")
+    if args.seeds < 1:
+        raise ScenarioError(f"bench: --seeds must be >= 1, got {args.seeds}")
+    scenario = load_scenario(args.scenario) if args.scenario is not None else None
+    spec = BenchSpec(_ints(args.drones, "--drones"), args.seeds, methods, args.paper_seeds, args.paper_max_drones,
+                     scenario)
+
+    def show(r: object) -> None:
+        if not args.quiet:
+            print(f"  {r.method} N={r.drones} seed={r.seed}: {r.wall_s:.3f} s, {r.status}, "  # type: ignore[attr-defined]
+                  f"verified={r.verified}", file=sys.stderr)  # type: ignore[attr-defined]
+
+    runs, rows = run_bench(spec, show)
+    table = render_markdown(rows, spec)
+    data = to_json(runs, rows, spec)
+    data["machine"] = {"python": platform.python_version(), "platform": platform.platform(),
+                       "cpu": _cpu_model(), "nproc": _nproc()}
+    if args.out is not None:
+        write_json_atomic(args.out / "bench.json", data)
+        write_text_atomic(args.out / "bench.md", table)
+    print(json.dumps(data, indent=1) if args.json else table)
+    return 0
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _nproc() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
