@@ -40,6 +40,9 @@ def run(args: argparse.Namespace) -> int:
     sep = report.min_separation_m
     print(f"min separation observed {'n/a' if sep is None else f'{sep:.2f} m'} "
           f"(required {report.separation_required_m:.2f} m), fence breaches {report.breaches}")
+    if report.fleet.flown and not report.separation_ok:
+        print("WARNING: the simulated fleet flew closer than the scenario's separation: the vehicles did not keep "
+              "the plan's timeline (see report.json stub.fleet.min_separation_pair)")
     print(f"wrote {report.out_dir}/: trajectories.json, plan.png, fleet.json, vehicle-*.plan, "
           f"vehicle-*.waypoints, {REPORT_FILE}")
     print("fly: ok" if report.ok else "fly: NOT all vehicles accepted and completed")

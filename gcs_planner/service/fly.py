@@ -58,10 +58,15 @@ class FlyReport:
     def ok(self) -> bool:
         return self.fleet.all_completed
 
+    @property
+    def separation_ok(self) -> bool:
+        return self.min_separation_m is not None and self.min_separation_m >= self.separation_required_m
+
     def to_json(self) -> dict[str, Any]:
         sep = self.min_separation_m
         return {"scenario": self.scenario, "method": self.method, "profile": self.profile, "speedup": self.speedup,
-                "out_dir": self.out_dir, "ok": self.ok, "separation_required_m": self.separation_required_m,
+                "out_dir": self.out_dir, "ok": self.ok, "separation_ok": self.separation_ok,
+                "separation_required_m": self.separation_required_m,
                 "min_separation_m": None if sep is None or not math.isfinite(sep) else sep,
                 "breaches": self.breaches, "plan_metrics": self.plan_metrics, "timings_s": self.timings_s,
                 "fleet": self.fleet.to_json(), "stub": self.stub_report}
