@@ -21,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pymap3d
 
 from sitl_stub.config import FleetConfig, resolve
 from sitl_stub.faults import FaultInjector, FaultSpec
@@ -116,7 +117,7 @@ class StubFleet:
     def report(self) -> dict:
         """A consistent snapshot: per-vehicle transfers, stored items, flight, counters; fleet separation."""
         with self._lock:
-            vehicles = [v.snapshot() for v in self._vehicles]
+            vehicles = [v.snapshot(p) for v, p in zip(self._vehicles, self._positions(), strict=True)]
             return {
                 "fleet": {"vehicles": len(self.settings), "speedup": self.config.speedup,
                           "sim_time_s": round(self.sim_time_s, 3),
@@ -131,15 +132,24 @@ class StubFleet:
                 "vehicles": vehicles,
             }
 
+    def _positions(self) -> list[tuple[float, float, float]]:
+        """Every vehicle's (lat, lon, alt_amsl) in one vectorised conversion (pymap3d is slow per call)."""
+        if not self._vehicles:
+            return []
+        enu = np.array([v.flight.pos for v in self._vehicles], dtype=float)
+        lat, lon, alt = pymap3d.enu2geodetic(enu[:, 0], enu[:, 1], enu[:, 2], self.frame.lat_deg,
+                                             self.frame.lon_deg, self.frame.alt_amsl_m)
+        return [(float(a), float(b), float(c)) for a, b, c in zip(lat, lon, alt, strict=True)]
+
     def wait_until(self, predicate: Callable[[dict], bool], timeout_s: float) -> bool:
-        """Poll predicate(report()) every 20 ms until true (True) or timeout_s elapses (False)."""
+        """Poll predicate(report()) every 50 ms until true (True) or timeout_s elapses (False)."""
         deadline = time.monotonic() + timeout_s
         while True:
             if predicate(self.report()):
                 return True
             if time.monotonic() >= deadline:
                 return False
-            time.sleep(0.02)
+            time.sleep(0.05)
 
     def stored_mission(self, index: int, mission_type: int = 0) -> list[dict]:
         """Stored items of vehicle `index` (mission 0, fence 1, rally 2) as dicts (NaN -> None)."""

@@ -595,9 +595,10 @@ class Vehicle:
                 self.statustext(f"Fence breach: {why}; returning to launch", now_s, severity=2)
 
     # ------------------------------------------------------------------ report
-    def snapshot(self) -> dict:
+    def snapshot(self, position: tuple[float, float, float] | None = None) -> dict:
+        """JSON-ready state; position (lat, lon, alt_amsl) may be given when the fleet converted it in bulk."""
         f = self.flight
-        lat, lon, alt = self.position_geodetic()
+        lat, lon, alt = position if position is not None else self.position_geodetic()
         counters = dict(self.counters)
         counters.update(self.server.counters)
         if self.faults is not None:
