@@ -83,6 +83,7 @@ def test_enhanced_run_applies_the_update_rule_each_iteration():
     for q in range(len(radii) - 1):
         assert radii[q + 1] == pytest.approx(update_radius(radii[q], viol[q], settings))
     assert result.status == "max_iterations"  # it oscillates on the piecewise-constant height map, as measured
+    assert "last violation" in result.reason and "radius" in result.reason
 
 
 def test_w_delta_changes_nothing():

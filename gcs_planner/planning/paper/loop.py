@@ -56,7 +56,7 @@ def run_paper_method(inputs: PaperInputs, settings: PaperSettings, progress: Pro
     log: dict[str, list[Any]] = {key: [] for key in (
         "radius_m", "violation_m", "objective", "build_time_s", "solve_time_s", "compile_time_s", "solver_time_s",
         "roof_constraints", "separation_constraints", "solver_status")}
-    status, reason = "max_iterations", f"no convergence within {settings.max_iterations} iterations"
+    status, reason = "max_iterations", ""
     j_old = objective_value(layout, ref)
     for q in range(1, settings.max_iterations + 1):
         t0 = time.perf_counter()
@@ -106,6 +106,10 @@ def run_paper_method(inputs: PaperInputs, settings: PaperSettings, progress: Pro
         if radius is not None:
             radius = update_radius(radius, viol, settings)
 
+    if status == "max_iterations":
+        last_viol = log["violation_m"][-1] if log["violation_m"] else math.nan
+        reason = (f"no convergence within {settings.max_iterations} iterations (last violation {last_viol:.3g} m"
+                  + ("" if radius is None else f", radius {radius:.3g} m") + ")")
     drones = _trajectories(inputs, layout, ref)
     extra: dict[str, Any] = {"solver": settings.solver, "settings": settings.to_json(), **log}
     return MethodResult(drones=drones, status=status, iterations=len(times), iteration_times_s=tuple(times),

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from gcs_planner.errors import PlanningError
 from gcs_planner.planning.trajectories import DroneTrajectory
+from gcs_planner.world.allocation import Allocation, reference_flight
 from gcs_planner.world.scenario import Limits
+from gcs_planner.world.world import World
 
 Point2 = tuple[float, float]
 
@@ -50,10 +51,8 @@ class PaperInputs:
         return (self.size_cells - 1) * self.cell_m
 
 
-def inputs_from_world(world: Any, allocation: Any) -> PaperInputs:
-    """Build the inputs from the foundation's World and Allocation (reference flight per task)."""
-    from gcs_planner.world.allocation import reference_flight
-
+def inputs_from_world(world: World, allocation: Allocation) -> PaperInputs:
+    """Build the inputs from the World and the Allocation: one reference flight (x^0) per task."""
     scenario = world.scenario
     refs = tuple(reference_flight(world, task) for task in allocation.tasks)
     return PaperInputs(

@@ -30,6 +30,7 @@ import scipy.sparse as sp
 
 from gcs_planner.planning.paper.model import HeightMap, PaperInputs
 from gcs_planner.planning.paper.settings import PaperSettings
+from gcs_planner.planning.trajectories import DroneTrajectory
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,7 +74,7 @@ class Layout:
                    sp.block_diag(d1_blocks, format="csr"), sp.block_diag(d2_blocks, format="csr"))
 
 
-def _pad_run(ref) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _pad_run(ref: DroneTrajectory) -> np.ndarray:
     """Leading and trailing waypoints straight above the pad (horizontal distance < 1 mm) without a preset."""
     n = len(ref.waypoints_m)
     above = np.array([p is None and math.hypot(w[0] - ref.pad_m[0], w[1] - ref.pad_m[1]) < 1e-3

@@ -16,9 +16,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from gcs_planner.errors import PlannerError
+
+if TYPE_CHECKING:
+    from gcs_planner.planning.service import PlanOutcome
 
 PAPER_METHODS = ("paper-enhanced", "paper-original", "paper-scs")
 MISSIONS_DIR = Path(__file__).resolve().parents[3] / "missions"
@@ -48,7 +51,7 @@ class TableRow:
     error: str = ""
 
 
-def row_from_outcome(outcome: Any) -> TableRow:
+def row_from_outcome(outcome: PlanOutcome) -> TableRow:
     """Read one row off plan_scenario_full's outcome: the plan's metrics, the method result, the verifier report."""
     plan, result, report = outcome.plan, outcome.result, outcome.report
     m = plan.metrics
