@@ -129,3 +129,19 @@ def test_upload_cli_refuses_unverified_plan_and_bad_input(tmp_path: Path, capsys
     assert main(["upload", str(d2), "--vehicle", "7=udpout:127.0.0.1:9"]) == 2
     assert "no such vehicle" in capsys.readouterr().err
     assert main(["upload", str(tmp_path / "nope"), "--fleet-base-port", "14550"]) == 2
+
+
+def test_fly_cli_default_scenario_from_another_directory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)  # the default scenario must be found beside the package, not only in the cwd
+    code = main(["fly", "--out", str(tmp_path / "run"), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert out["scenario"] == "paper-5" and out["fleet"]["all_accepted"] is True
+    assert code == (0 if out["ok"] else 1)
+    assert out["fleet"]["all_completed"] is True and code == 0
+    assert (tmp_path / "run" / "report.json").is_file() and (tmp_path / "run" / "plan.png").is_file()
+
+
+def test_fly_cli_bad_scenario_is_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["fly", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "x")]) == 2
+    assert "not found" in capsys.readouterr().err

@@ -70,8 +70,9 @@ def render_table(result: FleetResult, title: str) -> None:
 
 
 @contextmanager
-def progress_bar(total: int, label: str, enabled: bool) -> Iterator[Callable[[int, str], None]]:
-    """A rich progress bar advanced once per finished vehicle; a no-op when not enabled (not a TTY / --json)."""
+def progress_bar(total: int | None, label: str, enabled: bool) -> Iterator[Callable[[int, str], None]]:
+    """A rich progress bar advanced once per finished vehicle (total None: not known yet); a no-op when not
+    enabled (not a TTY, or --json)."""
     if not enabled or not sys.stdout.isatty():
         yield lambda vehicle_id, state: None
         return

@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    with progress_bar(1, "flying", not args.json) as step:
+    with progress_bar(None, "planning, uploading, flying", not args.json) as step:
         report = fly(args.scenario, args.out, method=args.method, profile=args.profile, speedup=args.speedup,
                      progress=step)
     if args.json:
