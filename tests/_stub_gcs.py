@@ -149,18 +149,25 @@ class Gcs:
         return self.recv("HEARTBEAT", timeout_s, src=src)
 
     def upload(self, addr: Addr, target: int, items: list[tuple], mission_type: int = 0, timeout_s: float = 5.0,
-               seq_offset: int = 0, stop_after: int | None = None, send_count: bool = True):
-        """Upload items; returns (MISSION_ACK or None, request types seen). seq_offset shifts the seq sent."""
+               seq_offset: int = 0, stop_after: int | None = None, send_count: bool = True,
+               retry_s: float | None = None):
+        """Upload items; returns (MISSION_ACK or None, request types seen). seq_offset shifts the seq sent.
+        With retry_s, a silence that long re-sends the COUNT (nothing requested yet) or the last item sent."""
+        count_msg = self.mav.mission_count_encode(target, 1, len(items), mission_type)
         if send_count:
-            self.send(self.mav.mission_count_encode(target, 1, len(items), mission_type), addr)
+            self.send(count_msg, addr)
         seen: list[str] = []
         answered = 0
+        last = None
         until = time.monotonic() + timeout_s
         while time.monotonic() < until:
-            m = self.recv(("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"), until - time.monotonic(),
-                          src=target)
+            wait = until - time.monotonic() if retry_s is None else min(retry_s, until - time.monotonic())
+            m = self.recv(("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"), wait, src=target)
             if m is None:
-                return None, seen
+                if retry_s is None or time.monotonic() >= until:
+                    return None, seen
+                self.send(last if last is not None else count_msg, addr)
+                continue
             if m.get_type() == "MISSION_ACK":
                 return m, seen
             seen.append(m.get_type())
@@ -169,8 +176,9 @@ class Gcs:
             if m.seq >= len(items):
                 continue
             frame, cmd, p1, p2, p3, p4, x, y, z = items[m.seq]
-            self.send(self.mav.mission_item_int_encode(target, 1, m.seq + seq_offset, frame, cmd, 0, 1, p1, p2, p3,
-                                                       p4, x, y, z, mission_type), addr)
+            last = self.mav.mission_item_int_encode(target, 1, m.seq + seq_offset, frame, cmd, 0, 1, p1, p2, p3,
+                                                    p4, x, y, z, mission_type)
+            self.send(last, addr)
             answered += 1
         return None, seen
 

@@ -212,18 +212,15 @@ def test_faults_duplicate_reorder_latency_upload_still_accepted() -> None:
         assert len(fleet.stored_mission(0)) == len(simple_mission(8))
 
 
-def test_loss_drops_datagrams_and_vehicle_rerequests() -> None:
-    cfg = FleetConfig(vehicles=1, profile="px4", loss=0.2, seed=11)
+def test_loss_both_ways_upload_completes_with_retries() -> None:
+    cfg = FleetConfig(vehicles=1, profile="px4", loss=0.25, seed=11)
     with StubFleet(cfg) as fleet, Gcs() as gcs:
         addr, sysid = fleet.addresses[0], fleet.sysids[0]
-        ack = None
-        for _ in range(5):  # our toy GCS does not retry its COUNT; the vehicle re-requests lost items
-            ack, _ = gcs.upload(addr, sysid, simple_mission(6), timeout_s=6.0)
-            if ack is not None and ack.type == 0:
-                break
+        ack, _ = gcs.upload(addr, sysid, simple_mission(10), timeout_s=20.0, retry_s=0.3)
         assert ack is not None and ack.type == 0
+        assert len(fleet.stored_mission(0)) == len(simple_mission(10))
         c = fleet.report()["vehicles"][0]["counters"]
-        assert c["fault_dropped"] > 0
+        assert c["fault_dropped"] > 0 and c["rerequests"] + c["ignored_wrong_seq"] > 0
 
 
 def _open_fds() -> int:
