@@ -182,3 +182,29 @@ def test_times_never_exceed_speed_even_on_near_duplicate_waypoints():
     seg, dt = np.linalg.norm(np.diff(w, axis=0), axis=1), np.diff(t)
     assert np.all(dt[seg > 0] > 0)
     assert np.all(seg[seg > 0] / dt[seg > 0] <= inputs.speed_mps)
+
+
+def test_soft_term_is_in_the_objective_but_only_as_a_constant():
+    inputs = tiny_inputs(2)
+    layout = Layout.from_inputs(inputs)
+    hm = HeightMap.from_heights(inputs.heights_m, inputs.cell_m)
+    pairs = separation_pairs(layout)
+    ref = np.concatenate([r.as_array() for r in inputs.references])
+    values, solutions = [], []
+    for w in (0.0, 100.0):
+        problem, x, _ = build_subproblem(inputs, layout, hm, pairs, ref, 3.0, dataclasses.replace(ENHANCED, w_delta=w))
+        problem.solve(solver="CLARABEL")
+        values.append(problem.value)
+        solutions.append(x.value)
+    assert values[1] - values[0] == pytest.approx(100.0 * 3.0 ** ENHANCED.p, rel=1e-6)
+    np.testing.assert_allclose(solutions[0], solutions[1], rtol=0, atol=1e-9)
+
+
+def test_method_settings_are_the_documented_ones():
+    assert (ENHANCED.trust_region, ENHANCED.filtering, ENHANCED.solver, ENHANCED.soft_term) == \
+        ("adaptive", True, "CLARABEL", True)
+    assert (ORIGINAL.trust_region, ORIGINAL.filtering, ORIGINAL.solver) == ("static", False, "CLARABEL")
+    assert (SCS.trust_region, SCS.filtering, SCS.solver) == ("none", False, "SCS")
+    result = run_paper_method(tiny_inputs(1), SCS)
+    assert result.extra["solver"] == "SCS" and all(math.isnan(r) for r in result.extra["radius_m"])
+    assert result.extra["settings"]["rule"] == "equations"
