@@ -84,6 +84,30 @@ class QPProblem:
             raise SolverError("QP: P or q holds a non-finite value")
         return prob
 
+    def without_fixed(self) -> tuple[QPProblem, np.ndarray, np.ndarray]:
+        """The same QP over the variables whose bounds differ (x_l == x_u are substituted).
+
+        Returns (reduced problem, boolean mask of the kept variables, full-length values of the fixed ones).
+        Fixed variables cost an interior-point solver as much as free ones; the SCP pins many waypoints.
+        """
+        free = self.x_l < self.x_u
+        if free.all():
+            return self, free, np.zeros(self.n)
+        xf = np.where(free, 0.0, self.x_l)
+        p = self.P.tocsc()
+        p_ff = p[free][:, free]
+        q = self.q[free] + (p[free][:, ~free] @ xf[~free])
+        kw: dict[str, object] = {}
+        if self.A.shape[0]:
+            kw["A"] = self.A[:, free]
+            kw["b"] = self.b - self.A[:, ~free] @ xf[~free]
+        if self.G.shape[0]:
+            shift = self.G[:, ~free] @ xf[~free]
+            kw["G"] = self.G[:, free]
+            kw["g_l"] = self.g_l - shift
+            kw["g_u"] = self.g_u - shift
+        return QPProblem.build(p_ff, q, x_l=self.x_l[free], x_u=self.x_u[free], **kw), free, xf  # type: ignore[arg-type]
+
     def objective(self, x: np.ndarray) -> float:
         """1/2 x'Px + q'x."""
         return float(0.5 * x @ (self.P @ x) + self.q @ x)

@@ -46,7 +46,9 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     low = air.altitude_min_m + MARGIN_M
     x, y, z = preset
     z = min(z, top)  # the allocation's altitude is a wish; the band top with our margin wins
-    need = max(z, low, min(air.floor_at(x, y), air.point_floor(x, y)) + MARGIN_M)
+    raster = air.floor_at(x, y) + MARGIN_M
+    # prefer the raster's floor (legs from here then pass the cheap test); the exact floor where that is too high
+    need = max(z, low, raster if raster <= top else air.point_floor(x, y) + MARGIN_M)
     if need <= top:
         return np.array([x, y, need])
     best: tuple[float, np.ndarray] | None = None
@@ -58,6 +60,8 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
             if r > reach:
                 continue
             f = max(z, low, min(air.floor_at(x + gx, y + gy), air.point_floor(x + gx, y + gy)) + MARGIN_M)
+            if f > top:
+                continue
             if f <= top and (best is None or r < best[0]):
                 best = (r, np.array([x + gx, y + gy, f]))
     if best is None:

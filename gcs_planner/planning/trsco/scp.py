@@ -352,8 +352,11 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
 def solve_step(fleet: Fleet, x: np.ndarray, r: float, solver: str = "piqp") -> tuple[np.ndarray, float]:
     """One subproblem solve: the new stacked waypoints (clipped into their bounds) and the predicted decrease."""
     sub = build_subproblem(fleet, x, r)
-    sol = qp_solve(sub.qp, solver)
-    z = np.clip(sol.x, sub.qp.x_l, sub.qp.x_u)
+    reduced, free, z = sub.qp.without_fixed()
+    sol = qp_solve(reduced, solver)
+    z = z.copy()
+    z[free] = sol.x
+    z = np.clip(z, sub.qp.x_l, sub.qp.x_u)
     x_new = z[:sub.n_x]
     predicted = sub.model_at_current - (sub.qp.objective(z) + sub.constant)
     return x_new, float(predicted)
