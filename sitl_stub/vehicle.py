@@ -335,7 +335,7 @@ class Vehicle:
         ext = b""
         if self.profile == "px4":
             o = self.server.opaque
-            ext = struct.pack("<III", o[0] if self.mission_valid else 0, o[1], o[2])
+            ext = struct.pack("<III", o[0], o[1], o[2])
         if addr is not None:
             self.send(msg, addr, ext, now_s)
         else:

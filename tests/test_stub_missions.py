@@ -100,3 +100,19 @@ def test_px4_opaque_id_in_mission_current_and_changes_with_items() -> None:
         cur = gcs.recv("MISSION_CURRENT", 3.0, src=sysid)
         assert cur is not None and opaque_of(cur) == opaque_of(ack2)
         assert cur.mission_state == 2  # NOT_STARTED: feasible
+
+
+def test_ardupilot_accepts_legacy_float_mission_item_and_broadcast_target() -> None:
+    with _fleet("ardupilot") as fleet, Gcs() as gcs:
+        addr, sysid = fleet.addresses[0], fleet.sysids[0]
+        lat, lon = -35.3631, 149.1653
+        gcs.send(gcs.mav.mission_count_encode(0, 0, 2, 0), addr)  # target_system 0: ArduPilot processes it
+        for seq in range(2):
+            req = gcs.recv("MISSION_REQUEST", 2.0, src=sysid)
+            assert req is not None and req.seq == seq
+            gcs.send(gcs.mav.mission_item_encode(sysid, 1, seq, 3, 16, 0, 1, 0, 0, 0, 0, lat, lon, 12.5), addr)
+        ack = gcs.recv("MISSION_ACK", 2.0, src=sysid)
+        assert ack is not None and ack.type == 0
+        stored = fleet.stored_mission(0)[1]
+        assert (stored["z"], stored["frame"]) == (12.5, 3)
+        assert abs(stored["x"] - e7(lat)) <= 40 and abs(stored["y"] - e7(lon)) <= 80  # float32 degrees on the wire
