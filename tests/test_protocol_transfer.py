@@ -79,13 +79,35 @@ def test_upload_count_timeout_retries_then_gives_up() -> None:
 
 
 def test_upload_item_timeout_resends_last_item() -> None:
-    up = Upload(items(3), M, TransferConfig(timeout_s=0.25, retries=1))
+    up = Upload(items(3), M, TransferConfig(timeout_s=0.25, retries=1, restarts=0))
     up.start(0.0)
     up.receive(MissionRequest(0, M), 0.1)
     out = up.poll(0.36)
     assert out == (MissionItemMessage(up.items[0]),)
     assert up.poll(0.62) == ()
     assert up.result is not None and up.result.result == TIMEOUT and up.result.seq == 0
+
+
+def test_upload_stalled_midway_restarts_from_count_once() -> None:
+    up = Upload(items(3), M, TransferConfig(timeout_s=0.25, retries=1, restarts=1))
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.0)
+    up.receive(MissionRequest(1, M), 0.0)
+    up.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), 0.01)  # the vehicle may have dropped it
+    assert up.poll(0.25) == (MissionItemMessage(up.items[1]),)
+    assert up.poll(0.5) == (MissionCount(3, M),)  # retries used up: start over
+    for k in range(3):
+        assert up.receive(MissionRequest(k, M), 0.6) == (MissionItemMessage(up.items[k]),)
+    up.receive(MissionAck(MissionResult.ACCEPTED, M), 0.7)
+    assert up.result is not None and up.result.ok and up.result.restarts == 1
+
+
+def test_upload_restart_not_used_for_a_vehicle_that_never_answered() -> None:
+    up = Upload(items(2), M, TransferConfig(timeout_s=0.1, retries=1, restarts=3))
+    up.start(0.0)
+    up.poll(0.1)
+    up.poll(0.2)
+    assert up.result is not None and up.result.result == TIMEOUT and up.result.restarts == 0
 
 
 def test_upload_progress_resets_retries() -> None:
@@ -280,6 +302,8 @@ def test_config_validation() -> None:
         TransferConfig(timeout_s=0)
     with pytest.raises(ProtocolError):
         TransferConfig(retries=-1)
+    with pytest.raises(ProtocolError):
+        TransferConfig(restarts=-1)
 
 
 def test_readback_equal_modulo_home_and_frame_renumbering() -> None:

@@ -90,3 +90,18 @@ def test_upload_bench_small() -> None:
     assert [r.vehicles for r in rep.rows] == [1, 3]
     assert all(r.all_accepted and r.median_s > 0 and r.items_per_s > 0 for r in rep.rows)
     assert rep.rows[0].growth == 1.0
+
+
+def test_lossy_duplicating_reordering_link_still_uploads(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    for profile in ("ardupilot", "px4"):
+        prepared, fleet = _prepared(tmp_path / profile, 3, profile)
+        cfg = FleetConfig(vehicles=3, profile=profile, homes_file=str(tmp_path / profile / "fleet.json"),
+                          loss=0.05, duplicate=0.05, reorder=0.05, seed=7, no_space_s=0.3)
+        with StubFleet(cfg) as stub:
+            targets = [VehicleTarget(v.id, f"udpout:{h}:{p}", s, v.home)
+                       for v, (h, p), s in zip(fleet.vehicles, stub.addresses, stub.sysids, strict=True)]
+            res = upload_fleet(prepared, targets, replace(FAST, timeout_s=0.15, retries=10))
+        assert res.all_accepted, [(profile, v.vehicle_id, v.result, v.reason) for v in res.vehicles]
+        assert sum(t.retries for v in res.vehicles for t in v.transfers) > 0  # the faults really happened

@@ -93,24 +93,29 @@ class TransferResult:
     retries: int = 0
     elapsed_s: float = 0.0
     out_of_sequence: int = 0
+    restarts: int = 0
 
 
 @dataclass(frozen=True)
 class TransferConfig:
     """Timeouts (s) and retry limits; defaults are the spec's. `no_space_wait_s` bounds how long a NO_SPACE
     answer to MISSION_COUNT is waited out (a vehicle just booted), re-sending the COUNT every
-    `no_space_retry_s`."""
+    `no_space_retry_s`. `restarts`: an upload that stalls mid-way (the vehicle stopped asking, e.g. it dropped the
+    transfer after a duplicated datagram) starts over from MISSION_COUNT this many times before TIMEOUT."""
 
     timeout_s: float = DEFAULT_TIMEOUT_S
     retries: int = DEFAULT_RETRIES
     no_space_wait_s: float = DEFAULT_NO_SPACE_WAIT_S
     no_space_retry_s: float = DEFAULT_NO_SPACE_RETRY_S
+    restarts: int = 1
 
     def __post_init__(self) -> None:
         if not self.timeout_s > 0:
             raise ProtocolError(f"timeout must be > 0 s, got {self.timeout_s}")
         if self.retries < 0:
             raise ProtocolError(f"retries must be >= 0, got {self.retries}")
+        if self.restarts < 0:
+            raise ProtocolError(f"restarts must be >= 0, got {self.restarts}")
         if self.no_space_wait_s < 0 or not self.no_space_retry_s > 0:
             raise ProtocolError("no_space_wait_s must be >= 0 and no_space_retry_s > 0")
 
@@ -157,6 +162,9 @@ class _Transfer:
         if self.done or self.deadline_s is None or now_s < self.deadline_s:
             return ()
         if self._retries_left <= 0:
+            again = self._exhausted(now_s)
+            if again is not None:
+                return again
             self._finish(now_s, False, TIMEOUT, seq=self._timeout_seq(), reason=self._timeout_reason())
             return ()
         self._retries_left -= 1
@@ -187,7 +195,11 @@ class _Transfer:
             kind=self.kind, mission_type=self.mission_type, ok=ok, result=result, count=self._count(), seq=seq,
             reason=reason, items=items, opaque_id=self._opaque_id, retries=self._retries_used,
             elapsed_s=now_s - (now_s if self._started_s is None else self._started_s),
-            out_of_sequence=self._out_of_sequence)
+            out_of_sequence=self._out_of_sequence, restarts=int(getattr(self, "restarts", 0)))
+
+    def _exhausted(self, now_s: float) -> tuple[ProtocolMessage, ...] | None:
+        """Retries used up: return messages to try another way, or None to fail with TIMEOUT."""
+        return None
 
     def _timeout_reason(self) -> str:
         return (f"no answer from the vehicle within {self.config.timeout_s:g} s after "
@@ -232,6 +244,8 @@ class Upload(_Transfer):
         self._last_sent: int | None = None  # seq of the last item sent (None: only COUNT so far)
         self._highest_requested = -1
         self._no_space_since: float | None = None
+        self._restarts_left = self.config.restarts
+        self.restarts = 0
         self.ignored_requests = 0
 
     @property
@@ -255,6 +269,19 @@ class Upload(_Transfer):
 
     def _timeout_seq(self) -> int | None:
         return self._last_sent
+
+    def _exhausted(self, now_s: float) -> tuple[ProtocolMessage, ...] | None:
+        if self._last_sent is None or self._restarts_left <= 0:
+            return None  # never answered at all, or restarted enough: TIMEOUT
+        # The vehicle made progress, then went quiet: its side of the transfer probably ended (ArduPilot ends
+        # it on an out-of-sequence item). A new MISSION_COUNT starts a fresh transfer on every autopilot.
+        self._restarts_left -= 1
+        self.restarts += 1
+        self._last_sent = None
+        self._highest_requested = -1
+        self._retries_left = self.config.retries
+        self._arm(now_s)
+        return (self._count_msg(),)
 
     def _timeout_reason(self) -> str:
         if self._last_sent is None:
