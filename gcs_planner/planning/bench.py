@@ -2,7 +2,8 @@
 
 Scenario class (paper): a square city of 1 m cells, 25 % built, buildings 10-50 m, band 20-50 m, clearance and
 separation 5 m, deviation 3 m, 40 waypoints per drone. For fleets beyond 10 drones the city grows so that the area
-per drone stays that of the paper's 5-drone case: size_cells = round(50 * sqrt(N / 5)). Seed k generates city k.
+per drone stays that of the paper's 5-drone case: size_cells = round(50 * sqrt(N / 5)) (50 up to 10 drones,
+as in the paper). Seed k generates city k.
 A scenario file (e.g. missions/city-20.toml) can be given instead: its class, city seeds 0..K-1.
 
 Wall time per plan = the service's solve_time_s (world + allocation + method: preset generation and timing are
@@ -38,7 +39,7 @@ def paper_scenario(drones: int, seed: int) -> Scenario:
     """The paper-class scenario for `drones` drones and city seed `seed` (city grown beyond 5 drones' area)."""
     data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in PAPER_CLASS.items()}
     data["city"]["seed"] = seed
-    data["city"]["size_cells"] = max(50, round(50 * math.sqrt(drones / 5)))
+    data["city"]["size_cells"] = 50 if drones <= 10 else round(50 * math.sqrt(drones / 5))
     data["fleet"]["drones"] = drones
     data["name"] = f"paper-class-{drones}-s{seed}"
     return parse_scenario(data)

@@ -23,7 +23,7 @@ def solve(prob: QPProblem, *, eps: float = 1e-6, x0: np.ndarray | None = None) -
                  eps_abs=eps, eps_rel=eps, polishing=True, max_iter=20000)
     if x0 is not None:
         solver.warm_start(x=np.asarray(x0, dtype=float))
-    res = solver.solve()
+    res = solver.solve(raise_error=False)
     status = str(res.info.status)
     if res.info.status_val not in (1, 2) or res.x is None:
         raise SolverError(f"OSQP did not solve the QP: {status}", status=status)

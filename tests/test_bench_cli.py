@@ -1,0 +1,47 @@
+"""`gcs-planner bench`: runs, writes table and JSON, rejects bad arguments with exit 2."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from gcs_planner.cli.main import main
+from gcs_planner.planning.bench import BenchSpec, aggregate, paper_scenario, render_markdown, run_bench
+
+
+def test_paper_class_grows_the_city_beyond_ten_drones() -> None:
+    assert paper_scenario(5, 0).city.size_cells == 50
+    assert paper_scenario(10, 0).city.size_cells == 50
+    assert paper_scenario(20, 0).city.size_cells == 100
+    assert paper_scenario(50, 3).city.size_cells == 158 and paper_scenario(50, 3).city.seed == 3
+
+
+def test_bench_command_writes_table_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["bench", "--drones", "5", "--seeds", "1", "--methods", "trsco,reference", "--out", str(tmp_path),
+                 "--quiet"])
+    assert code == 0
+    data = json.loads((tmp_path / "bench.json").read_text())
+    rows = {r["method"]: r for r in data["rows"]}
+    assert rows["trsco"]["verified_share"] == 1.0
+    assert rows["trsco"]["median_wall_s"] > 0 and rows["trsco"]["median_iterations"] >= 1
+    assert data["machine"]["nproc"] >= 1
+    table = (tmp_path / "bench.md").read_text()
+    assert "| trsco | 5 | 1 |" in table and "| reference | 5 | 1 |" in table
+    assert "| trsco | 5 | 1 |" in capsys.readouterr().out
+
+
+def test_paper_methods_are_limited_and_said_so() -> None:
+    spec = BenchSpec((5,), 2, ("reference", "paper-enhanced"), paper_seeds=0, paper_max_drones=10)
+    runs, rows = run_bench(spec)
+    assert {r.method for r in runs} == {"reference"}
+    assert "paper methods: first 0 seeds only" in render_markdown(rows, spec)
+    assert aggregate(runs)[0].seeds == 2
+
+
+@pytest.mark.parametrize("argv", [["bench", "--drones", "five"], ["bench", "--methods", "nope"],
+                                  ["bench", "--seeds", "0"]])
+def test_bad_arguments_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    assert "bench" in capsys.readouterr().err

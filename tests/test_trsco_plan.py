@@ -1,0 +1,116 @@
+"""trsco on hand-built worlds: tall buildings flown around, segment clearance, crossing drones, solver cross-check."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs_planner.planning.qp import solve
+from gcs_planner.planning.trajectories import Plan
+from gcs_planner.planning.trsco import plan
+from gcs_planner.planning.trsco.airspace import build_airspace
+from gcs_planner.planning.trsco.region import RegionSettings, trust_region
+from gcs_planner.planning.trsco.scp import build_subproblem, make_fleet, solve_step, violation
+from gcs_planner.planning.verify import verify_plan
+from gcs_planner.world.allocation import Allocation, DroneTask
+from gcs_planner.world.city import write_heights_csv
+from gcs_planner.world.scenario import parse_scenario
+from gcs_planner.world.world import World, build_world
+
+N = 30
+
+
+def _world(tmp_path: Path, heights: np.ndarray, drones: int, pads: list[list[float]]) -> World:
+    csv = tmp_path / "heights.csv"
+    csv.write_text(write_heights_csv(heights))
+    scen = parse_scenario({
+        "name": "synthetic", "origin": {"lat": 52.5, "lon": 13.4, "alt_amsl_m": 30.0},
+        "city": {"heights_csv": str(csv), "cell_m": 1.0}, "area": {"margin_m": 10.0},
+        "fleet": {"drones": drones, "waypoints": 10, "speed_mps": 5.0, "pads": pads},
+        "limits": {"altitude_min_m": 20.0, "altitude_max_m": 50.0, "clearance_m": 5.0, "separation_m": 5.0,
+                   "deviation_m": 3.0, "max_path_m": 2000.0},
+    })
+    return build_world(scen)
+
+
+def _plan(world: World, tasks: list[DroneTask]) -> tuple[Plan, object]:
+    result = plan(world, Allocation(tuple(tasks), int(world.street_mask.sum())))
+    s = world.scenario
+    p = Plan(s.name, "trsco", s.origin, world.city.cell_m, world.city.heights_m, s.limits, s.fleet.speed_mps,
+             s.area_m, s.no_fly_zones, result.drones)
+    return p, result
+
+
+def test_tall_building_between_pad_and_presets_is_flown_around(tmp_path: Path) -> None:
+    h = np.zeros((N, N))
+    h[12:15, 4:26] = 48.0  # a wall taller than altitude_max - clearance = 45 m, x 12..15, y 4..26
+    world = _world(tmp_path, h, 1, [[-5.0, 15.0]])
+    presets = tuple((x, y, 30.0) for x, y in [(22.0, 12.0), (25.0, 15.0), (22.0, 18.0), (26.0, 21.0)])
+    p, result = _plan(world, [DroneTask(0, (-5.0, 15.0), (), presets)])
+    report = verify_plan(p)
+    assert report.ok, report.violations[:3]
+    w = np.asarray(p.drones[0].waypoints_m)
+    assert w[:, 2].max() <= 50.0 + 1e-9
+    assert (w[:, 1] < 4.0 - 5.0 + 1e-6).any() or (w[:, 1] > 26.0 + 5.0 - 1e-6).any()  # around an end of the wall
+    assert result.status != "no_safe_plan"
+
+
+def test_segment_clipping_a_corner_is_caught_and_repaired(tmp_path: Path) -> None:
+    h = np.zeros((N, N))
+    h[10:13, 10:13] = 30.0
+    world = _world(tmp_path, h, 1, [[-5.0, 5.0]])
+    air = build_airspace(world)
+    a, b = np.array([4.0, 13.0, 25.0]), np.array([13.0, 4.0, 25.0])
+    # both waypoints are 6 m from the building, but the straight segment passes 2.1 m from its corner
+    assert world.is_flyable(*a) and world.is_flyable(*b)
+    assert not air.clear(a, b)
+    assert air.exact_distance(a, b) == pytest.approx(3.0 / math.sqrt(2.0), abs=1e-6)
+    p, _ = _plan(world, [DroneTask(0, (-5.0, 5.0), (), (tuple(a), tuple(b)))])
+    report = verify_plan(p)
+    assert report.ok, report.violations[:3]
+    assert report.min_clearance_m >= 5.0 - 1e-6
+
+
+def test_crossing_drones_are_separated(tmp_path: Path) -> None:
+    world = _world(tmp_path, np.zeros((N, N)), 2, [[-5.0, 15.0], [15.0, -5.0]])
+    east = tuple((x, 15.0, 30.0) for x in (5.0, 10.0, 15.0, 20.0, 25.0))
+    north = tuple((15.0, y, 30.0) for y in (5.0, 10.0, 15.0, 20.0, 25.0))
+    p, result = _plan(world, [DroneTask(0, (-5.0, 15.0), (), east), DroneTask(1, (15.0, -5.0), (), north)])
+    report = verify_plan(p)
+    assert report.ok, report.violations[:3]
+    assert report.min_separation_m >= 5.0 - 1e-6
+    assert max(result.extra["delays_s"]) > 0.0  # without a delay they meet at (15, 15, 30)
+
+
+def _crossing_fleet(tmp_path: Path):
+    world = _world(tmp_path, np.zeros((N, N)), 2, [[-5.0, 15.0], [15.0, -5.0]])
+    air = build_airspace(world)
+    t = np.linspace(0.0, 10.0, 6)
+    a = np.column_stack([np.linspace(5, 25, 6), np.full(6, 15.0), np.full(6, 30.0)])
+    b = np.column_stack([np.full(6, 15.0), np.linspace(5, 25, 6), np.full(6, 30.0)])
+    nan = np.full((6, 2), np.nan)
+    fixed = np.zeros(6, bool)
+    fleet = make_fleet([t, t.copy()], [nan, nan.copy()], [fixed, fixed.copy()], air, 5.0, 5.0, 3.0)
+    return fleet, np.concatenate([a.ravel(), b.ravel()])
+
+
+def test_scp_recovers_from_an_infeasible_start_through_the_slack(tmp_path: Path) -> None:
+    fleet, x0 = _crossing_fleet(tmp_path)
+    assert violation(fleet, x0) > 4.0  # they collide at the middle waypoint
+    res = trust_region(x0, lambda x, r: solve_step(fleet, x, r), lambda x: 0.0 + 100.0 * violation(fleet, x),
+                       lambda x: violation(fleet, x), RegionSettings(radius_m=2.0, max_iterations=6))
+    assert violation(fleet, res.x) <= 1e-6
+    assert res.accepted >= 1
+
+
+def test_native_piqp_and_cvxpy_agree_on_a_trsco_subproblem(tmp_path: Path) -> None:
+    fleet, x0 = _crossing_fleet(tmp_path)
+    sub = build_subproblem(fleet, x0, 1.0)
+    assert sub.rows_separation > 0 and sub.rows_speed >= 0
+    native = solve(sub.qp, "piqp")
+    ref = solve(sub.qp, "cvxpy")
+    assert np.allclose(native.x, ref.x, atol=1e-4)
+    assert native.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-5)
