@@ -40,6 +40,7 @@ _AP_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
 _PX4_FRAMES = frozenset({0, 3, 5, 6})
 LOCATION_ALT_MAX_M = 83000.0  # ArduPilot's Location altitude range
 PX4_MIN_WAYPOINT_DISTANCE_M = 0.05
+PX4_MAX_FIRST_WAYPOINT_M = 900.0  # MIS_DIST_1WP default
 
 Rejection = tuple[Result, str]
 
@@ -217,11 +218,18 @@ def item_enu(item: Item, frame: LocalFrame, home_alt_amsl_m: float) -> tuple[flo
 
 
 def px4_feasibility(mission: list[Item], fence: Fence, ceiling_m: float | None, frame: LocalFrame,
-                    home_alt_amsl_m: float) -> str | None:
+                    home_alt_amsl_m: float, home_enu_m: tuple[float, float, float] | None = None) -> str | None:
     """PX4's checks after an accepted mission upload; None if feasible, else the "Mission rejected: ..." text."""
     positional = [it for it in mission if it.command in POSITIONAL_COMMANDS]
     if positional and positional[0].command != Cmd.NAV_TAKEOFF:
         return "Mission rejected: takeoff must be the first positional item"
+    with_position = [it for it in positional if not (it.x == 0 and it.y == 0)]
+    if with_position and home_enu_m is not None:
+        e, n, _ = item_enu(with_position[0], frame, home_alt_amsl_m)
+        far = math.hypot(e - home_enu_m[0], n - home_enu_m[1])
+        if far > PX4_MAX_FIRST_WAYPOINT_M:
+            return (f"Mission rejected: first waypoint too far away ({far:.0f} m > "
+                    f"{PX4_MAX_FIRST_WAYPOINT_M:.0f} m from home)")
     for it in positional:
         if ceiling_m is not None and relative_alt_m(it, home_alt_amsl_m) > ceiling_m:
             return (f"Mission rejected: item {it.seq} altitude {relative_alt_m(it, home_alt_amsl_m):.1f} m "

@@ -281,7 +281,8 @@ class Vehicle:
             self.mission_valid, self.rejection = True, ""
             items = self.server.mission_items()
             if self.profile == "px4" and items and not self.server.uploads.get(MissionType.MISSION):
-                reason = px4_feasibility(items, self.fence, self.ceiling_m, self.frame, self.settings.home_alt_amsl_m)
+                reason = px4_feasibility(items, self.fence, self.ceiling_m, self.frame, self.settings.home_alt_amsl_m,
+                                         self.home_enu)
                 if reason is not None:
                     self.mission_valid, self.rejection = False, reason
                     for rec in reversed(self.server.transfers):

@@ -228,6 +228,7 @@ def _last_ack(gcs: Gcs):
 @pytest.mark.parametrize(("why", "fence", "mission", "ceiling"), [
     ("takeoff must be the first", None, [wp(5, 5, 10), (6, 22, 0, 0, 0, 0, *wp(0, 0, 0)[6:8], 10.0)], None),
     ("geofence", square_fence(50.0), simple_mission(2)[:2] + [wp(80, 0, 10)], None),
+    ("first waypoint too far", None, [(6, 22, 0, 0, 0, 0, *wp(1000, 0, 0)[6:8], 10.0), wp(1000, 10, 10)], None),
     ("closer than", None, simple_mission(0) + [wp(30, 30, 10), wp(30, 30, 10.01)], None),
     ("ceiling", None, simple_mission(2, alt_m=40.0), 30.0),
 ])
