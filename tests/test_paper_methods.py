@@ -105,6 +105,9 @@ def test_infeasible_subproblem_is_reported_not_raised():
         result = run_paper_method(inputs, settings)
         assert result.status == "infeasible", (settings.name, result.status, result.reason)
         assert result.iterations == 1 and "subproblem 1" in result.reason
+        assert "cause: drone 0 waypoint 2: the linearised roof row (roof 48.0 m" in result.reason
+        top = "50.00" if settings.trust_region == "none" else "45.00"  # band, or reference 40 m + radius 5 m
+        assert f"needs z >= 53.00 m but its bounds (band, trust region) allow z <= {top} m" in result.reason
         assert result.drones[0].waypoints_m == refs[0].waypoints_m  # the last iterate (the reference)
 
 
@@ -208,3 +211,14 @@ def test_method_settings_are_the_documented_ones():
     result = run_paper_method(tiny_inputs(1), SCS)
     assert result.extra["solver"] == "SCS" and all(math.isnan(r) for r in result.extra["radius_m"])
     assert result.extra["settings"]["rule"] == "equations"
+
+
+def test_infeasible_separation_is_diagnosed():
+    # Same waypoint index 2 m apart, trust radius 0.5 m: the half-space needs 3 m more than both can move.
+    refs = (reference(0, (-4.0, 2.0), [(4.0, 4.0, 30.0), (5.0, 1.0, 30.0)]),
+            reference(1, (-4.0, 9.0), [(4.0, 6.0, 30.0), (5.0, 10.0, 30.0)]))
+    inputs = dataclasses.replace(tiny_inputs(2), references=refs)
+    result = run_paper_method(inputs, dataclasses.replace(ENHANCED, radius0_m=0.5))
+    assert result.status == "infeasible"
+    assert "cause: drone 0 waypoint 2 and drone 1 waypoint 2: the linearised separation row" in result.reason
+    assert "at most 3.00 m" in result.reason

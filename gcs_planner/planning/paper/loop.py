@@ -20,6 +20,7 @@ from gcs_planner.planning.paper.settings import PaperSettings
 from gcs_planner.planning.paper.subproblem import (
     Layout,
     build_subproblem,
+    diagnose_infeasible,
     objective_value,
     separation_pairs,
     violation_m,
@@ -81,7 +82,10 @@ def run_paper_method(inputs: PaperInputs, settings: PaperSettings, progress: Pro
         log["solver_status"].append(solver_status)
         if problem.status in _INFEASIBLE or (problem.status in _SOLVED and x.value is None):
             status = "infeasible"
-            reason = f"subproblem {q} is {problem.status} ({settings.solver}); returning the last iterate"
+            cause = diagnose_infeasible(inputs, layout, hmap, pairs, ref, radius, settings)
+            reason = (f"subproblem {q} is {problem.status} ({settings.solver}); "
+                      + (f"cause: {cause}" if cause else "no single constraint explains it (rows conflict jointly)")
+                      + "; returning the last iterate")
             _report(progress, q, times[-1], radius, math.nan, math.nan, accepted=False)
             break
         if problem.status not in _SOLVED:

@@ -22,6 +22,7 @@ Filtering (enhanced only): a waypoint's roof constraint is kept only if a buildi
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -37,6 +38,7 @@ from gcs_planner.planning.trajectories import DroneTrajectory
 class Layout:
     """Where each drone's waypoints sit in the stacked variable, and each waypoint's class."""
 
+    ids: tuple[int, ...]           # drone id of drone k (k = position in the stack)
     offsets: tuple[int, ...]       # start row of drone k
     lengths: tuple[int, ...]
     fixed: np.ndarray              # bool (n,)
@@ -51,11 +53,12 @@ class Layout:
 
     @classmethod
     def from_inputs(cls, inputs: PaperInputs) -> Layout:
-        offsets, lengths, fixed, sweep, presets = [], [], [], [], []
+        ids, offsets, lengths, fixed, sweep, presets = [], [], [], [], [], []
         d1_blocks, d2_blocks = [], []
         start = 0
         for ref in inputs.references:
             n = len(ref.waypoints_m)
+            ids.append(ref.id)
             offsets.append(start)
             lengths.append(n)
             fixed.append(_pad_run(ref))
@@ -70,7 +73,7 @@ class Layout:
             start += n
         fixed_a = np.concatenate(fixed)
         sweep_a = np.concatenate(sweep) & ~fixed_a
-        return cls(tuple(offsets), tuple(lengths), fixed_a, sweep_a, np.concatenate(presets),
+        return cls(tuple(ids), tuple(offsets), tuple(lengths), fixed_a, sweep_a, np.concatenate(presets),
                    sp.block_diag(d1_blocks, format="csr"), sp.block_diag(d2_blocks, format="csr"))
 
 
@@ -202,3 +205,72 @@ def violation_m(inputs: PaperInputs, layout: Layout, hmap: HeightMap, pairs: tup
         sep = lim.separation_m - np.linalg.norm(x[a] - x[b], axis=1)
         worst = max(worst, float(sep.max()))
     return max(worst, 0.0)
+
+
+def diagnose_infeasible(inputs: PaperInputs, layout: Layout, hmap: HeightMap, pairs: tuple[np.ndarray, np.ndarray],
+                        ref: np.ndarray, radius_m: float | None, settings: PaperSettings) -> str:
+    """A certain (sufficient, not necessary) cause of an infeasible subproblem, found by interval bounds.
+
+    Each waypoint's coordinates are boxed by everything that bounds them alone (fixed value; band; paper box or
+    area; deviation box; the trust ball's bounding box). If a box is empty, or a roof row needs more than the box's
+    top even at its best corner, or a separation half-space cannot be reached from the two boxes, that row alone
+    makes the subproblem infeasible. Empty string when no single row explains it (the rows conflict jointly).
+    """
+    lim = inputs.limits
+    n = layout.size
+    lo = np.full((n, 3), -np.inf)
+    hi = np.full((n, 3), np.inf)
+    free = ~layout.fixed
+    lo[free, 2], hi[free, 2] = lim.altitude_min_m, lim.altitude_max_m
+    (ax0, ay0), (ax1, ay1) = inputs.area_m
+    lo[free, 0], hi[free, 0], lo[free, 1], hi[free, 1] = ax0, ax1, ay0, ay1
+    sw = layout.sweep
+    lo[sw, 0:2] = np.maximum(np.maximum(lo[sw, 0:2], 0.0), layout.presets_m[sw] - lim.deviation_m)
+    hi[sw, 0:2] = np.minimum(np.minimum(hi[sw, 0:2], inputs.box_max_m), layout.presets_m[sw] + lim.deviation_m)
+    if radius_m is not None:
+        lo[free] = np.maximum(lo[free], ref[free] - radius_m)
+        hi[free] = np.minimum(hi[free], ref[free] + radius_m)
+    lo[layout.fixed] = hi[layout.fixed] = ref[layout.fixed]
+    where = _where(layout)
+    empty = np.flatnonzero(np.any(lo > hi + 1e-9, axis=1))
+    if empty.size:
+        k = int(empty[0])
+        return (f"{where(k)}: its band, box, deviation box and trust region (radius {radius_m} m) do not "
+                f"intersect")
+    roof = np.flatnonzero(free)
+    if settings.filtering and radius_m is not None and roof.size:
+        roof = roof[hmap.near_building(ref[roof, 0], ref[roof, 1], radius_m)]
+    if roof.size:
+        h = hmap.height(ref[roof, 0], ref[roof, 1])
+        gx, gy = hmap.gradient(ref[roof, 0], ref[roof, 1])
+        need = (h + lim.clearance_m + gx * (np.where(gx > 0, lo[roof, 0], hi[roof, 0]) - ref[roof, 0])
+                + gy * (np.where(gy > 0, lo[roof, 1], hi[roof, 1]) - ref[roof, 1]))
+        bad = np.flatnonzero(need > hi[roof, 2] + 1e-9)
+        if bad.size:
+            k = int(roof[bad[0]])
+            return (f"{where(k)}: the linearised roof row (roof {float(h[bad[0]]):.1f} m under the reference + "
+                    f"clearance_m {lim.clearance_m}, gradient term at best) needs z >= {float(need[bad[0]]):.2f} m "
+                    f"but its bounds (band, trust region) allow z <= {float(hi[k, 2]):.2f} m")
+    a, b = pairs
+    if a.size:
+        diff = ref[a] - ref[b]
+        norm = np.linalg.norm(diff, axis=1)
+        diff[norm < 1e-9] = np.array([1.0, 0.0, 0.0])
+        nrm = diff / np.linalg.norm(diff, axis=1)[:, None]
+        best = (np.where(nrm > 0, hi[a], lo[a]) * nrm).sum(axis=1) - (np.where(nrm > 0, lo[b], hi[b]) * nrm).sum(axis=1)
+        bad = np.flatnonzero(best < lim.separation_m - 1e-9)
+        if bad.size:
+            q = int(bad[0])
+            return (f"{where(int(a[q]))} and {where(int(b[q]))}: the linearised separation row cannot reach "
+                    f"separation_m {lim.separation_m} (at most {float(best[q]):.2f} m within their bounds)")
+    return ""
+
+
+def _where(layout: Layout) -> Callable[[int], str]:
+    starts = np.asarray(layout.offsets)
+
+    def name(row: int) -> str:
+        k = int(np.searchsorted(starts, row, side="right") - 1)
+        return f"drone {layout.ids[k]} waypoint {row - layout.offsets[k]}"
+
+    return name
