@@ -40,8 +40,4 @@ def test_scenario_flown_end_to_end(tmp_path: Path, scenario: str, profile: str) 
         assert sv["flight"]["completed"] and sv["flight"]["breaches"] == 0
     assert rep.min_separation_m is not None
     required = plan.limits.separation_m
-    if rep.min_separation_m < required:
-        pytest.xfail(f"observed separation {rep.min_separation_m:.2f} m < {required} m: the plan times vertical "
-                     f"climb/descent legs at up to fleet speed, the vehicles climb at 2.5 m/s and land at 1.5 m/s "
-                     f"(ArduPilot defaults), so drones drift off the planned timeline (planning issue)")
-    assert rep.min_separation_m >= required
+    assert rep.min_separation_m >= required, f"flew {rep.min_separation_m:.2f} m apart, closer than {required} m"
