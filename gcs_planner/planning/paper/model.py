@@ -109,9 +109,12 @@ class HeightMap:
         if bi.size == 0 or not math.isfinite(radius_m):
             return np.full(x.shape, bi.size > 0)
         c = self.cell_m
+        x0, x1, y0, y1 = bi * c, (bi + 1) * c, bj * c, (bj + 1) * c
         out = np.zeros(x.shape, dtype=bool)
-        for k in range(x.size):  # exact point-to-cell-box distance, building cells only
-            dx = np.maximum(np.maximum(bi * c - x[k], x[k] - (bi + 1) * c), 0.0)
-            dy = np.maximum(np.maximum(bj * c - y[k], y[k] - (bj + 1) * c), 0.0)
-            out[k] = bool(np.any(dx * dx + dy * dy <= radius_m * radius_m))
+        step = max(1, 1_000_000 // bi.size)  # exact point-to-cell-box distance, building cells only, in chunks
+        for s in range(0, x.size, step):
+            px, py = x[s:s + step, None], y[s:s + step, None]
+            dx = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
+            dy = np.maximum(np.maximum(y0 - py, py - y1), 0.0)
+            out[s:s + step] = np.any(dx * dx + dy * dy <= radius_m * radius_m, axis=1)
         return out
