@@ -7,13 +7,22 @@ first 6 bytes of sha256(key + frame without the signature).
 from __future__ import annotations
 
 import hashlib
+import time
 
 _IFLAG_SIGNED = 0x01
 _MAGIC_V2 = 0xFD
+_EPOCH_S = 1420070400  # signing timestamps count 10 us units from 2015-01-01
+NEW_STREAM_MAX_AGE = 60 * 100_000  # a new stream may start at most one minute in the past (the spec's rule)
+
+
+def now_timestamp() -> int:
+    """The current time as a MAVLink signing timestamp."""
+    return int((time.time() - _EPOCH_S) * 100_000)
 
 
 class SignatureChecker:
-    """Accepts only frames signed with `key` whose timestamp increases per (link_id, sysid, compid) stream."""
+    """Accepts only frames signed with `key` whose timestamp increases per (link_id, sysid, compid) stream and
+    whose first timestamp is at most a minute old."""
 
     def __init__(self, key: bytes) -> None:
         self._key = key
@@ -31,5 +40,7 @@ class SignatureChecker:
         last = self._streams.get(stream)
         if last is not None and timestamp <= last:
             return "replayed"
+        if last is None and timestamp + NEW_STREAM_MAX_AGE < now_timestamp():
+            return "replayed"  # an old recording played to us as a "new" stream
         self._streams[stream] = timestamp
         return None

@@ -197,8 +197,11 @@ def test_signing_accepts_only_our_key_and_rejects_replays() -> None:
             for frame in good.sent[:3]:
                 good.send_raw(frame, addr)  # replayed
             time.sleep(0.2)
+        old = int((time.time() - 1420070400 - 3600) * 100_000)  # an hour-old recording on a fresh stream
+        with Gcs(sysid=250, signing_key=key, signing_timestamp=old) as stale:
+            assert stale.upload(addr, sysid, simple_mission(1), timeout_s=0.5)[0] is None
         c = fleet.report()["vehicles"][0]["counters"]
-        assert c["unsigned_rejected"] >= 1 and c["bad_signature"] >= 1 and c["replayed"] == 3
+        assert c["unsigned_rejected"] >= 1 and c["bad_signature"] >= 1 and c["replayed"] == 4
         assert len(fleet.report()["vehicles"][0]["transfers"]) == 1
 
 
