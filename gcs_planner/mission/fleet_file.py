@@ -87,6 +87,14 @@ def write_fleet(path: Path, fleet: FleetFile) -> None:
     write_json_atomic(Path(path), fleet.to_json())
 
 
+def _is_finite(v: float) -> bool:
+    """math.isfinite, but False (not OverflowError) for an integer beyond float range (JSON/TOML allow them)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _num(obj: Any, key: str, where: str, *, allow_none: bool = False) -> float:
     if not isinstance(obj, dict):
         raise FileFormatError(f"{where} must be an object")
@@ -95,14 +103,14 @@ def _num(obj: Any, key: str, where: str, *, allow_none: bool = False) -> float:
     v = obj[key]
     if v is None and allow_none:
         return None  # type: ignore[return-value]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+    if isinstance(v, bool) or not isinstance(v, int | float) or not _is_finite(v):
         raise FileFormatError(f"{where}.{key} must be a finite number, got {v!r}")
     return float(v)
 
 
 def _point(v: Any, where: str) -> Point2:
     if (not isinstance(v, list) or len(v) != 2
-            or any(isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c) for c in v)):
+            or any(isinstance(c, bool) or not isinstance(c, int | float) or not _is_finite(c) for c in v)):
         raise FileFormatError(f"{where} must be [x, y] with finite numbers, got {v!r}")
     return (float(v[0]), float(v[1]))
 
@@ -204,7 +212,7 @@ def read_fleet(path: str | Path) -> FleetFile:
         data = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise FileFormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, too deep / too long ints
         raise FileFormatError(f"{path}: not valid JSON: {exc}") from None
     try:
         return fleet_from_json(data)

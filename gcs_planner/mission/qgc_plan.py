@@ -139,7 +139,10 @@ def _num(v: Any, where: str, *, nullable: bool = False) -> float:
         return math.nan
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise FileFormatError(f"{where} must be a number, got {v!r}")
-    return float(v)
+    try:
+        return float(v)
+    except OverflowError:  # a JSON integer beyond float range
+        raise FileFormatError(f"{where} is too large to be a number") from None
 
 
 def _int(v: Any, where: str) -> int:
@@ -295,7 +298,7 @@ def read_qgc_plan_full(source: str | Path, *, vehicle_id: int | None = None) -> 
         text = source
     try:
         data = json.loads(text)
-    except json.JSONDecodeError as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, too deep nesting, too long int literals
         raise FileFormatError(f"{name}: not valid JSON: {exc}") from None
     try:
         return plan_from_json(data, vehicle_id=vehicle_id)

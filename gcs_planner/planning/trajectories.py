@@ -137,7 +137,7 @@ def read_plan(path: str | Path) -> Plan:
         data = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise FileFormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, too deep / too long ints
         raise FileFormatError(f"{path}: not valid JSON: {exc}") from None
     try:
         return plan_from_json(data)
@@ -145,10 +145,18 @@ def read_plan(path: str | Path) -> Plan:
         raise FileFormatError(f"{path}: {exc}") from None
 
 
+def _is_finite(v: float) -> bool:
+    """math.isfinite, but False (not OverflowError) for an integer beyond float range (JSON/TOML allow them)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _f(value: Any, where: str, *, allow_none: bool = False) -> float:
     if value is None and allow_none:
         return None  # type: ignore[return-value]
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not _is_finite(value):
         raise FileFormatError(f"{where} must be a finite number, got {value!r}")
     return float(value)
 

@@ -103,6 +103,14 @@ _SECTIONS: dict[str, set[str]] = {
 _TOP = {"name", "no_fly_zones", *_SECTIONS}
 
 
+def _is_finite(v: float) -> bool:
+    """math.isfinite, but False (not OverflowError) for an integer beyond float range (JSON/TOML allow them)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _num(table: dict[str, Any], section: str, key: str, default: float | None = None, *,
          required: bool = True) -> float:
     full = f"{section}.{key}"
@@ -113,7 +121,7 @@ def _num(table: dict[str, Any], section: str, key: str, default: float | None = 
     value = table[key]
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ScenarioError(f"scenario: {full} must be a number, got {value!r}")
-    if not math.isfinite(value):
+    if not _is_finite(value):
         raise ScenarioError(f"scenario: {full} must be finite, got {value!r}")
     return float(value)
 
@@ -136,7 +144,7 @@ def _points(value: Any, key: str) -> tuple[Point2, ...]:
     out = []
     for k, p in enumerate(value):
         if (not isinstance(p, list) or len(p) != 2
-                or any(isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c) for c in p)):
+                or any(isinstance(c, bool) or not isinstance(c, int | float) or not _is_finite(c) for c in p)):
             raise ScenarioError(f"scenario: {key}[{k}] must be [x, y] with finite numbers, got {p!r}")
         out.append((float(p[0]), float(p[1])))
     return tuple(out)
@@ -301,7 +309,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"scenario: cannot read {path}: {exc.strerror or exc}") from None
     try:
         data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # TOMLDecodeError, UnicodeDecodeError, too deep / too long ints
         raise ScenarioError(f"scenario: {path} is not valid TOML: {exc}") from None
     try:
         return parse_scenario(data, path.parent)
