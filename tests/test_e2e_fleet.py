@@ -38,6 +38,9 @@ def test_fleet_accepted_read_back_and_flown(tmp_path: Path, profile: str) -> Non
         kinds = [(t.mission_type, t.direction, t.result) for t in v.transfers]
         assert kinds == [(m, d, "ACCEPTED") for m in ("FENCE", "RALLY", "MISSION") for d in ("upload", "download")]
         assert v.flight is not None and v.flight.completed, v.flight
+        up, down = v.transfers[4], v.transfers[5]  # mission upload and its read-back
+        if profile == "px4":  # CRC32 of the items, in the ACK and in the download's COUNT
+            assert up.opaque_id != 0 and up.opaque_id == down.opaque_id
     assert fleet.all_completed and rep.ok
     assert rep.breaches == 0
     assert rep.min_separation_m is not None and rep.min_separation_m >= plan.limits.separation_m
@@ -69,6 +72,21 @@ def test_vehicle_with_low_ceiling_refuses_others_accept_none_armed(tmp_path: Pat
     assert rep.fleet.flown is False and "none was armed" in rep.fleet.note
     assert all(not sv["flight"]["armed"] and not sv["flight"]["started"] for sv in rep.stub_report["vehicles"])
     assert not rep.ok
+
+
+def test_vehicle_without_fence_support_rejected_unless_mission_only(tmp_path: Path) -> None:
+    plan = strip_plan(2)
+    stub = {**STUB, "overrides": {0: {"no_fence_support": True}}}
+    rep = fly(plan=plan, out_dir=tmp_path / "a", profile="px4", speedup=100.0, options=FAST, stub=stub,
+              flight_timeout_s=10.0)
+    v0, v1 = rep.fleet.vehicles
+    assert not v0.accepted and v0.result == "NO_FENCE_SUPPORT" and "--mission-only" in v0.reason
+    assert v0.transfers == ()  # nothing was sent to it
+    assert v1.accepted and not rep.fleet.flown
+    rep = fly(plan=plan, out_dir=tmp_path / "b", profile="px4", speedup=100.0,
+              options=replace(FAST, mission_only=True), stub=stub, flight_timeout_s=10.0)
+    assert rep.fleet.all_accepted and rep.fleet.all_completed
+    assert all([t.mission_type for t in v.transfers] == ["MISSION", "MISSION"] for v in rep.fleet.vehicles)
 
 
 def test_silent_vehicle_times_out_within_bound_others_succeed(tmp_path: Path) -> None:

@@ -215,4 +215,4 @@ class NativeBackend:
 
 def _summary(r: TransferResult) -> TransferSummary:
     return TransferSummary(mission_type_name(r.mission_type), r.kind, r.count, r.result, round(r.elapsed_s, 4),
-                           r.retries)
+                           r.retries + r.restarts, r.opaque_id)

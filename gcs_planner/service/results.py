@@ -43,7 +43,8 @@ class UploadOptions:
 
 @dataclass(frozen=True)
 class TransferSummary:
-    """One transfer as it happened: mission type name, direction, item count, result name, seconds taken."""
+    """One transfer as it happened: mission type name, direction, item count, result name, seconds taken,
+    retries, and the vehicle's opaque_id for the list (0 when it gives none)."""
 
     mission_type: str
     direction: str
@@ -51,6 +52,7 @@ class TransferSummary:
     result: str
     elapsed_s: float
     retries: int = 0
+    opaque_id: int = 0
 
 
 @dataclass(frozen=True)
