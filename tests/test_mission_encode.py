@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,12 +13,15 @@ from hypothesis import strategies as st
 from gcs_planner.errors import EncodingError
 from gcs_planner.geo import geodetic_to_enu
 from gcs_planner.mission.encode import (
+    CLIMB_MPS,
+    SYNC_MIN_HOLD_S,
     encode_plan,
     encode_vehicle,
     home_item,
     mission_for_firmware,
     pad_home,
     strip_home,
+    sync_shift_s,
 )
 from gcs_planner.mission.items import Command, Frame, MissionType, items_equal
 from gcs_planner.mission.samples import sample_plan
@@ -29,10 +33,15 @@ def local(plan, item):
     return x, y
 
 
-def simulate(plan, items, start_s):
-    """Fly the items as a vehicle would (instant speed changes): arrival time and local position per waypoint."""
+INSTANT = 1e9  # accel_mps2 for a vehicle that changes speed instantly: no stop costs, exact timing
+
+
+def simulate(plan, items, climb_mps=CLIMB_MPS):
+    """Fly the items from the common start as a vehicle with instant speed changes would: takeoff at climb_mps,
+    the short sync climb free, legs at the commanded speed along the 3-D leg, holds.
+    -> [(arrival s, xyz, timing slack s)] per NAV_WAYPOINT, the sync waypoint first."""
     speed = math.nan
-    t = start_s
+    t = slack = 0.0
     pos = None
     out = []
     for it in items:
@@ -40,10 +49,13 @@ def simulate(plan, items, start_s):
             speed = it.param2
         elif it.command == Command.NAV_TAKEOFF:
             pos = (*local(plan, it), it.z)
+            t += it.z / climb_mps
         elif it.command == Command.NAV_WAYPOINT:
             new = (*local(plan, it), it.z)
-            t += math.dist(pos[:2], new[:2]) / speed  # ground speed is horizontal
-            out.append((t, new, speed))
+            if math.isfinite(speed):
+                t += math.dist(pos, new) / speed
+                slack += 0.03 / speed  # 1e-7 deg coordinates move each end by up to ~1.5 cm
+            out.append((t, new, slack))
             t += it.param1
             pos = new
     return out
@@ -59,35 +71,90 @@ def test_sample_mission_structure():
     assert Command.NAV_RETURN_TO_LAUNCH not in cmds
     assert [it.seq for it in vm.mission] == list(range(len(vm.mission)))
     assert all(it.mission_type == MissionType.MISSION for it in vm.mission)
-    # takeoff at the pad to the first airborne altitude; land at the pad
-    to, land = vm.mission[0], vm.mission[-1]
-    assert to.frame == Frame.GLOBAL_RELATIVE_ALT_INT and to.z == 25.0
-    for it in (to, land):
+    # takeoff at the pad to 1 m below the first airborne altitude, then the sync waypoint at it; land at the pad
+    to, sync, land = vm.mission[0], vm.mission[2], vm.mission[-1]
+    assert to.frame == Frame.GLOBAL_RELATIVE_ALT_INT and to.z == 24.0
+    assert sync.command == Command.NAV_WAYPOINT and sync.z == 25.0 and sync.param1 >= SYNC_MIN_HOLD_S
+    for it in (to, sync, land):
         x, y = local(plan, it)
         assert math.hypot(x - drone.pad_m[0], y - drone.pad_m[1]) < 0.02
-    # a DO_CHANGE_SPEED before the first waypoint, ground speed, throttle unchanged
-    first_wp = cmds.index(Command.NAV_WAYPOINT)
-    assert Command.DO_CHANGE_SPEED in cmds[:first_wp]
+    # a DO_CHANGE_SPEED before the first timed leg, ground speed, throttle unchanged
+    assert cmds[3] == Command.DO_CHANGE_SPEED
     speeds = [it for it in vm.mission if it.command == Command.DO_CHANGE_SPEED]
     assert all(s.param1 == 1.0 and s.param3 == -1.0 for s in speeds)
-    # the 2.5 s wait became a 2 s hold on the waypoint where the drone waits (whole seconds for ArduPilot)
-    holds = [it.param1 for it in vm.mission if it.command == Command.NAV_WAYPOINT and it.param1 > 0]
-    assert holds == [2.0]
+    # the 2.5 s wait: a whole-second hold on the waypoint where the drone waits, minus the stop's cost
+    holds = [it.param1 for it in vm.mission[3:] if it.command == Command.NAV_WAYPOINT and it.param1 > 0]
+    assert holds == [1.0]  # 2.5 s - (4 + 4 m/s) / (2 * 3 m/s2) = 1.17 s -> 1 s
+    exact = encode_vehicle(plan, drone, accel_mps2=INSTANT)
+    assert [it.param1 for it in exact.mission[3:] if it.command == Command.NAV_WAYPOINT and it.param1 > 0] == [2.0]
 
 
-def test_waypoints_reached_at_plan_times():
+def test_low_first_waypoint_syncs_above_it():
+    """A first airborne waypoint at altitude_min_m: takeoff to it, sync waypoint 1 m above (band kept)."""
     plan = sample_plan(1)
-    drone = plan.drones[0]
-    vm = encode_vehicle(plan, drone)
-    arrivals = simulate(plan, vm.mission, start_s=drone.times_s[1])  # takeoff covers the climb to wp 1
-    expected = list(zip(drone.waypoints_m, drone.times_s, strict=True))
-    assert len(arrivals) == 4
-    for t, pos, _ in arrivals:
-        key = tuple(np.round(pos, 1))
-        match = [tt for w, tt in expected if np.allclose(w, pos, atol=0.02)]
-        assert match, key
-        # a waited-at waypoint is reached at its first time; positions visited twice match one of their times
-        assert min(abs(t - m) for m in match) < 0.01
+    d = _drone([(5, 0, 0), (5, 0, 20), (5, 20, 20), (5, 0, 20), (5, 0, 0)], [0, 5, 10, 15, 20])
+    vm = encode_vehicle(plan, d)
+    assert vm.mission[0].z == 20.0 and vm.mission[2].z == 21.0
+
+
+def test_fleet_starts_in_step():
+    """Drones climbing to different altitudes at the vehicles' rate (not the plan's) all start their timed legs
+    at plan time + one common shift: every waypoint is reached at times_s + sync_shift_s."""
+    plan = sample_plan(4)
+    shift = sync_shift_s(plan, accel_mps2=INSTANT)
+    assert shift > SYNC_MIN_HOLD_S  # the plan's climb (4 m/s) is faster than CLIMB_MPS
+    for drone in plan.drones:
+        vm = encode_vehicle(plan, drone, accel_mps2=INSTANT)
+        arrivals = simulate(plan, vm.mission)[1:]  # after the sync waypoint
+        assert len(arrivals) == 4
+        for t, pos, _ in arrivals:
+            match = [tt for w, tt in zip(drone.waypoints_m, drone.times_s, strict=True)
+                     if np.allclose(w, pos, atol=0.02)]
+            assert match
+            # a waited-at waypoint is reached at its first time; positions visited twice match one of their times
+            assert min(abs(t - (m + shift)) for m in match) < 0.01
+
+
+def test_stub_point_mass_keeps_the_fleet_in_step():
+    """sitl_stub's point-mass model (climb 2.5 m/s, accel 3 m/s2) flies the encoded missions: at each waypoint
+    every drone has the same lag behind plan + shift, so the fleet keeps the plan's relative timing."""
+    flight = pytest.importorskip("sitl_stub.flight")
+    plan = sample_plan(4)
+    shift = sync_shift_s(plan)
+    lags: list[list[float]] = []
+    assert len({d.waypoints_m[1][2] for d in plan.drones}) == 4
+    for drone in plan.drones:
+        vm = encode_vehicle(plan, drone)
+        steps = []
+        for it in vm.mission:
+            if it.command in (Command.NAV_TAKEOFF, Command.NAV_WAYPOINT, Command.NAV_LAND):
+                kind = {22: "takeoff", 16: "waypoint", 21: "land"}[int(it.command)]
+                steps.append(flight.NavStep(it.seq, kind, (*local(plan, it), it.z),
+                                            hold_s=it.param1 if kind == "waypoint" else 0.0))
+            elif it.command == Command.DO_CHANGE_SPEED:
+                steps.append(flight.NavStep(it.seq, "speed", speed_mps=it.param2))
+            else:
+                steps.append(flight.NavStep(it.seq, "other"))
+        f = flight.Flight((drone.pad_m[0], drone.pad_m[1], 0.0))
+        f.armed = True
+        f.start(steps)
+        t, reached = 0.0, {}
+        while t < 200 and f.phase not in ("ground", "done"):
+            for kind, seq in f.step(0.02):
+                if kind == "reached":
+                    reached[seq] = t
+            t += 0.02
+        wps = [(it.seq, (*local(plan, it), it.z)) for it in vm.mission[3:] if it.command == Command.NAV_WAYPOINT]
+        k, mine = 0, []
+        for seq, pos in wps:  # the plan's waypoint each item stands for, in order
+            while math.dist(drone.waypoints_m[k], pos) > 0.03:
+                k += 1
+            mine.append(reached[seq] - shift - drone.times_s[k])
+        lags.append(mine)
+    # the same waypoint is reached with the same lag by every drone, although they climb to different heights
+    for column in zip(*lags, strict=True):
+        assert max(column) - min(column) < 0.3, lags
+    assert max(abs(v) for row in lags for v in row) < 2.0, lags
 
 
 def test_positions_by_pymap3d_round_trip():
@@ -169,19 +236,21 @@ def test_diagonal_climb_and_descent():
     d = _drone([(0, 0, 0), (10, 0, 30), (10, 10, 30), (0, 0, 0)], [0, 10, 15, 30])
     vm = encode_vehicle(plan, d)
     cmds = [it.command for it in vm.mission]
-    assert cmds.count(Command.NAV_WAYPOINT) == 2 and cmds[-1] == Command.NAV_LAND
-    assert vm.mission[0].z == 30.0
+    assert cmds.count(Command.NAV_WAYPOINT) == 3 and cmds[-1] == Command.NAV_LAND  # sync + 2
+    assert vm.mission[0].z == 29.0 and vm.mission[2].z == 30.0
     speeds = [it.param2 for it in vm.mission if it.command == Command.DO_CHANGE_SPEED]
-    assert speeds[0] == pytest.approx(10 / 10) and speeds[1] == pytest.approx(10 / 5)
+    # the first leg also absorbs the sub-second part of the sync hold
+    assert speeds[0] == pytest.approx(10 / 10, rel=0.1) and speeds[1] == pytest.approx(10 / 5)
 
 
-def test_speed_is_horizontal():
-    """A climbing leg: ground speed = horizontal length / time (the climb rides along)."""
+def test_speed_is_along_the_3d_leg():
+    """A climbing leg: speed = 3-D leg length / time (the planner's and the verifier's speed)."""
     plan = sample_plan(1)
     d = _drone([(0, 0, 0), (0, 0, 20), (30, 40, 45), (0, 0, 45), (0, 0, 0)], [0, 5, 15, 25, 35])
     vm = encode_vehicle(plan, d)
     speeds = [it.param2 for it in vm.mission if it.command == Command.DO_CHANGE_SPEED]
-    assert speeds == [pytest.approx(50 / 10)]
+    assert speeds[0] == pytest.approx(math.dist((0, 0, 21), (30, 40, 45)) / 10, rel=0.1)
+    assert speeds[1:] == [pytest.approx(50 / 10)]
 
 
 def test_encode_plan_all_drones():
@@ -201,8 +270,8 @@ def test_timing_property(legs, climb_z):
     for dx, dy, z, dt, wait in legs:
         last = wps[-1]
         nxt = (last[0] + dx, last[1] + dy, z)
-        if math.hypot(dx, dy) < 0.1:
-            continue  # vertical legs fly at the vehicle's climb rate: no timing to check
+        if math.dist(nxt, last) < 0.1:
+            continue
         wps.append(nxt)
         times.append(times[-1] + dt)
         if wait:
@@ -212,17 +281,11 @@ def test_timing_property(legs, climb_z):
     times += [times[-1] + 5.0, times[-1] + 10.0]
     if math.dist(wps[-3], wps[-2]) < 1e-9:
         del wps[-2], times[-2]
-    plan = sample_plan(1)
     d = _drone(wps, times)
-    vm = encode_vehicle(plan, d)
-    climb_end = 1
-    while climb_end + 1 < len(wps) and math.hypot(*wps[climb_end + 1][:2]) <= 0.05 and wps[climb_end + 1][2] > 0:
-        climb_end += 1
-    if climb_end == len(wps) - 2:  # the whole flight is above the pad: the encoder climbs to wp 1 only
-        climb_end = 1
-    arrivals = simulate(plan, vm.mission, start_s=times[climb_end])
-    for t, pos, speed in arrivals:
+    plan = replace(sample_plan(1), drones=(d,))
+    vm = encode_vehicle(plan, d, accel_mps2=INSTANT)
+    shift = sync_shift_s(plan, accel_mps2=INSTANT)
+    for t, pos, slack in simulate(plan, vm.mission)[1:]:
         cands = [tt for w, tt in zip(wps, times, strict=True) if math.dist(w, pos) < 0.03]
         assert cands
-        # 1e-7 deg coordinates move a point by up to ~1 cm: that much distance at the leg's speed
-        assert min(abs(t - c) for c in cands) < 1e-3 * max(1.0, t) + 0.03 / speed
+        assert min(abs(t - shift - c) for c in cands) < 1e-3 * max(1.0, t) + slack

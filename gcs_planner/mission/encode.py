@@ -2,17 +2,28 @@
 
 Mission, in order (profile-neutral, seq from 0, no home item):
 
-* ``NAV_TAKEOFF`` at the pad, to the altitude of the first airborne waypoint. Waypoints straight above the pad at
-  the start (a vertical climb) are covered by the takeoff: it goes to the highest of them.
+* ``NAV_TAKEOFF`` at the pad, to SYNC_DZ_M (1 m) below the top of the climb: the altitude of the first airborne
+  waypoint (waypoints straight above the pad at the start, a vertical climb, are covered by the takeoff: the top
+  is the highest of them). When that would be below altitude_min_m, the takeoff goes to the top and the sync
+  waypoint 1 m above it.
 * ``DO_MOUNT_CONTROL`` pitch -90 deg (thermal camera at nadir), mount mode MAVLINK_TARGETING. Chosen over
   ``DO_GIMBAL_MANAGER_PITCHYAW`` because both ArduPilot (AP_Mission) and PX4 (navigator) accept it in a mission on
   every release still flown; the gimbal-manager command needs ArduPilot >= 4.3 / PX4 >= 1.13.
-* per leg, ``DO_CHANGE_SPEED`` (ground speed, m/s = horizontal leg length / leg time, throttle -1) before each
+* a sync ``NAV_WAYPOINT`` above the pad at the top, with a hold (param1, whole seconds): a vehicle climbs at its
+  own rate (ArduPilot WPNAV_SPEED_UP 2.5 m/s, PX4 3 m/s), not at the plan's, so each drone would start its timed
+  legs late by a different amount and the fleet would fall out of step (measured on sitl_stub: 1.7 m between two
+  drones of a plan verified at 5 m). The whole fleet's schedule is shifted by one common sync_shift_s (the climb
+  at CLIMB_MPS of the slowest-climbing drone minus its planned climb time) and each drone holds at its sync
+  waypoint until its own first timed leg, so all drones start their legs in step.
+* per leg, ``DO_CHANGE_SPEED`` (ground speed, m/s = 3-D leg length / leg time, throttle -1) before each
   ``NAV_WAYPOINT`` whose speed differs from the one already commanded, so waypoint t is reached at ``times_s[t]``.
-  Ground speed is horizontal on both autopilots (the climb rides along); a purely vertical leg gets no speed item
-  (it climbs or descends at the vehicle's own rate, WPNAV_SPEED_UP/DN or MPC_Z_V_AUTO_*).
+  The 3-D length is what the planner's speed limit and the verifier bound, and how sitl_stub flies a leg. A real
+  ArduPilot / PX4 applies it to the horizontal component (the climb runs at up to WPNAV_SPEED_UP/DN or
+  MPC_Z_V_AUTO_*), so on a steep leg a real vehicle runs early by the factor 3-D / horizontal length.
   A leg shorter than ``MIN_LEG_M`` is a wait: it becomes hold time (param1) on the waypoint before it. ArduPilot
   stores the hold as whole seconds, so holds are whole seconds and the fraction is added to the next leg's time.
+  A hold makes the vehicle stop, which costs v_in / 2a braking and v_out / 2a accelerating (a = ACCEL_MPS2): that
+  is taken off the hold; a wait shorter than that is flown as a slower next leg, without stopping.
 * ``NAV_WAYPOINT`` lat/lon = degrees * 1e7 (pymap3d via gcs_planner.geo), alt relative to home = local z.
 * ``NAV_LAND`` on the pad (the last item). Waypoints straight above the pad at the end (a vertical descent) are
   covered by the landing. Not RTL: RTL ignores the plan's altitudes and sends every drone home at once.
@@ -41,6 +52,10 @@ from gcs_planner.planning.trajectories import DroneTrajectory, Plan
 MIN_LEG_M = 0.05  # PX4 refuses waypoints closer than this; shorter legs are encoded as holds
 PAD_TOL_M = 0.05  # a waypoint this close (horizontally) to the pad is "above the pad"
 GROUND_Z_M = 0.01  # at or below this, a waypoint is on the ground
+SYNC_DZ_M = 1.0  # the sync waypoint is this far above the takeoff target
+CLIMB_MPS = 2.5  # assumed takeoff climb rate: ArduPilot WPNAV_SPEED_UP default, sitl_stub (PX4 default: 3.0)
+ACCEL_MPS2 = 3.0  # assumed horizontal acceleration: PX4 MPC_ACC_HOR, sitl_stub (ArduPilot WPNAV_ACCEL: 2.5)
+SYNC_MIN_HOLD_S = 1.0  # every drone holds at least this long at its sync waypoint (so every drone stops there)
 MOUNT_MODE_MAVLINK_TARGETING = 2
 NADIR_PITCH_DEG = -90.0
 SPEED_TYPE_GROUND = 1.0
@@ -97,11 +112,21 @@ def _dist(a: Sequence[float], b: Sequence[float]) -> float:
     return math.dist(a[:3], b[:3])
 
 
-def encode_mission(plan: Plan, drone: DroneTrajectory) -> tuple[MissionItem, ...]:
-    """The mission items of one drone (profile-neutral). Raises EncodingError when the flight cannot be flown
-    as a mission: never airborne, lands in the middle, not on its pad, non-finite values, or a leg with no time."""
-    wps = [tuple(float(c) for c in w) for w in drone.waypoints_m]
-    times = [float(t) for t in drone.times_s]
+@dataclass(frozen=True)
+class _Shape:
+    """Where a trajectory climbs, flies and descends (indices into its waypoints)."""
+
+    wps: tuple[tuple[float, float, float], ...]
+    times: tuple[float, ...]
+    pad: tuple[float, float]
+    start_index: int  # the timed legs start after this waypoint (the top of the climb, or the last ground point)
+    descent_start: int  # the last waypoint flown as NAV_WAYPOINT; the landing covers the rest
+    top_z: float  # the altitude the takeoff climbs to
+
+
+def _shape(drone: DroneTrajectory) -> _Shape:
+    wps = tuple((float(w[0]), float(w[1]), float(w[2])) for w in drone.waypoints_m)
+    times = tuple(float(t) for t in drone.times_s)
     where = f"drone {drone.id}"
     for t, w in enumerate(wps):
         if not all(math.isfinite(c) for c in w) or not math.isfinite(times[t]):
@@ -125,55 +150,116 @@ def encode_mission(plan: Plan, drone: DroneTrajectory) -> tuple[MissionItem, ...
         climb_end += 1
     if climb_end > first and climb_end == last:
         climb_end = first  # the whole flight is above the pad: climb to the first, fly the rest as waypoints
-    takeoff_z = max(w[2] for w in wps[first:climb_end + 1]) if _hdist(wps[first], pad) <= PAD_TOL_M else wps[first][2]
+    if _hdist(wps[first], pad) <= PAD_TOL_M:
+        top_z, start_index = max(w[2] for w in wps[first:climb_end + 1]), climb_end
+    else:  # takeoff straight up to the first airborne waypoint's altitude, then fly to it
+        top_z, start_index = wps[first][2], first - 1
     # Vertical descent above the pad: the landing covers it.
     descent_start = last
     while descent_start - 1 > climb_end and _hdist(wps[descent_start - 1], pad) <= PAD_TOL_M:
         descent_start -= 1
+    return _Shape(wps, times, pad, start_index, descent_start, top_z)
 
-    items: list[MissionItem] = [_nav(Command.NAV_TAKEOFF, plan.origin, pad[0], pad[1], takeoff_z), _mount_item()]
-    # P: where the drone is (takeoff point, then each emitted waypoint); at_s: when it is planned to get there.
-    position: tuple[float, ...] = (pad[0], pad[1], takeoff_z)
-    if _hdist(wps[first], pad) <= PAD_TOL_M:
-        start_index = climb_end
-    else:  # takeoff straight up, then the first airborne waypoint is the first leg
-        start_index = first - 1
-    at_s = times[start_index]
-    pending: MissionItem | None = None  # the waypoint at P, emitted once its hold time is known
-    hold_s = 0.0
+
+def _takeoff_geometry(plan: Plan, top_z: float) -> tuple[float, float]:
+    """(takeoff altitude, sync waypoint altitude): the sync waypoint is SYNC_DZ_M above the takeoff target (a
+    waypoint on the takeoff point itself is refused by PX4); below the top when the band allows it."""
+    if top_z - SYNC_DZ_M >= plan.limits.altitude_min_m - 1e-9:
+        return top_z - SYNC_DZ_M, top_z
+    return top_z, top_z + SYNC_DZ_M
+
+
+def _check_rates(climb_mps: float, accel_mps2: float) -> None:
+    if not (math.isfinite(climb_mps) and climb_mps > 0):
+        raise EncodingError(f"climb_mps must be > 0, got {climb_mps}")
+    if not (math.isfinite(accel_mps2) and accel_mps2 > 0):
+        raise EncodingError(f"accel_mps2 must be > 0, got {accel_mps2}")
+
+
+def sync_shift_s(plan: Plan, climb_mps: float = CLIMB_MPS, accel_mps2: float = ACCEL_MPS2) -> float:
+    """How much later than planned the whole fleet's timed schedule starts (s), so that every drone, climbing at
+    climb_mps, holds at least SYNC_MIN_HOLD_S at the top of its climb before its first timed leg (plus the time
+    it loses accelerating into that leg). The same for every drone, so the fleet stays in step."""
+    _check_rates(climb_mps, accel_mps2)
+    needed = max([0.0, *(_needed_shift_s(plan, d, climb_mps) for d in plan.drones)])
+    return needed + SYNC_MIN_HOLD_S + plan.speed_mps / (2.0 * accel_mps2)
+
+
+def _needed_shift_s(plan: Plan, drone: DroneTrajectory, climb_mps: float) -> float:
+    sh = _shape(drone)
+    to_z, _ = _takeoff_geometry(plan, sh.top_z)
+    return to_z / climb_mps - sh.times[sh.start_index]
+
+
+def encode_mission(plan: Plan, drone: DroneTrajectory, *, climb_mps: float = CLIMB_MPS,
+                   accel_mps2: float = ACCEL_MPS2, shift_s: float | None = None) -> tuple[MissionItem, ...]:
+    """The mission items of one drone (profile-neutral). `shift_s` (default sync_shift_s(plan, ...)) delays the
+    timed schedule of the whole fleet. Raises EncodingError when the flight cannot be flown as a mission:
+    never airborne, lands in the middle, not on its pad, non-finite values, or a leg with no time."""
+    _check_rates(climb_mps, accel_mps2)
+    sh = _shape(drone)
+    wps, times, pad, where = sh.wps, sh.times, sh.pad, f"drone {drone.id}"
+    if shift_s is None:
+        shift = sync_shift_s(plan, climb_mps, accel_mps2)
+        if all(d.id != drone.id for d in plan.drones):  # a drone encoded against a plan it is not part of
+            shift = max(shift, _needed_shift_s(plan, drone, climb_mps) + SYNC_MIN_HOLD_S
+                        + plan.speed_mps / (2.0 * accel_mps2))
+    else:
+        shift = float(shift_s)
+    to_z, sync_z = _takeoff_geometry(plan, sh.top_z)
+    items: list[MissionItem] = [_nav(Command.NAV_TAKEOFF, plan.origin, pad[0], pad[1], to_z), _mount_item()]
+    # P: where the drone is; at_s: the plan time at which it gets there. It reaches the sync waypoint after its
+    # climb (to_z / climb_mps after the start, i.e. plan time that - shift) and holds there until its schedule.
+    # (The constant part of the takeoff, the same for every drone, is left out: it keeps the fleet in step.)
+    position: tuple[float, ...] = (pad[0], pad[1], sync_z)
+    start_index = sh.start_index
+    at_s = min(to_z / climb_mps - shift, times[start_index])
+    pending: MissionItem | None = _nav(Command.NAV_WAYPOINT, plan.origin, pad[0], pad[1], sync_z)
+    hold_s = times[start_index] - at_s
+    arrive_mps = 0.0  # speed on arrival at P (the stop at the sync waypoint is the same for every drone)
     commanded = math.nan
 
-    def flush() -> float:
-        """Emit the waypoint at P with its hold in whole seconds; return the hold actually encoded."""
+    def flush(next_len_m: float, next_at_s: float) -> float:
+        """Emit the waypoint at P; return the time (s) spent there beyond flying through it at speed. A hold
+        makes the vehicle stop: it loses v_in / 2a braking and v_out / 2a accelerating, taken off the hold
+        (whole seconds); a wait too short for that is flown as a slower next leg instead of a stop."""
         nonlocal pending
         if pending is None:
-            return 0.0  # no hold on the takeoff point: the wait is absorbed by the next leg's speed
-        whole = float(math.floor(hold_s + 1e-6))
+            return 0.0
+        spent = 0.0
+        whole = 0.0
+        if hold_s > 0:
+            v_out = next_len_m / max(next_at_s - (at_s + hold_s), 1e-3)
+            stop_cost = (arrive_mps + min(v_out, plan.speed_mps)) / (2.0 * accel_mps2)
+            whole = float(math.floor(hold_s - stop_cost + 1e-6))
+            if whole >= 1.0:
+                spent = whole + stop_cost
+            else:
+                whole = 0.0
         items.append(replace(pending, param1=whole))
         pending = None
-        return whole
+        return spent
 
-    for t in range(start_index + 1, descent_start + 1):
+    for t in range(start_index + 1, sh.descent_start + 1):
         target = wps[t]
         length = _dist(position, target)
         if length < MIN_LEG_M:  # a wait at P
             hold_s += times[t] - times[t - 1]
             continue
-        encoded_hold = flush()
-        dt = times[t] - at_s - encoded_hold
+        spent = flush(length, times[t])
+        dt = times[t] - at_s - spent
         if dt <= 1e-9:
             raise EncodingError(f"{where}: leg to waypoint {t} is {length:.2f} m long but has no time "
-                                f"(reached at {times[t]} s, leaves the previous point at {at_s + encoded_hold} s); "
+                                f"(reached at {times[t]} s, leaves the previous point at {at_s + spent} s); "
                                 "the plan's timing is broken")
-        horizontal = _hdist(position, target)
-        if horizontal >= MIN_LEG_M:  # ground speed is horizontal; a vertical leg climbs at the vehicle's own rate
-            speed = horizontal / dt
-            if not (math.isfinite(commanded) and abs(speed - commanded) <= 1e-4 * max(1.0, commanded)):
-                items.append(_speed_item(speed))
-                commanded = speed
+        speed = length / dt  # 3-D, as the planner and the verifier bound it (and as sitl_stub flies it)
+        if not (math.isfinite(commanded) and abs(speed - commanded) <= 1e-4 * max(1.0, commanded)):
+            items.append(_speed_item(speed))
+            commanded = speed
         pending = _nav(Command.NAV_WAYPOINT, plan.origin, target[0], target[1], target[2])
-        position, at_s, hold_s = target, times[t], 0.0
-    flush()
+        position, at_s, hold_s, arrive_mps = target, times[t], 0.0, speed
+    if pending is not None:  # the last waypoint before the landing: hold what the plan waits there, no stop model
+        items.append(replace(pending, param1=float(math.floor(hold_s + 1e-6))))
     items.append(_nav(Command.NAV_LAND, plan.origin, pad[0], pad[1], 0.0))
     return _number(items)
 
@@ -218,16 +304,18 @@ def encode_rally(plan: Plan, drone: DroneTrajectory) -> tuple[MissionItem, ...]:
     return _number([item], MissionType.RALLY)
 
 
-def encode_vehicle(plan: Plan, drone: DroneTrajectory, *, return_point: bool = False) -> VehicleMissions:
+def encode_vehicle(plan: Plan, drone: DroneTrajectory, *, return_point: bool = False,
+                   climb_mps: float = CLIMB_MPS, accel_mps2: float = ACCEL_MPS2) -> VehicleMissions:
     """Mission, fence and rally of one drone; raises EncodingError when the trajectory cannot be flown."""
-    return VehicleMissions(vehicle_id=drone.id, mission=encode_mission(plan, drone),
+    return VehicleMissions(vehicle_id=drone.id,
+                           mission=encode_mission(plan, drone, climb_mps=climb_mps, accel_mps2=accel_mps2),
                            fence=encode_fence(plan, drone, return_point=return_point),
                            rally=encode_rally(plan, drone))
 
 
-def encode_plan(plan: Plan) -> tuple[VehicleMissions, ...]:
+def encode_plan(plan: Plan, *, climb_mps: float = CLIMB_MPS) -> tuple[VehicleMissions, ...]:
     """Every drone of the plan, in plan order; raises EncodingError naming the first drone that fails."""
-    return tuple(encode_vehicle(plan, d) for d in plan.drones)
+    return tuple(encode_vehicle(plan, d, climb_mps=climb_mps) for d in plan.drones)
 
 
 def home_item(home: Home) -> MissionItem:
