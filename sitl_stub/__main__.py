@@ -70,7 +70,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"sitl-stub: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"sitl-stub: error: cannot bind {args.host}:{args.base_port}...: {exc.strerror}", file=sys.stderr)
+        print(f"sitl-stub: error: {exc.strerror}", file=sys.stderr)
         return 2
     done = threading.Event()
 

@@ -93,9 +93,10 @@ class Vehicle:
         try:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             self.sock.bind((host, settings.port))
-        except OSError:
+        except OSError as exc:
             self.sock.close()
-            raise
+            raise OSError(exc.errno, f"cannot bind {host}:{settings.port} for vehicle {settings.index} "
+                                     f"(sysid {settings.sysid}): {exc.strerror}") from exc
         self.sock.setblocking(False)
         self.address: Addr = self.sock.getsockname()[:2]
         self.parser = new_codec(self.sysid)

@@ -293,3 +293,11 @@ def test_cli_duration_and_sigterm_write_report(tmp_path: Path) -> None:
     p3 = _run_cli(["--vehicles", "2", "--loss", "2"])
     _, err = p3.communicate(timeout=20)
     assert p3.returncode == 2 and "loss" in err and "Traceback" not in err
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 0))
+    try:
+        p4 = _run_cli(["--vehicles", "1", "--base-port", str(busy.getsockname()[1])])
+        _, err = p4.communicate(timeout=20)
+    finally:
+        busy.close()
+    assert p4.returncode == 2 and "cannot bind" in err and "Traceback" not in err
