@@ -248,7 +248,7 @@ class MavLink:
             target = getattr(msg, "target_system", None)
             if target not in (None, 0, self.gcs_sysid):
                 continue  # addressed to another ground station
-            if msg.get_type() == "HEARTBEAT" and msg.type != _MAV_TYPE_GCS:
+            if msg.get_type() == "HEARTBEAT" and msg.type != _MAV_TYPE_GCS and msg.autopilot != _MAV_AUTOPILOT_INVALID:
                 self.heard[src] = msg
                 self._addresses[src] = addr
                 if src not in self._channels and self._unbound:

@@ -25,6 +25,7 @@ MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 MSG_AUTOPILOT_VERSION = 148
 MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_AUTOPILOT_INVALID = 8
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_IN_PROGRESS = 5
 CAP_MISSION_INT = 4
@@ -98,6 +99,10 @@ class VehicleSession:
     def _observe(self, msg: Any) -> None:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
+            if int(msg.autopilot) == MAV_AUTOPILOT_INVALID:
+                return  # a camera, gimbal or companion computer of the same system, not the autopilot
+            if self.heartbeat is None:
+                self.channel.compid = msg.get_srcComponent()  # address the autopilot that answered
             self.heartbeat = msg
             if self.armed:
                 self.was_armed = True
@@ -147,6 +152,8 @@ class VehicleSession:
         overran = False
         while not transfer.done:
             now = self.clock()
+            if max_duration_s is None:  # a download's item count is known only once its MISSION_COUNT arrived
+                limit = _default_bound(transfer)
             if now - start > limit:
                 self._send_all(transfer.cancel(now))
                 overran = True
@@ -197,9 +204,12 @@ class VehicleSession:
 
 
 def _default_bound(transfer: Transfer) -> float:
+    """Hard cap on one transfer (s). Stop-and-wait moves one item per round trip, so the cap grows with the item
+    count times the per-message timeout: a slow link (200 ms latency each way) must not be cut off mid-upload;
+    only a vehicle that never lets a transfer end is."""
     cfg = transfer.config
-    n = len(getattr(transfer, "items", ())) or 1
-    return cfg.no_space_wait_s + cfg.timeout_s * (cfg.retries + 1) * 3 + 0.05 * n + 10.0
+    n = max(transfer._count(), 1)  # upload: items to send; download: MISSION_COUNT once received
+    return cfg.no_space_wait_s + cfg.timeout_s * (cfg.retries + 1) * 3 + cfg.timeout_s * n + 10.0
 
 
 def mode_auto_params(firmware: str) -> tuple[float, float, float]:
