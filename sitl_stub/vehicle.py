@@ -57,6 +57,9 @@ _AP_MODE_NAMES = {v: k for k, v in _AP_MODES.items()} | {2: "MANUAL", 16: "LOITE
 _PX4_MODES = {"MANUAL": (1, 0), "AUTO": (4, 4), "LOITER": (4, 3), "RTL": (4, 5), "LAND": (4, 6), "GUIDED": (6, 0)}
 _PX4_MODE_NAMES = {v: k for k, v in _PX4_MODES.items()}
 _FORCE_DISARM = 21196
+# how many leading params (param1..3) each handled command reads: NaN/inf/huge there is refused as absurd
+_COMMAND_PARAMS = {Cmd.COMPONENT_ARM_DISARM: 2, Cmd.DO_SET_MODE: 3, Cmd.DO_SET_MISSION_CURRENT: 1,
+                   Cmd.REQUEST_MESSAGE: 1, Cmd.MISSION_START: 0}
 _PEERS_KEPT = 8
 _PEER_TTL_S = 30.0
 _TEXT_CHUNK = 50
@@ -123,7 +126,7 @@ class Vehicle:
             "rx_datagrams": 0, "rx_messages": 0, "tx_messages": 0, "bad_crc": 0, "bad_prefix": 0, "bad_frame": 0,
             "truncated": 0, "unknown": 0, "unhandled": 0, "ignored_other_target": 0, "ignored_own_sysid": 0,
             "unsigned_rejected": 0, "bad_signature": 0, "replayed": 0, "handler_errors": 0, "send_errors": 0,
-            "gcs_heartbeats": 0, "commands": 0}
+            "gcs_heartbeats": 0, "commands": 0, "absurd_values": 0}
         self._next_hb_s = boot_s + (self.index % 50) * 0.02
         self._next_pos_s = self._next_hb_s
         self._text_id = 0
@@ -359,7 +362,17 @@ class Vehicle:
 
     def _on_command(self, msg: mavlink2.MAVLink_message, addr: Addr, now_s: float) -> None:
         cmd = int(msg.command)
-        p1, p2, p3 = _num(msg.param1), _num(msg.param2), _num(msg.param3)
+        raw = [float(msg.param1), float(msg.param2), float(msg.param3)]
+        needs = _COMMAND_PARAMS.get(cmd, 0)
+        absurd = any(not math.isfinite(v) or abs(v) > 1e9 for v in raw[:needs])
+        if cmd == Cmd.COMPONENT_ARM_DISARM and raw[0] not in (0.0, 1.0):
+            absurd = True
+        if absurd:
+            self.counters["absurd_values"] += 1
+            self.statustext(f"command {cmd}: parameters out of range {raw[:needs]}", now_s, addr=addr)
+            self._ack(cmd, CmdResult.DENIED, addr, msg, now_s)
+            return
+        p1, p2, p3 = _num(raw[0]), _num(raw[1]), _num(raw[2])
         if cmd == Cmd.COMPONENT_ARM_DISARM:
             self._ack(cmd, self._arm(p1 >= 0.5, int(p2) == _FORCE_DISARM, now_s), addr, msg, now_s)
         elif cmd == Cmd.DO_SET_MODE:
@@ -490,9 +503,11 @@ class Vehicle:
             self.statustext(f"unknown parameter {name[:16]}", now_s, addr=addr)
             return
         value = float(msg.param_value)
-        if math.isfinite(value):
+        if math.isfinite(value) and value < 1e6:
             self.ceiling_m = value if value > 0 else None
             self.flight.ceiling_m = self.ceiling_m
+        else:
+            self.counters["absurd_values"] += 1
         self._send_param(addr, now_s)
 
     def _on_param_read(self, msg: mavlink2.MAVLink_message, addr: Addr, now_s: float) -> None:

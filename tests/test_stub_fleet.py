@@ -171,6 +171,7 @@ def test_garbage_is_counted_and_never_crashes() -> None:
         gcs.send(gcs.mav.mission_item_int_encode(sysid, 1, 40000, 99, 65535, 9, 9, nan, nan, nan, nan,
                                                  2**31 - 1, -(2**31), nan, 250), addr)
         gcs.send(gcs.mav.param_set_encode(sysid, 1, b"\xff" * 16, nan, 200), addr)
+        gcs.send(gcs.mav.param_set_encode(sysid, 1, b"FENCE_ALT_MAX", nan, 9), addr)
         gcs.send(gcs.mav.mission_request_int_encode(sysid, 1, 65535, 0), addr)
         replies = gcs.drain(0.3)
         assert any(m.get_type() == "MISSION_ACK" and m.type == 3 for m in replies)  # mission type 7: UNSUPPORTED
@@ -178,6 +179,7 @@ def test_garbage_is_counted_and_never_crashes() -> None:
         assert ack is not None and ack.type == 0  # still serving
         c = fleet.report()["vehicles"][0]["counters"]
         assert c["bad_crc"] >= 1 and c["unknown"] >= 1 and c["handler_errors"] == 0
+        assert c["absurd_values"] >= 3  # NaN arm, huge mode numbers, NaN parameter value
         assert c["bad_prefix"] + c["bad_frame"] + c["truncated"] > 0
         assert fleet.running and fleet.report()["fleet"]["loop_errors"] == 0
 
