@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from gcs_planner.errors import PlannerError, PlanningError, ScenarioError
+from gcs_planner.errors import LinkError, PlannerError, PlanningError, ScenarioError
 from gcs_planner.files import write_json_atomic
 from gcs_planner.mission.export import export_plan_dir
 from gcs_planner.mission.fleet_file import FLEET_FILE, read_fleet
@@ -121,11 +121,15 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     timings["write_s"] = time.monotonic() - t0 - timings["plan_s"]
     options = options or UploadOptions()
     extra = dict(stub or {})
-    config = FleetConfig(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
-                         homes_file=str(out / FLEET_FILE), **extra)
+    try:
+        config = FleetConfig(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
+                             homes_file=str(out / FLEET_FILE), **extra)
+        stub_fleet = StubFleet(config).start()
+    except (ValueError, OSError) as exc:  # StubConfigError is a ValueError
+        raise LinkError(f"cannot start the simulated fleet: {exc}") from None
     duration = max((d.times_s[-1] for d in plan.drones), default=0.0)
     timeout = flight_timeout_s if flight_timeout_s is not None else 3.0 * duration / speedup + 20.0
-    with StubFleet(config) as fleet:
+    with stub_fleet as fleet:
         targets = [VehicleTarget(v.id, f"udpout:{host}:{port}", sysid, v.home)
                    for v, (host, port), sysid in zip(fleet_file.vehicles, fleet.addresses, fleet.sysids, strict=True)]
         t1 = time.monotonic()
