@@ -97,3 +97,35 @@ def test_faults_are_seeded_and_near_their_rates() -> None:
     duplicated = sum(1 for d in runs[0] if len(d) == 2) / 5000
     assert dropped == pytest.approx(0.3, abs=0.03) and duplicated == pytest.approx(0.07, abs=0.02)
     assert all(100.025 <= t <= 100.0 + 0.05 + 0.031 + 0.012 for d in runs[0] for t in d)
+
+
+def _msg(name: str, *args):
+    from sitl_stub.proto import mavlink2
+
+    codec = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    msg = getattr(codec, f"{name}_encode")(*args)
+    msg.pack(codec)  # fills the header (source system/component)
+    return msg
+
+
+def test_mission_server_timeouts_are_plain_state_driven_by_time() -> None:
+    from sitl_stub.mission_server import MissionServer
+
+    srv = MissionServer("ardupilot", 1, (-35.0, 149.0, 500.0), max_items=50, boot_s=0.0, no_space_s=3.0,
+                        ceiling_m=lambda: None)
+    peer = ("127.0.0.1", 9)
+    (ack, _, _), = srv.handle(_msg("mission_count", 1, 1, 3, 0), peer, now_s=1.0)
+    assert ack.get_type() == "MISSION_ACK" and ack.type == 4  # NO_SPACE during the first 3 s
+    (req, _, _), = srv.handle(_msg("mission_count", 1, 1, 3, 0), peer, now_s=3.5)
+    assert req.get_type() == "MISSION_REQUEST" and req.seq == 0
+    assert srv.tick(4.0) == []
+    (again, _, _), = srv.tick(4.6)  # re-request after 1 s of silence
+    assert again.seq == 0
+    outs = []
+    t = 4.6
+    while not outs or outs[-1][0].get_type() != "MISSION_ACK":
+        t += 1.0
+        outs += srv.tick(t)
+        assert t < 20
+    assert outs[-1][0].type == 15 and 11.5 <= t <= 12.7  # OPERATION_CANCELLED ~8 s after the last item
+    assert srv.transfers[-1]["result"] == "OPERATION_CANCELLED"
