@@ -11,15 +11,21 @@ import os
 
 os.environ.setdefault("MAVLINK20", "1")
 
+import json
 import math
+from pathlib import Path
 
 import pytest
+from interop_helpers import write_verified_plan_dir
 
 from gcs_planner.errors import LinkError
 from gcs_planner.mission.items import MissionItem, MissionType
 from gcs_planner.service.mavsdk_backend import from_mavsdk_item, mark_current, mavsdk_url, to_mavsdk_item
 
 pytestmark = pytest.mark.timeout(120)
+
+NO_FLY = (((45.0, 40.0), (55.0, 40.0), (55.0, 50.0), (45.0, 50.0)), ((0.0, 45.0), (10.0, 45.0), (5.0, 55.0)))
+FAST = ["--timeout-ms", "500", "--retries", "3", "--feasibility-wait-ms", "600"]
 
 
 @pytest.mark.parametrize(("ours", "theirs"), [
@@ -55,3 +61,75 @@ def test_exactly_one_item_is_marked_current() -> None:
     items = [MissionItem(seq=k, frame=6, command=16, current=int(k == 2)) for k in range(4)]
     assert [it.current for it in mark_current(items)] == [1, 0, 0, 0]
     assert mark_current([]) == ()
+
+
+# ------------------------------------------------------------------------------------ against stub fleets
+
+def _upload(plan_dir: Path, fleet: object, backend: str, *extra: str) -> tuple[int, dict]:
+    import io
+    from contextlib import redirect_stdout
+
+    from gcs_planner.cli.main import main
+
+    vehicles = [a for k, (host, port) in enumerate(fleet.addresses)  # type: ignore[attr-defined]
+                for a in ("--vehicle", f"{k}=udpout:{host}:{port}")]
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        code = main(["upload", str(plan_dir), *vehicles, "--backend", backend, "--json", *FAST, *extra])
+    return code, json.loads(buf.getvalue())
+
+
+def _holdings(fleet: object) -> list[dict[str, list[dict]]]:
+    """Every vehicle's stored mission, fence and rally, without the `current` flag (MissionRaw insists on
+    marking seq 0 current; the vehicle ignores the flag on upload)."""
+    def strip(rows: list[dict]) -> list[dict]:
+        return [{k: v for k, v in r.items() if k != "current"} for r in rows]
+
+    return [{name: strip(fleet.stored_mission(k, t))  # type: ignore[attr-defined]
+             for name, t in (("mission", 0), ("fence", 1), ("rally", 2))}
+            for k in range(len(fleet.sysids))]  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("profile", ["ardupilot", "px4"])
+def test_mavsdk_backend_leaves_the_same_missions_as_ours(tmp_path: Path, profile: str) -> None:
+    from sitl_stub import FleetConfig, StubFleet
+
+    write_verified_plan_dir(tmp_path, drones=3, firmware=profile, no_fly_zones=NO_FLY)
+    config = FleetConfig(vehicles=3, profile=profile, homes_file=str(tmp_path / "fleet.json"), no_space_s=0.3)
+    held: dict[str, list] = {}
+    results: dict[str, dict] = {}
+    for backend in ("native", "mavsdk"):
+        with StubFleet(config) as fleet:
+            code, out = _upload(tmp_path, fleet, backend)
+            assert code == 0, [(v["vehicle_id"], v["result"], v["reason"]) for v in out["vehicles"]]
+            held[backend] = _holdings(fleet)
+            results[backend] = out
+    for k in range(3):
+        assert held["mavsdk"][k] == held["native"][k], f"vehicle {k} holds different items after the two backends"
+        assert len(held["native"][k]["mission"]) >= 8 and len(held["native"][k]["fence"]) == 4 + 4 + 3
+        assert len(held["native"][k]["rally"]) == 1
+    for out in results.values():
+        assert all(v["accepted"] and v["firmware"] == profile for v in out["vehicles"])
+        kinds = [[(t["mission_type"], t["direction"]) for t in v["transfers"]] for v in out["vehicles"]]
+        assert all(k == [(m, d) for m in ("FENCE", "RALLY", "MISSION") for d in ("upload", "download")]
+                   for k in kinds)
+
+
+@pytest.mark.parametrize(("profile", "result"), [("ardupilot", "MAVSDK_"), ("px4", "FEASIBILITY")])
+def test_mavsdk_backend_reports_a_refusing_vehicle_and_the_others_accept(tmp_path: Path, profile: str,
+                                                                         result: str) -> None:
+    """Vehicle 1's altitude ceiling is below the plan: ArduPilot refuses the item at upload (MAVSDK folds
+    INVALID_PARAM7 into its own result), PX4 accepts and then drops the mission in its feasibility check."""
+    from sitl_stub import FleetConfig, StubFleet
+
+    write_verified_plan_dir(tmp_path, drones=3, firmware=profile)
+    config = FleetConfig(vehicles=3, profile=profile, homes_file=str(tmp_path / "fleet.json"), no_space_s=0.3,
+                         overrides={1: {"altitude_ceiling_m": 15.0}})
+    with StubFleet(config) as fleet:
+        code, out = _upload(tmp_path, fleet, "mavsdk")
+    by_id = {v["vehicle_id"]: v for v in out["vehicles"]}
+    assert code == 1
+    assert by_id[0]["accepted"] and by_id[2]["accepted"]
+    bad = by_id[1]
+    assert not bad["accepted"] and bad["result"].startswith(result) and bad["mission_type"] == "MISSION", bad
+    assert "ceiling" in bad["reason"], bad  # the vehicle's STATUSTEXT reaches the report

@@ -146,6 +146,24 @@ class MessageLog:
         with self._lock:
             return [f for t, n, f in self._messages if t >= t0_s and n == name]
 
+    def texts_since(self, t0_s: float) -> tuple[str, ...]:
+        """STATUSTEXTs received since `t0_s`, long ones reassembled (MAVLink 2 sends them in 50-character
+        chunks sharing a non-zero `id`, numbered by `chunk_seq`)."""
+        out: list[str] = []
+        chunks: dict[int, list[tuple[int, str]]] = {}
+        for f in self.since(t0_s, "STATUSTEXT"):
+            text = str(f.get("text", "")).rstrip("\x00")
+            text_id = int(f.get("id", 0) or 0)
+            if text_id == 0:
+                out.append(text)
+                continue
+            if text_id not in chunks:
+                chunks[text_id] = []
+                out.append(f"\x00{text_id}")  # placeholder keeps the order of first arrival
+            chunks[text_id].append((int(f.get("chunk_seq", 0) or 0), text))
+        return tuple("".join(s for _, s in sorted(chunks[int(x[1:])])) if x.startswith("\x00") else x
+                     for x in out)
+
 
 @dataclass(frozen=True)
 class VehicleInfo:
@@ -384,7 +402,7 @@ class MavsdkBackend:
                 except MavsdkTransferError as exc:
                     transfers.append(TransferSummary(_TYPE_NAME[mission_type], "upload", len(items),
                                                      f"MAVSDK_{exc.result}", time.monotonic() - started))
-                    texts = tuple(str(f.get("text", "")) for f in watch.since(started, "STATUSTEXT"))
+                    texts = self._wait_texts(watch, started)
                     return failed(f"MAVSDK_{exc.result}", f"{_TYPE_NAME[mission_type].lower()} upload refused: "
                                   f"MAVSDK {exc.operation} returned {exc.result}" +
                                   (f" ({texts[-1]})" if texts else ""), sysid=info.sysid, firmware=fw,
@@ -411,7 +429,7 @@ class MavsdkBackend:
                         return failed("READBACK_MISMATCH", mismatch.reason, sysid=info.sysid, firmware=fw,
                                       mission_type=mission_type, seq=seq, item=item)
                 if mission_type == MissionType.MISSION and fw != Firmware.ARDUPILOT:
-                    rejected = self._feasibility_rejection(watch, acked)
+                    rejected = self._feasibility_rejection(watch, started, acked)
                     if rejected is not None:
                         return failed("FEASIBILITY", rejected[0], sysid=info.sysid, firmware=fw,
                                       mission_type=mission_type, statustext=rejected[1])
@@ -431,14 +449,27 @@ class MavsdkBackend:
                     raise
                 time.sleep(0.25)
 
-    def _feasibility_rejection(self, watch: MessageLog, acked_s: float) -> tuple[str, tuple[str, ...]] | None:
-        """A PX4-like vehicle drops a mission that fails its feasibility check after the ACK: MISSION_CURRENT
-        mission_state NO_MISSION within options.feasibility_wait_s. Returns (reason, statustexts) then."""
+    @staticmethod
+    def _wait_texts(watch: MessageLog, t0_s: float, wait_s: float = 0.3) -> tuple[str, ...]:
+        """The vehicle usually explains a refusal in a STATUSTEXT, which may trail the ACK: wait briefly."""
+        deadline = time.monotonic() + wait_s
+        while not watch.texts_since(t0_s) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.1)  # the rest of a chunked STATUSTEXT
+        return watch.texts_since(t0_s)
+
+    def _feasibility_rejection(self, watch: MessageLog, started_s: float,
+                               acked_s: float) -> tuple[str, tuple[str, ...]] | None:
+        """A PX4-like vehicle drops a mission that fails its feasibility check after the ACK: a STATUSTEXT
+        'Mission rejected: ...' since the upload started (it can beat MAVSDK's return to us), or MISSION_CURRENT
+        mission_state NO_MISSION clearly after the ACK (an earlier one may describe the vehicle before the upload),
+        within options.feasibility_wait_s of the ACK. Returns (reason, statustexts) then."""
         deadline = acked_s + self.options.feasibility_wait_s
         while True:
-            states = [int(f.get("mission_state", 0)) for f in watch.since(acked_s, "MISSION_CURRENT")]
-            if MAV_MISSION_STATE_NO_MISSION in states:
-                texts = tuple(str(f.get("text", "")) for f in watch.since(acked_s, "STATUSTEXT"))
+            states = [int(f.get("mission_state", 0)) for f in watch.since(acked_s + 0.1, "MISSION_CURRENT")]
+            said_rejected = any("mission rejected" in x.lower() for x in watch.texts_since(started_s))
+            if MAV_MISSION_STATE_NO_MISSION in states or said_rejected:
+                texts = self._wait_texts(watch, started_s)
                 said = [t for t in texts if "reject" in t.lower()] or list(texts)
                 reason = said[-1] if said else "vehicle dropped the mission after accepting it (NO_MISSION)"
                 return reason, texts
