@@ -105,3 +105,54 @@ def test_lossy_duplicating_reordering_link_still_uploads(tmp_path: Path) -> None
             res = upload_fleet(prepared, targets, replace(FAST, timeout_s=0.15, retries=10))
         assert res.all_accepted, [(profile, v.vehicle_id, v.result, v.reason) for v in res.vehicles]
         assert sum(t.retries for v in res.vehicles for t in v.transfers) > 0  # the faults really happened
+
+
+def _free_port_block(n: int) -> int:
+    """A base port P with P..P+n-1 free right now (bounded attempts)."""
+    import random
+
+    rng = random.Random()
+    for _ in range(50):
+        base = rng.randrange(20000, 60000)
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free block of UDP ports")
+
+
+def test_stub_cli_and_upload_cli_with_fleet_base_port(tmp_path: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    from gcs_planner.planning.trajectories import write_plan
+
+    plan = strip_plan(2)
+    write_plan(tmp_path / "trajectories.json", plan)
+    export_plan_dir(plan, tmp_path, "px4")
+    base = _free_port_block(2)
+    stub = subprocess.Popen([sys.executable, "-m", "sitl_stub", "--vehicles", "2", "--base-port", str(base),
+                             "--profile", "px4", "--homes", str(tmp_path / "fleet.json"), "--duration-s", "30",
+                             "--report", str(tmp_path / "stub.json")],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        up = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", str(tmp_path), "--fleet-base-port",
+                             str(base), "--json", "--feasibility-wait-ms", "300", "--timeout-ms", "500"],
+                            capture_output=True, text=True, timeout=60)
+    finally:
+        stub.terminate()
+        stub.wait(10)
+    assert up.returncode == 0, up.stderr
+    out = json.loads(up.stdout)
+    assert out["all_accepted"] and [v["sysid"] for v in out["vehicles"]] == [1, 2]
+    report = json.loads((tmp_path / "stub.json").read_text())
+    assert all(len(v["mission"]) > 0 for v in report["vehicles"])
