@@ -451,11 +451,13 @@ class Vehicle:
     def _start_mission(self, now_s: float) -> None:
         f = self.flight
         f.ceiling_m = self.ceiling_m
-        if f.phase in ("ground", "hover", "done") and f.armed:
-            first = f.index if f.phase == "hover" else 0
-            f.start(self.nav, first)
+        if f.phase == "hover" and f.started and not f.completed:
+            f.phase = "mission"  # resume where it paused
+            self.statustext("Mission resumed", now_s, severity=6)
+        elif f.phase in ("ground", "hover", "done") and f.armed:
+            f.start(self.nav, 0)
             self.statustext("Mission started", now_s, severity=6)
-            self._send_mission_current(now_s)
+        self._send_mission_current(now_s)
 
     def _decode_mode(self, p2: int, p3: int) -> str | None:
         if self.profile == "ardupilot":

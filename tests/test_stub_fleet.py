@@ -303,3 +303,22 @@ def test_cli_duration_and_sigterm_write_report(tmp_path: Path) -> None:
     finally:
         busy.close()
     assert p4.returncode == 2 and "cannot bind" in err and "Traceback" not in err
+
+
+def test_pause_in_loiter_then_resume_in_auto_px4() -> None:
+    cfg = FleetConfig(vehicles=1, profile="px4", speedup=20.0)
+    with StubFleet(cfg) as fleet, Gcs() as gcs:
+        addr, sysid = fleet.addresses[0], fleet.sysids[0]
+        assert gcs.upload(addr, sysid, simple_mission(4, alt_m=10.0, speed_mps=5.0))[0].type == 0
+        _fly(fleet, gcs, 0)
+        assert fleet.wait_until(lambda r: len(r["vehicles"][0]["flight"]["reached"]) >= 2, 10.0)
+        assert gcs.command(addr, sysid, 176, 1.0, 4.0, 3.0).result == 0  # AUTO.LOITER: pause
+        assert fleet.wait_until(lambda r: r["vehicles"][0]["mission_state"] == "PAUSED", 2.0)
+        paused = fleet.report()["vehicles"][0]["flight"]
+        time.sleep(0.3)
+        assert fleet.report()["vehicles"][0]["flight"]["path_flown_m"] == paused["path_flown_m"]
+        hb = gcs.recv("HEARTBEAT", 2.0, src=sysid)
+        assert hb.custom_mode == (4 << 16) | (3 << 24) and hb.base_mode & 128  # armed, loiter
+        assert gcs.command(addr, sysid, 176, 1.0, 4.0, 4.0).result == 0  # AUTO.MISSION: resume
+        assert fleet.wait_until(lambda r: r["vehicles"][0]["flight"]["completed"], 20.0)
+        assert fleet.report()["vehicles"][0]["flight"]["reached"] == [0, 2, 3, 4, 5, 6]
