@@ -257,3 +257,31 @@ def test_native_backend_silent_vehicle_times_out_within_bound() -> None:
         assert time.monotonic() - t0 < FAST.heartbeat_timeout_s + 1.0
     finally:
         quiet.close()
+
+
+class _Looping:
+    """A channel whose vehicle re-requests item 0 forever; the clock advances 0.1 s per message."""
+
+    def __init__(self) -> None:
+        self.sysid, self.compid, self.now, self.sent = 7, 1, 0.0, []
+        self.link = self
+
+    def send_heartbeat(self, sysid: int | None = None) -> None:
+        pass
+
+    def send(self, value: object) -> None:
+        self.sent.append(value)
+
+    def recv(self, timeout_s: float) -> object:
+        self.now += 0.1
+        msg = mav2.MAVLink_mission_request_int_message(245, 190, 0, 0)
+        msg._header = mav2.MAVLink_header(msg.id, srcSystem=7, srcComponent=1)  # noqa: SLF001
+        return msg
+
+
+def test_driver_bounds_a_vehicle_that_never_finishes() -> None:
+    ch = _Looping()
+    s = VehicleSession(ch, clock=lambda: ch.now)  # type: ignore[arg-type]
+    r = s.run(Upload(_items(3), MissionType.MISSION), max_duration_s=2.0)
+    assert not r.ok and r.result == "TIMEOUT" and "bound of 2 s" in r.reason
+    assert 19 <= len(ch.sent) <= 23  # COUNT, ~20 items, the cancel ACK
