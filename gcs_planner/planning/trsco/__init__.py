@@ -105,6 +105,10 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
             parts.append("a leg is too close to a building or leaves the flyable area")
         reason = "; ".join(parts)
     marks["check_s"] = time.perf_counter() - started
+    dropped = [c for p in paths for c in p.certificates]
+    if dropped and status != "no_safe_plan":
+        reason = (f"{len(dropped)} of {sum(len(t.presets_m) for t in allocation.tasks)} presets skipped (no safe "
+                  f"way to reach them); first: {dropped[0]}")
     drones = []
     for k, pts in enumerate(fleet.split(x)):
         path = paths[k]

@@ -10,7 +10,7 @@ only, raising any waypoint never breaks clearance: every repair in `build` relie
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -35,6 +35,8 @@ class Airspace:
     heights_m: np.ndarray  # the city, for the exact second opinion
     cell_m: float
     clearance_m: float
+    _labels: dict[float, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
+    _graphs: dict[float, tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -210,6 +212,29 @@ class Airspace:
         """Fine cells flyable at altitude z_m."""
         return self.floor_m <= z_m
 
+    def _labels_at(self, key: float) -> np.ndarray:
+        lab = self._labels.get(key)  # type: ignore[call-overload]
+        if lab is None:
+            lab, _ = ndimage.label(self.floor_m <= key, structure=np.ones((3, 3), bool))
+            self._labels[key] = lab  # type: ignore[index]
+        return lab
+
+    def _graph_at(self, key: float) -> tuple[csr_matrix, np.ndarray]:
+        cached = self._graphs.get(key)
+        if cached is None:
+            free = self.floor_m <= key
+            cached = (_grid_graph(free, self.h_m), free)
+            self._graphs[key] = cached
+        return cached
+
+    def _connected(self, su: int, sv: int, gu: int, gv: int, key: float) -> bool:
+        """Can the two cells be joined through cells free at level `key`? (components, cached per level)
+
+        A blocked end cell counts as touching the components of its free neighbours.
+        """
+        lab = self._labels_at(key)
+        return bool(_touch(lab, su, sv) & _touch(lab, gu, gv))
+
     def route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
               z_m: float) -> list[tuple[float, float]] | None:
         """Shortest 8-connected path through fine cells flyable at z_m, string-pulled; None when disconnected.
@@ -222,29 +247,38 @@ class Airspace:
         nu, nv = self.shape
         if not (0 <= su < nu and 0 <= sv < nv and 0 <= gu < nu and 0 <= gv < nv):
             return None
-        # search a window around the two ends first (small graph), the whole raster only if that fails
-        span = max(abs(su - gu), abs(sv - gv))
-        cells = None
-        for pad in (max(8, span // 2 + 4), max(16, span + 8), max(nu, nv)):
-            u0, u1 = max(0, min(su, gu) - pad), min(nu, max(su, gu) + pad + 1)
-            v0, v1 = max(0, min(sv, gv) - pad), min(nv, max(sv, gv) + pad + 1)
-            free = self.floor_m[u0:u1, v0:v1] <= z_m
-            free[su - u0, sv - v0] = free[gu - u0, gv - v0] = True
-            wn = v1 - v0
-            graph = _grid_graph(free, self.h_m)
-            src, dst = (su - u0) * wn + (sv - v0), (gu - u0) * wn + (gv - v0)
-            dist, pred = csgraph.dijkstra(graph, indices=src, return_predecessors=True, directed=False)
-            if np.isfinite(dist[dst]):
-                chain = [dst]
-                while chain[-1] != src:
-                    chain.append(int(pred[chain[-1]]))
-                chain.reverse()
-                cells = [((c // wn) + u0, (c % wn) + v0) for c in chain]
-                break
-            if u0 == 0 and v0 == 0 and u1 == nu and v1 == nv:
-                break
-        if cells is None:
+        # the graph is that of a level quantised DOWN (2.5 m steps; 0.25 m at the band top), built once per
+        # level and cached: what is free at the quantised level is free at z_m too
+        top = self.altitude_max_m
+        key = math.floor(z_m * 4.0) / 4.0 if z_m > top - 1.0 else math.floor(z_m / 2.5) * 2.5
+        if not self._connected(su, sv, gu, gv, key):
             return None
+        graph, free = self._graph_at(key)
+
+        def sources(u: int, v: int) -> list[int]:
+            if free[u, v]:
+                return [u * nv + v]
+            return [uu * nv + vv for uu in range(max(0, u - 1), min(nu, u + 2))
+                    for vv in range(max(0, v - 1), min(nv, v + 2)) if free[uu, vv]]
+
+        src, dst = sources(su, sv), sources(gu, gv)
+        if not src or not dst:
+            return None
+        limit = 3.0 * self.h_m * (abs(su - gu) + abs(sv - gv)) + 40.0
+        dist, pred, origin = csgraph.dijkstra(graph, indices=src, return_predecessors=True, directed=False,
+                                              min_only=True, limit=limit)
+        if not np.isfinite(dist[dst]).any():
+            dist, pred, origin = csgraph.dijkstra(graph, indices=src, return_predecessors=True, directed=False,
+                                                  min_only=True)
+        end = dst[int(np.argmin(dist[dst]))]
+        if not np.isfinite(dist[end]):
+            return None
+        chain = [end]
+        while pred[chain[-1]] >= 0:
+            chain.append(int(pred[chain[-1]]))
+        chain.reverse()
+        cells = [(su, sv), *[(c // nv, c % nv) for c in chain], (gu, gv)]
+        cells = [c for k, c in enumerate(cells) if k == 0 or c != cells[k - 1]]
         ox, oy = self.origin_m
         pts = [np.array([start_xy[0], start_xy[1], z_m])]
         pts += [np.array([ox + (cu + 0.5) * self.h_m, oy + (cv + 0.5) * self.h_m, z_m]) for cu, cv in cells[1:-1]]
@@ -273,6 +307,14 @@ class Airspace:
                 out.append((float(pts[j][0]), float(pts[j][1])))
             i = j
         return out
+
+
+def _touch(lab: np.ndarray, u: int, v: int) -> set[int]:
+    if lab[u, v]:
+        return {int(lab[u, v])}
+    nu, nv = lab.shape
+    block = lab[max(0, u - 1):min(nu, u + 2), max(0, v - 1):min(nv, v + 2)]
+    return {int(c) for c in np.unique(block) if c}
 
 
 def _segment_box_dist2(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

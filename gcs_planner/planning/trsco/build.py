@@ -29,6 +29,7 @@ class Path:
     presets_m: tuple[tuple[float, float] | None, ...]
     fixed: tuple[bool, ...]
     dropped_presets: int = 0
+    certificates: tuple[str, ...] = ()  # why each dropped preset was dropped
 
     @property
     def length_m(self) -> float:
@@ -107,8 +108,10 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     if order:
         a[2], b[2] = cands[order[0]]
         return []
-    best: tuple[float, list[np.ndarray]] | None = None
     low = max(a[2], b[2])
+    best: tuple[float, list[np.ndarray]] | None = _one_corner(air, a, b, sorted({low, top}))
+    if best is not None:
+        return best[1]
     flat = float(np.hypot(b[0] - a[0], b[1] - a[1]))
     for level in sorted({low, 0.5 * (low + top), top}):
         if best is not None and flat + 2 * level - a[2] - b[2] >= best[0]:
@@ -126,6 +129,42 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
         raise NoSafePoint(f"drone {drone}: {what} from ({a[0]:.1f}, {a[1]:.1f}) to ({b[0]:.1f}, {b[1]:.1f}) is cut "
                           f"off by keep-out (tall buildings, no-fly zones or the area edge) at every altitude")
     return [p for p in best[1] if not (np.allclose(p, a) or np.allclose(p, b))]
+
+
+def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
+                levels: list[float]) -> tuple[float, list[np.ndarray]] | None:
+    """The shortest detour over ONE corner point beside the leg (one batched raster test), or None.
+
+    Most legs that cross keep-out only clip one building; this avoids a graph search for them.
+    """
+    d = b[:2] - a[:2]
+    length = float(np.hypot(*d))
+    if length < 1e-9:
+        return None
+    normal = np.array([-d[1], d[0]]) / length
+    offsets = np.array([1, 2, 3, 5, 8, 12, 16, 24], float) * max(air.h_m, 1.0)
+    offsets = np.concatenate([offsets, -offsets])
+    fracs = np.array([0.25, 0.5, 0.75])
+    corners = (a[:2] + fracs[:, None, None] * d)[:, :, :] + offsets[None, :, None] * normal[None, None, :]
+    corners = corners.reshape(-1, 2)
+    best: tuple[float, list[np.ndarray]] | None = None
+    for level in levels:
+        k = len(corners)
+        c3 = np.column_stack([corners, np.full(k, level)])
+        a3 = np.array([a[0], a[1], level])
+        b3 = np.array([b[0], b[1], level])
+        # the vertical legs a -> a3 and b3 -> b need no test: above a clear point the column stays clear
+        ok = air.deficits(np.vstack([np.repeat(a3[None], k, 0), c3]), np.vstack([c3, np.repeat(b3[None], k, 0)]))
+        good = np.flatnonzero((ok[:k] <= 0.0) & (ok[k:] <= 0.0))
+        if good.size == 0:
+            continue
+        horiz = np.hypot(*(corners[good] - a[:2]).T) + np.hypot(*(corners[good] - b[:2]).T)
+        total = horiz + (level - a[2]) + (level - b[2])
+        i = int(np.argmin(total))
+        if best is None or total[i] < best[0]:
+            pts = [p for p in (a3, c3[good[i]], b3) if not (np.allclose(p, a) or np.allclose(p, b))]
+            best = (float(total[i]), pts)
+    return best
 
 
 def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
@@ -180,26 +219,30 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
         prev = pts[-1]
         kept_sweep += 1
         last_kept = k
-    if kept_sweep == 0 or len(problems) > max(1, len(kept) // 10):
-        raise NoSafePoint(f"drone {drone_id}: {len(problems)} of {len(kept)} presets cannot be reached safely; "
+    if kept_sweep == 0:
+        raise NoSafePoint(f"drone {drone_id}: none of its {len(presets)} presets can be reached safely; "
                           f"first: {problems[0]}")
     back = _climb_point(air, pad, prev)
     for p in _connect(air, pts[-1], back, drone_id, "transit back to the pad"):
         add(p, None)
     add(back, None, True)
     add(ground, None, True)
-    return Path(drone_id, pad, np.array(pts), tuple(pre), tuple(fixed), len(problems))
+    return Path(drone_id, pad, np.array(pts), tuple(pre), tuple(fixed), len(problems), tuple(problems))
 
 
 def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> np.ndarray:
     """Top of the vertical climb above the pad: the target's altitude, or higher if that makes the leg clear."""
     top = air.altitude_max_m - TOP_MARGIN_M
     z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), top)
-    for z in (z0, *np.linspace(z0, top, 5)[1:]):
-        p = np.array([pad[0], pad[1], z])
+    zs = np.unique(np.concatenate([[z0], np.linspace(z0, top, 5)[1:]]))
+    starts = np.column_stack([np.full(len(zs), pad[0]), np.full(len(zs), pad[1]), zs])
+    ok = air.deficits(starts, np.repeat(target[None, :], len(zs), axis=0)) <= 0.0
+    if ok.any():
+        return starts[int(np.argmax(ok))]
+    for p in starts:  # the raster is conservative right at the pad: ask the exact test, lowest first
         if air.clear(p, target):
             return p
-    return np.array([pad[0], pad[1], z0])
+    return starts[0]
 
 
 def timed(points: np.ndarray, speed_mps: float, start_delay_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
