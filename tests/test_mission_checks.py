@@ -209,3 +209,31 @@ def test_paper_scenario_missions_accepted(scenario, tmp_path):
         report = check_dir(out)
         assert report.ok, [p.text for p in report.problems]
         assert len(report.vehicles) == len(plan.drones)
+
+
+def test_fence_must_hold_area_and_every_zone():
+    zone = ((40.0, 40.0), (50.0, 40.0), (50.0, 50.0))
+    _, fleet, vm = setup(flight([(5.0, 20.0, 30.0), (15.0, 20.0, 30.0)]), no_fly_zones=(zone,))
+    assert check_missions(vm, fleet) == []
+    inclusion_only = replace(vm, fence=vm.fence[:4])
+    assert texts(check_missions(inclusion_only, fleet)) == [
+        "vehicle 3: fence has no exclusion polygon for no-fly zone 0 of fleet.json"]
+    moved = tuple(replace(it, x=it.x + 100) if it.command == Command.FENCE_POLYGON_VERTEX_INCLUSION else it
+                  for it in vm.fence)  # ~1.1 m north
+    assert find(check_missions(replace(vm, fence=moved), fleet), "no inclusion polygon matching the operating area")
+    assert check_missions(replace(vm, fence=()), fleet) == []  # mission-only vehicles get no fence at all
+
+
+def test_stale_or_missing_waypoints_file(tmp_path):
+    plan = sample_plan(2)
+    export_plan_dir(plan, tmp_path / "a")
+    other = replace(plan, drones=(plan.drones[0], flight([(5.0, 20.0, 30.0), (15.0, 20.0, 30.0)], vid=1)))
+    export_plan_dir(other, tmp_path / "b")
+    (tmp_path / "a" / "vehicle-1.waypoints").write_text((tmp_path / "b" / "vehicle-1.waypoints").read_text())
+    report = check_dir(tmp_path / "a")
+    assert [p.text for p in report.problems] == [
+        "vehicle 1: vehicle-1.waypoints has 9 items after home, the .plan 12: the files disagree (export again)"]
+    (tmp_path / "a" / "vehicle-1.waypoints").unlink()
+    assert [p.text for p in check_dir(tmp_path / "a").problems] == [
+        "vehicle 1: vehicle-1.waypoints is missing (listed in fleet.json)"]
+    assert check_dir(tmp_path / "b").ok

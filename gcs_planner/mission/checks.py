@@ -6,7 +6,8 @@ frame; NAV_WAYPOINT and takeoff altitudes inside [altitude_min_m, altitude_max_m
 inside the inclusion fence (the area) and outside the no-fly zones (shapely, local metres via geodetic_to_enu);
 total path (takeoff climb + legs + landing) <= max_path_m; consecutive positional items >= 0.05 m apart;
 DO_CHANGE_SPEED speeds in (0, speed_mps]; item counts within max_items; fence polygons well formed (param1 = vertex
-count on every vertex); rally points inside the fence and the altitude band.
+count on every vertex) and holding the area and every no-fly zone of fleet.json; rally points inside the fence
+and the altitude band; for a plan directory, each .waypoints file holding the same mission as its .plan.
 
 `seq` in a message is the seq the vehicle sees (ArduPilot: home is seq 0, the takeoff seq 1).
 """
@@ -25,8 +26,9 @@ from gcs_planner.errors import CheckError, FileFormatError
 from gcs_planner.geo import geodetic_to_enu
 from gcs_planner.mission.encode import MIN_LEG_M, NAV_YAW_COMMANDS, VehicleMissions, mission_for_firmware
 from gcs_planner.mission.fleet_file import FLEET_FILE, FleetFile, read_fleet
-from gcs_planner.mission.items import Command, Firmware, Frame, MissionItem, MissionType
+from gcs_planner.mission.items import Command, Firmware, Frame, MissionItem, MissionType, items_equal
 from gcs_planner.mission.qgc_plan import read_qgc_plan_full
+from gcs_planner.mission.wpl import read_wpl
 
 FENCE_TOL_M = 0.05  # coordinates are 1e-7 deg (~1.1 cm): allow a little on the fence line
 ALT_TOL_M = 1e-3
@@ -238,6 +240,36 @@ def _check_fence(fence: Sequence[MissionItem], fleet: FleetFile, geo: _Geometry,
             k += 1
     if sum(1 for it in fence if it.command == Command.FENCE_RETURN_POINT) > 1:
         out.append(CheckProblem(vid, None, "", "more than one FENCE_RETURN_POINT", ftype))
+    if fence and not out:
+        out += _fence_coverage(fence, geo, vid)
+    return out
+
+
+def _fence_polygons(fence: Sequence[MissionItem], geo: _Geometry, command: int) -> list[Polygon]:
+    out, k = [], 0
+    while k < len(fence):
+        it = fence[k]
+        if it.command == command:
+            n = int(it.param1)
+            out.append(Polygon([geo.local(g) for g in fence[k:k + n]]))
+            k += n
+        else:
+            k += 1
+    return out
+
+
+def _fence_coverage(fence: Sequence[MissionItem], geo: _Geometry, vid: int) -> list[CheckProblem]:
+    """A fence that is sent must hold the operating area and every no-fly zone of fleet.json (within 0.1 m)."""
+    out = []
+    inclusions = _fence_polygons(fence, geo, Command.FENCE_POLYGON_VERTEX_INCLUSION)
+    exclusions = _fence_polygons(fence, geo, Command.FENCE_POLYGON_VERTEX_EXCLUSION)
+    if not any(p.hausdorff_distance(geo.inclusion) <= 0.1 for p in inclusions):
+        out.append(CheckProblem(vid, None, "", "fence has no inclusion polygon matching the operating area of "
+                                f"{FLEET_FILE}", MissionType.FENCE))
+    for k, zone in enumerate(geo.zones):
+        if not any(p.hausdorff_distance(zone) <= 0.1 for p in exclusions):
+            out.append(CheckProblem(vid, None, "", f"fence has no exclusion polygon for no-fly zone {k} of "
+                                    f"{FLEET_FILE}", MissionType.FENCE))
     return out
 
 
@@ -370,6 +402,30 @@ def raise_if_problems(problems: Sequence[CheckProblem]) -> None:
         raise CheckError(f"mission refused before upload: {lines[0]}{more}", lines)
 
 
+def _waypoints_problems(wpl_path: Path, missions: VehicleMissions, home: tuple[float, float, float],
+                        firmware: str) -> list[CheckProblem]:
+    """The .waypoints beside a .plan must hold the same mission (a stale file would fly something else)."""
+    vid = missions.vehicle_id
+    if not wpl_path.exists():
+        return [CheckProblem(vid, None, "", f"{wpl_path.name} is missing (listed in {FLEET_FILE})")]
+    try:
+        rows = read_wpl(wpl_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FileFormatError(f"{wpl_path}: cannot read: {exc}") from None
+    except FileFormatError as exc:
+        raise FileFormatError(f"{wpl_path}: {exc}") from None
+    sent = mission_for_firmware(missions, firmware, home)
+    body = list(sent[1:] if firmware == Firmware.ARDUPILOT else sent)
+    if len(rows) != len(body) + 1:
+        return [CheckProblem(vid, None, "", f"{wpl_path.name} has {len(rows) - 1} items after home, the .plan "
+                             f"{len(body)}: the files disagree (export again)")]
+    for row, it in zip(rows[1:], body, strict=True):
+        if not items_equal(row, it, xy_tol=1):
+            return [CheckProblem(vid, it.seq, command_name(it.command), f"{wpl_path.name} row {row.seq} differs "
+                                 "from the .plan: the files disagree (export again)")]
+    return []
+
+
 def check_dir(path: str | Path, *, max_items: int | None = None) -> CheckReport:
     """Check a plan directory (fleet.json + every vehicle's .plan) or one .plan with fleet.json beside it.
     Raises FileFormatError when a file is missing or malformed."""
@@ -407,7 +463,9 @@ def check_dir(path: str | Path, *, max_items: int | None = None) -> CheckReport:
                                           f"{math.dist((hx, hy, hz), (ex, ey, ez)):.1f} m from the home in "
                                           f"{FLEET_FILE}"))
         except FileFormatError:
-            pass  # already reported by check_vehicle
+            entry = None  # already reported by check_vehicle
+        if entry is not None:
+            extra += _waypoints_problems(plan_path.parent / entry.waypoints_file, missions, home, file_fw)
         if extra:
             vc = VehicleCheck(vc.vehicle_id, vc.firmware, vc.mission_items, vc.fence_items, vc.rally_items,
                               vc.path_m, vc.problems + tuple(extra))
