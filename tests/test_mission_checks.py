@@ -237,3 +237,10 @@ def test_stale_or_missing_waypoints_file(tmp_path):
     assert [p.text for p in check_dir(tmp_path / "a").problems] == [
         "vehicle 1: vehicle-1.waypoints is missing (listed in fleet.json)"]
     assert check_dir(tmp_path / "b").ok
+    lines = (tmp_path / "b" / "vehicle-1.waypoints").read_text().splitlines()
+    cells = lines[6].split("\t")
+    cells[10] = "44.0"  # row 5 (the first timed waypoint) edited by hand
+    lines[6] = "\t".join(cells)
+    (tmp_path / "b" / "vehicle-1.waypoints").write_text("\n".join(lines) + "\n")
+    (msg,) = [p.text for p in check_dir(tmp_path / "b").problems]
+    assert msg.startswith("vehicle 1 seq 5 NAV_WAYPOINT: vehicle-1.waypoints row 5 differs from the .plan")
