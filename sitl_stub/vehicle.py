@@ -116,7 +116,8 @@ class Vehicle:
         self.flight = Flight(self.home_enu)
         self.flight.ceiling_m = self.ceiling_m
         self.fence = Fence()
-        self.nav: list[NavStep] = []
+        self._nav: list[NavStep] = []
+        self._nav_dirty = False
         self.mission_valid = True  # px4 feasibility verdict of the stored mission
         self.rejection = ""
         self.mode = "LOITER" if self.profile == "ardupilot" else "LOITER"
@@ -280,11 +281,13 @@ class Vehicle:
         self.server.changed.clear()
         if MissionType.FENCE in changed:
             self.fence = build_fence(self.server.stores[MissionType.FENCE], self.frame)
-        if MissionType.MISSION in changed or MissionType.FENCE in changed:
-            self.nav = self._build_nav()
+        uploading = MissionType.MISSION in self.server.uploads
+        if MissionType.MISSION in changed:
+            self._nav_dirty = True  # rebuilt when needed: ArduPilot changes it item by item during an upload
+        if (MissionType.MISSION in changed or MissionType.FENCE in changed) and not uploading:
             self.mission_valid, self.rejection = True, ""
             items = self.server.mission_items()
-            if self.profile == "px4" and items and not self.server.uploads.get(MissionType.MISSION):
+            if self.profile == "px4" and items:
                 reason = px4_feasibility(items, self.fence, self.ceiling_m, self.frame, self.settings.home_alt_amsl_m,
                                          self.home_enu)
                 if reason is not None:
@@ -294,8 +297,16 @@ class Vehicle:
                             rec["feasibility"] = reason
                             break
                     self.statustext(reason, now_s, severity=2)
-            if MissionType.MISSION in changed:
-                self._send_mission_current(now_s)
+        if MissionType.MISSION in changed and not uploading:
+            self._send_mission_current(now_s)
+
+    @property
+    def nav(self) -> list[NavStep]:
+        """The stored mission as executable steps (built lazily after the mission changed)."""
+        if self._nav_dirty:
+            self._nav = self._build_nav()
+            self._nav_dirty = False
+        return self._nav
 
     def _build_nav(self) -> list[NavStep]:
         steps: list[NavStep] = []
