@@ -4,6 +4,7 @@ malformed files named by field / line."""
 from __future__ import annotations
 
 import json
+import math
 import os
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported: its WPL loader needs the MAVLink 2 dialect
@@ -190,3 +191,36 @@ def test_malformed_fleet_names_field(plan, tmp_path, mutate, message):
     path.write_text(json.dumps(doc))
     with pytest.raises(FileFormatError, match=message):
         read_fleet(path)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from gcs_planner.mission.encode import VehicleMissions, home_item  # noqa: E402
+from gcs_planner.mission.items import Frame, MissionItem  # noqa: E402
+
+_floats = st.floats(-1e6, 1e6, allow_nan=False, width=32)
+_nav = st.builds(lambda c, p1, p4, lat, lon, z, nan4: MissionItem(
+    seq=0, frame=Frame.GLOBAL_RELATIVE_ALT_INT, command=c, param1=p1, param4=math.nan if nan4 else p4,
+    x=lat, y=lon, z=z), st.sampled_from([16, 21, 22]), _floats, _floats, st.integers(-900_000_000, 900_000_000),
+    st.integers(-1_800_000_000, 1_800_000_000), _floats, st.booleans())
+_do = st.builds(lambda c, p1, p2, p3, z: MissionItem(seq=0, frame=Frame.MISSION, command=c, param1=p1, param2=p2,
+                                                     param3=p3, z=z), st.sampled_from([178, 205]), _floats,
+                _floats, _floats, _floats)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.one_of(_nav, _do), min_size=1, max_size=12), st.sampled_from(FIRMWARES))
+def test_random_items_round_trip_plan_and_wpl(items, firmware):
+    """Any mission of these commands survives .plan and .waypoints (frames as sent, NaN, lat/lon to 1e-7)."""
+    vm = VehicleMissions(vehicle_id=5, mission=tuple(it.with_seq(k) for k, it in enumerate(items)), fence=(),
+                         rally=())
+    home = (52.52, 13.405, 34.0)
+    sent = mission_for_firmware(vm, firmware, home)
+    back, home2, fw = read_qgc_plan_full(plan_to_text(vm, home, firmware))
+    assert fw == firmware and home2 == home
+    assert same(mission_for_firmware(back, firmware, home2), sent)
+    assert back.mission == strip_home(sent, firmware)  # exact: ints, frames, NaN where they were
+    rows = read_wpl(to_wpl(sent if firmware == "ardupilot" else (home_item(home), *sent)))
+    assert same(rows[1:], strip_home(sent, firmware) if firmware == "ardupilot" else sent)
+    assert same(rows[:1], (home_item(home),))
