@@ -32,6 +32,7 @@ FAST = ["--timeout-ms", "500", "--retries", "3", "--feasibility-wait-ms", "600"]
     ("udpout:127.0.0.1:14550", "udpout://127.0.0.1:14550"),
     ("udpin:0.0.0.0:14551", "udpin://0.0.0.0:14551"),
     ("udpout://localhost:5760", "udpout://localhost:5760"),
+    ("udp:127.0.0.1:14552", "udpin://127.0.0.1:14552"),
 ])
 def test_connection_strings_translate_to_mavsdk_urls(ours: str, theirs: str) -> None:
     assert mavsdk_url(ours) == theirs
@@ -133,3 +134,50 @@ def test_mavsdk_backend_reports_a_refusing_vehicle_and_the_others_accept(tmp_pat
     bad = by_id[1]
     assert not bad["accepted"] and bad["result"].startswith(result) and bad["mission_type"] == "MISSION", bad
     assert "ceiling" in bad["reason"], bad  # the vehicle's STATUSTEXT reaches the report
+
+
+def test_repeated_mavsdk_uploads_leak_no_threads_or_sockets(tmp_path: Path) -> None:
+    """Each upload opens its own MAVSDK instance (C++ threads, a UDP socket) and must give all of it back."""
+    import os as _os
+
+    from gcs_planner.mission.encode import encode_vehicle
+    from gcs_planner.mission.fleet_file import read_fleet
+    from gcs_planner.service.mavsdk_backend import MavsdkBackend
+    from gcs_planner.service.results import UploadOptions, VehicleTarget
+    from sitl_stub import FleetConfig, StubFleet
+
+    if not _os.path.isdir("/proc/self/task"):
+        pytest.skip("needs /proc")
+    plan = write_verified_plan_dir(tmp_path, drones=1, firmware="px4")
+    entry = read_fleet(tmp_path / "fleet.json").vehicles[0]
+    missions = encode_vehicle(plan, plan.drones[0])
+    backend = MavsdkBackend((), UploadOptions(feasibility_wait_s=0.2, capability_timeout_s=1.0))
+
+    def resources() -> tuple[int, int]:
+        return len(_os.listdir("/proc/self/task")), len(_os.listdir("/proc/self/fd"))
+
+    with StubFleet(FleetConfig(vehicles=1, profile="px4", homes_file=str(tmp_path / "fleet.json"))) as fleet:
+        host, port = fleet.addresses[0]
+        target = VehicleTarget(entry.id, f"udpout:{host}:{port}", entry.sysid, entry.home)
+        assert backend.upload(target, missions).accepted
+        before = resources()
+        for _ in range(3):
+            assert backend.upload(target, missions).accepted
+        after = resources()
+    assert after == before, f"threads/fds before {before}, after 3 more uploads {after}"
+
+
+def test_unreachable_vehicle_is_a_timeout_result_not_an_exception() -> None:
+    from gcs_planner.mission.encode import encode_vehicle, pad_home
+    from gcs_planner.mission.samples import sample_plan
+    from gcs_planner.service.mavsdk_backend import MavsdkBackend
+    from gcs_planner.service.results import UploadOptions, VehicleTarget
+
+    plan = sample_plan(1)
+    drone = plan.drones[0]
+    from interop_helpers import free_udp_port
+
+    target = VehicleTarget(0, f"udpout:127.0.0.1:{free_udp_port()}", 1, pad_home(plan, drone))
+    result = MavsdkBackend((), UploadOptions(heartbeat_timeout_s=0.5)).upload(target, encode_vehicle(plan, drone))
+    assert not result.accepted and result.result == "TIMEOUT"
+    assert "no heartbeat from system 1" in result.reason and result.elapsed_s < 5.0

@@ -87,7 +87,8 @@ def _route_mavsdk_log() -> None:
 
 
 def mavsdk_url(connection: str) -> str:
-    """pymavlink-style 'udpout:HOST:PORT' / 'udpin:HOST:PORT' (or a MAVSDK URL already) -> MAVSDK URL.
+    """pymavlink-style 'udpout:HOST:PORT' / 'udpin:HOST:PORT' / 'udp:HOST:PORT' (= udpin), or a MAVSDK URL
+    already -> MAVSDK URL.
 
     Raises LinkError for anything else (serial, tcp and the rest are not offered by this backend)."""
     text = connection.strip()
@@ -96,6 +97,8 @@ def mavsdk_url(connection: str) -> str:
     else:
         scheme, _, rest = text.partition(":")
     scheme = scheme.lower()
+    if scheme == "udp":  # as the native link: udp:HOST:PORT listens
+        scheme = "udpin"
     host, _, port = rest.rpartition(":")
     if scheme not in ("udpin", "udpout") or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise LinkError(f"connection {connection!r}: the mavsdk backend takes udpin:HOST:PORT or udpout:HOST:PORT")
@@ -204,7 +207,8 @@ class MavsdkSession:
         self.info: VehicleInfo | None = None
 
     def __enter__(self) -> MavsdkSession:
-        self.open()
+        if self._mavsdk is None:
+            self.open()
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -374,6 +378,9 @@ class MavsdkBackend:
             session = MavsdkSession(vehicle.connection, connect_timeout_s=opts.heartbeat_timeout_s,
                                     gcs_sysid=opts.gcs_sysid, gcs_compid=opts.gcs_compid,
                                     capability_timeout_s=opts.capability_timeout_s)
+        except LinkError as exc:
+            return failed("BAD_CONNECTION", str(exc))
+        try:
             info = session.open(vehicle.sysid)
         except LinkError as exc:
             return failed("TIMEOUT", str(exc))
