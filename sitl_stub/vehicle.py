@@ -120,7 +120,7 @@ class Vehicle:
         self._nav_dirty = False
         self.mission_valid = True  # px4 feasibility verdict of the stored mission
         self.rejection = ""
-        self.mode = "LOITER" if self.profile == "ardupilot" else "LOITER"
+        self.mode = "MANUAL" if self.profile == "ardupilot" else "LOITER"  # STABILIZE / AUTO.LOITER at boot
         self.peers: OrderedDict[Addr, float] = OrderedDict()
         self.statustexts: list[str] = []
         self.counters: dict[str, int] = {
