@@ -232,7 +232,7 @@ class MissionServer:
             return [self._ack(addr, partner, mission_type, Result.ACCEPTED, self.opaque[mission_type])]
         if self.profile == "ardupilot" and mission_type != MissionType.FENCE:
             # Not atomic: ArduPilot truncates its stored list at the new count before any item arrives.
-            self._store(mission_type, self.stores[mission_type][:count], truncate=True)
+            self._store(mission_type, self.stores[mission_type][:count])
         up = _Upload(mission_type=mission_type, count=count, partner=partner, addr=addr, started_s=now_s,
                      last_rx_s=now_s, last_request_s=now_s, record=rec)
         self.uploads[mission_type] = up
@@ -299,7 +299,7 @@ class MissionServer:
         self.done[up.mission_type] = _Done(up.partner, up.count, Result.ACCEPTED, opaque)
         return [self._ack(up.addr, up.partner, up.mission_type, Result.ACCEPTED, opaque)]
 
-    def _store(self, mission_type: int, items: list[Item], truncate: bool = False) -> None:
+    def _store(self, mission_type: int, items: list[Item]) -> None:
         if self.profile == "ardupilot" and mission_type == MissionType.MISSION and not items:
             items = [self.home_item()]
         self.stores[mission_type] = list(items)
