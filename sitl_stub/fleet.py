@@ -224,8 +224,19 @@ class StubFleet:
         if flying:
             steps = max(1, math.ceil(sim_dt / SIM_STEP_S - 1e-9))
             h = sim_dt / steps
-            for _ in range(steps):
+            # A vehicle started between two ticks is flown only from its start (not from the previous tick):
+            # otherwise starts 1 ms apart could land in different ticks, seconds of simulated time apart.
+            tick_start = now - real_dt
+            late = {}
+            for v in flying:
+                t0 = v.started_at_real_s
+                v.started_at_real_s = None
+                if t0 is not None and t0 > tick_start and real_dt > 0:
+                    late[id(v)] = min(1.0, (t0 - tick_start) / real_dt) * sim_dt
+            for k in range(steps):
                 for v in flying:
+                    if late and late.get(id(v), 0.0) >= (k + 1) * h:
+                        continue
                     v.sim_step(h, now)
                 self.sim_time_s += h
                 self._sample_separation()

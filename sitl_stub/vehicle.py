@@ -132,6 +132,8 @@ class Vehicle:
         self._next_pos_s = self._next_hb_s
         self._text_id = 0
         self.closed = False
+        # real time of a start since the last clock tick: the fleet simulates the vehicle only from then on
+        self.started_at_real_s: float | None = None
 
     # ------------------------------------------------------------------ output
     def _transmit(self, data: bytes, addr: Addr) -> None:
@@ -464,9 +466,11 @@ class Vehicle:
         f.ceiling_m = self.ceiling_m
         if f.phase == "hover" and f.started and not f.completed:
             f.phase = "mission"  # resume where it paused
+            self.started_at_real_s = now_s
             self.statustext("Mission resumed", now_s, severity=6)
         elif f.phase in ("ground", "hover", "done") and f.armed:
             f.start(self.nav, 0)
+            self.started_at_real_s = now_s
             self.statustext("Mission started", now_s, severity=6)
         self._send_mission_current(now_s)
 

@@ -322,3 +322,23 @@ def test_pause_in_loiter_then_resume_in_auto_px4() -> None:
         assert gcs.command(addr, sysid, 176, 1.0, 4.0, 4.0).result == 0  # AUTO.MISSION: resume
         assert fleet.wait_until(lambda r: r["vehicles"][0]["flight"]["completed"], 20.0)
         assert fleet.report()["vehicles"][0]["flight"]["reached"] == [0, 2, 3, 4, 5, 6]
+
+
+def test_start_between_ticks_is_simulated_from_its_own_real_time() -> None:
+    speedup = 20.0
+    with StubFleet(FleetConfig(vehicles=2, profile="px4", speedup=speedup)) as fleet, Gcs() as gcs:
+        climb = [(6, 22, 0, 0, 0, 0, *wp(0, 10 * k, 0)[6:8], 100.0) for k in range(2)]
+        for k in range(2):
+            assert gcs.upload(fleet.addresses[k], fleet.sysids[k], [climb[k], wp(0, 10 * k, 100)])[0].type == 0
+            assert gcs.command(fleet.addresses[k], fleet.sysids[k], 400, 1.0).result == 0
+        starts = []
+        for k in range(2):
+            with fleet.lock:
+                starts.append(time.monotonic())
+                fleet.vehicle(k)._set_mode("AUTO", starts[-1])
+            time.sleep(0.033)  # more than one 20 ms clock tick apart
+        assert fleet.wait_until(lambda r: r["vehicles"][1]["flight"]["path_flown_m"] > 5.0, 10.0)
+        with fleet.lock:
+            a, b = fleet.vehicle(0).flight.path_m, fleet.vehicle(1).flight.path_m
+        offset_sim_s = (starts[1] - starts[0]) * speedup
+        assert a - b == pytest.approx(offset_sim_s * 2.5, abs=0.3)  # both climbing at 2.5 m/s by now
