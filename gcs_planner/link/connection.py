@@ -104,8 +104,11 @@ class VehicleChannel:
         self.link.send_to(self.sysid, msg)
 
     def command_long(self, command: int, *params: float, confirmation: int = 0) -> None:
+        self.send_raw(self.command_long_message(command, *params, confirmation=confirmation))
+
+    def command_long_message(self, command: int, *params: float, confirmation: int = 0) -> Any:
         p = (list(params) + [0.0] * 7)[:7]
-        self.send_raw(MAV.MAVLink_command_long_message(self.sysid or 0, self.compid, command, confirmation, *p))
+        return MAV.MAVLink_command_long_message(self.sysid or 0, self.compid, command, confirmation, *p)
 
     # -- receiving -------------------------------------------------------------------------------------------
     def recv(self, timeout_s: float) -> Any | None:
@@ -183,17 +186,26 @@ class MavLink:
 
     def send_to(self, sysid: int, msg: Any) -> None:
         """Pack (signing if set up) and send to `sysid`'s address."""
+        self.send_packed(self.pack_for(sysid, msg))
+
+    def pack_for(self, sysid: int, msg: Any) -> tuple[bytes, tuple[str, int] | None]:
+        """The datagram for `msg` to `sysid` and where it goes; send it later with send_packed (e.g. to start a
+        fleet in one tight burst)."""
         if self._closed:
             raise LinkError(f"{self.endpoint}: link is closed")
-        addr = self._address_of(sysid)
         with self._send_lock:
             buf = msg.pack(self._mav)
             self._mav.seq = (self._mav.seq + 1) % 256
-            try:
-                if addr is not None:
-                    self._sock.sendto(buf, addr)
-            except OSError:
-                pass  # UDP: a vehicle that is down shows up as a timeout, not a crash
+        return buf, self._address_of(sysid)
+
+    def send_packed(self, packet: tuple[bytes, tuple[str, int] | None]) -> None:
+        buf, addr = packet
+        if addr is None:
+            return
+        try:
+            self._sock.sendto(buf, addr)
+        except OSError:
+            pass  # UDP: a vehicle that is down shows up as a timeout, not a crash
 
     def send_heartbeat(self, sysid: int | None = None) -> None:
         """Our GCS heartbeat, to one vehicle or (sysid None) to the udpout peer / every vehicle heard."""

@@ -58,10 +58,13 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
     def start_all() -> None:
         # Run by the last thread to arm: every MISSION_START leaves within microseconds of the others. At a
         # simulated 200x, 10 ms of skew would be 2 s of flight, i.e. metres of lost separation.
+        packets = []
         for s in sessions:
             s.command_acks.pop(MAV_CMD_MISSION_START, None)
-        for s in sessions:
-            s.channel.command_long(MAV_CMD_MISSION_START, 0.0, 0.0)
+            ch = s.channel
+            packets.append((ch.link, ch.link.pack_for(ch.sysid or 0, ch.command_long_message(MAV_CMD_MISSION_START))))
+        for link, packet in packets:  # packed beforehand: the burst is only sendto calls
+            link.send_packed(packet)
 
     barrier = threading.Barrier(len(targets), action=start_all)
     outcomes: dict[int, FlightOutcome] = {}

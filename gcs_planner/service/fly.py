@@ -1,8 +1,8 @@
 """The main job: plan a scenario, write the plan directory, start an embedded simulated fleet on the pads,
 upload, fly at high simulated speed and report (`gcs-planner fly`).
 
-The simulated fleet (`sitl_stub`) runs in this process on its own thread; the vehicles are reached over real
-UDP on 127.0.0.1 exactly like a field fleet would be.
+The simulated fleet (`sitl_stub`) runs in a child process started and stopped here; the vehicles are reached over
+real UDP on 127.0.0.1 exactly like a field fleet would be.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from gcs_planner.mission.fleet_file import FLEET_FILE, read_fleet
 from gcs_planner.mission.items import Firmware
 from gcs_planner.planning.trajectories import Plan, write_plan
 from gcs_planner.service.results import FleetResult, UploadOptions, VehicleTarget
+from gcs_planner.service.stub_process import StubProcess
 from gcs_planner.service.upload import TRAJECTORIES_FILE, ProgressFn, prepare_from, upload_fleet
 
 DEFAULT_SCENARIO = "missions/paper-5.toml"
@@ -88,14 +89,14 @@ def plan_for(scenario_path: Path | None, method: str,
 def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, method: str = "trsco",
         profile: str = Firmware.ARDUPILOT, speedup: float = 200.0, options: UploadOptions | None = None,
         plan: Plan | None = None, stub: Mapping[str, Any] | None = None, flight_timeout_s: float | None = None,
-        progress: ProgressFn | None = None) -> FlyReport:
+        progress: ProgressFn | None = None, stub_process: bool = True) -> FlyReport:
     """Plan (or take `plan`), write DIR (trajectories.json, plan.png, fleet.json, .plan, .waypoints), start a
     StubFleet with each vehicle on its pad, upload, fly, write DIR/report.json.
 
-    `stub` adds FleetConfig fields (e.g. overrides, no_space_s) for tests. Raises PlanningError for a plan the
-    verifier rejected (written, never uploaded), ScenarioError for a bad scenario."""
-    from sitl_stub import FleetConfig, StubFleet
-
+    `stub` adds FleetConfig fields (e.g. overrides, no_space_s) for tests; the fleet runs in a child process
+    (`stub_process`, see service.stub_process for why) or, if false, on a thread of this one. Raises
+    PlanningError for a plan the verifier rejected (written, never uploaded), ScenarioError for a bad scenario,
+    LinkError when the simulated fleet cannot start."""
     if profile not in Firmware.ALL:
         raise ScenarioError(f"--profile {profile!r} unknown (known: {', '.join(Firmware.ALL)})")
     if not speedup > 0:
@@ -121,12 +122,18 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     timings["write_s"] = time.monotonic() - t0 - timings["plan_s"]
     options = options or UploadOptions()
     extra = dict(stub or {})
-    try:
-        config = FleetConfig(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
-                             homes_file=str(out / FLEET_FILE), **extra)
-        stub_fleet = StubFleet(config).start()
-    except (ValueError, OSError) as exc:  # StubConfigError is a ValueError
-        raise LinkError(f"cannot start the simulated fleet: {exc}") from None
+    kwargs = dict(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
+                  homes_file=str(out / FLEET_FILE), **extra)
+    stub_fleet: Any
+    if stub_process:
+        stub_fleet = StubProcess(**kwargs).start()
+    else:
+        from sitl_stub import FleetConfig, StubFleet
+
+        try:
+            stub_fleet = StubFleet(FleetConfig(**kwargs)).start()
+        except (ValueError, OSError) as exc:  # StubConfigError is a ValueError
+            raise LinkError(f"cannot start the simulated fleet: {exc}") from None
     duration = max((d.times_s[-1] for d in plan.drones), default=0.0)
     timeout = flight_timeout_s if flight_timeout_s is not None else 3.0 * duration / speedup + 20.0
     with stub_fleet as fleet:

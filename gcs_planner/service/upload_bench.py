@@ -12,7 +12,6 @@ the bench command; it renders the table).
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import statistics
 import time
 from collections.abc import Sequence
@@ -27,6 +26,7 @@ from gcs_planner.mission.encode import VehicleMissions
 from gcs_planner.mission.items import Command, Frame, MissionItem, deg_to_e7
 from gcs_planner.service.backend import NativeBackend
 from gcs_planner.service.results import UploadOptions, VehicleTarget
+from gcs_planner.service.stub_process import StubProcess
 from gcs_planner.service.upload import PreparedUpload, upload_fleet
 
 BENCH_HOME = (-35.363262, 149.165237, 584.0)
@@ -73,14 +73,6 @@ def bench_mission(items: int) -> tuple[MissionItem, ...]:
     return tuple(out)
 
 
-def _stub_process(conn: Any, vehicles: int, profile: str) -> None:
-    from sitl_stub import FleetConfig, StubFleet
-
-    with StubFleet(FleetConfig(vehicles=vehicles, profile=profile, no_space_s=0.0, max_items=100000)) as fleet:
-        conn.send((fleet.addresses, fleet.sysids))
-        conn.recv()  # until told to stop
-
-
 def bench_uploads(counts: Sequence[int], items: int, *, profile: str = "px4", runs: int = 3,
                   options: UploadOptions | None = None) -> UploadBenchReport:
     """Median wall time of `runs` concurrent upload + read-back rounds for each fleet size in `counts`."""
@@ -90,17 +82,10 @@ def bench_uploads(counts: Sequence[int], items: int, *, profile: str = "px4", ru
     options = options or UploadOptions(mission_only=True, feasibility_wait_s=0.0, heartbeat_timeout_s=5.0)
     rows: list[BenchRow] = []
     base: float | None = None
-    ctx = mp.get_context("spawn")
     for n in counts:
-        parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_stub_process, args=(child, n, profile), daemon=True)
-        proc.start()
-        try:
-            if not parent.poll(30.0):
-                raise LinkError(f"the simulated fleet of {n} vehicles did not start within 30 s")
-            addresses, sysids = parent.recv()
+        with StubProcess(vehicles=n, profile=profile, no_space_s=0.0, max_items=100000) as stub:
             targets = [VehicleTarget(k, f"udpout:{h}:{p}", s, BENCH_HOME)
-                       for k, ((h, p), s) in enumerate(zip(addresses, sysids, strict=True))]
+                       for k, ((h, p), s) in enumerate(zip(stub.addresses, stub.sysids, strict=True))]
             prepared = PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
                                       missions={t.vehicle_id: VehicleMissions(t.vehicle_id, mission, (), ())
                                                 for t in targets},
@@ -119,15 +104,6 @@ def bench_uploads(counts: Sequence[int], items: int, *, profile: str = "px4", ru
                     slowest = max(slowest, max(v.elapsed_s for v in res.vehicles))
             finally:
                 backend.close()
-        finally:
-            try:
-                parent.send("stop")
-            except (BrokenPipeError, OSError):
-                pass
-            proc.join(10.0)
-            if proc.is_alive():
-                proc.terminate()
-                proc.join(5.0)
         med = statistics.median(times)
         base = med if base is None else base
         rows.append(BenchRow(vehicles=n, items=items, runs_s=tuple(round(t, 4) for t in times),
