@@ -58,6 +58,26 @@ def test_items_cross_to_mavsdk_and_back_unchanged() -> None:
     assert from_mavsdk_item(to_mavsdk_item(fence)).mission_type == MissionType.FENCE
 
 
+def test_chunked_statustexts_are_reassembled_in_order() -> None:
+    from types import SimpleNamespace
+
+    from gcs_planner.service.mavsdk_backend import MessageLog
+
+    log = MessageLog()
+
+    def text(s: str, text_id: int = 0, chunk: int = 0) -> None:
+        log.on_message(SimpleNamespace(message_name="STATUSTEXT", fields_json=json.dumps(
+            {"severity": 4, "text": s, "id": text_id, "chunk_seq": chunk})))
+
+    text("Mission rejected: item 0 altitude 27.0 m above the", 7, 0)
+    text("short one")
+    text(" ceiling 15.0 m", 7, 1)
+    log.on_message(SimpleNamespace(message_name="MISSION_CURRENT", fields_json='{"mission_state": 1}'))
+    assert log.texts_since(0.0) == ("Mission rejected: item 0 altitude 27.0 m above the ceiling 15.0 m",
+                                    "short one")
+    assert log.since(0.0, "MISSION_CURRENT") == [{"mission_state": 1}]
+
+
 def test_exactly_one_item_is_marked_current() -> None:
     items = [MissionItem(seq=k, frame=6, command=16, current=int(k == 2)) for k in range(4)]
     assert [it.current for it in mark_current(items)] == [1, 0, 0, 0]

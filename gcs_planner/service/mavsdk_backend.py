@@ -13,8 +13,9 @@ MAVSDK specifics it hides:
 * MissionRaw refuses a mission without exactly one item marked current (CURRENT_INVALID): seq 0 is marked.
 * MissionRaw sends raw items: the ArduPilot home item at seq 0 comes from mission_for_firmware, as for the native
   backend; downloads return it and strip_vehicle_home removes it.
-* MAVSDK folds MAV_MISSION_RESULT codes into its own MissionRawResult (INVALID_PARAM7 and NO_SPACE both come back
-  as ERROR / TOO_MANY_MISSION_ITEMS, ...): a refusal is reported with MAVSDK's name, prefixed ``MAVSDK_``.
+* MAVSDK folds MAV_MISSION_RESULT codes into its own MissionRawResult (INVALID_PARAM7 comes back as
+  INVALID_ARGUMENT, NO_SPACE as TOO_MANY_MISSION_ITEMS, ...): a refusal is reported with MAVSDK's name, prefixed
+  ``MAVSDK_``, and the vehicle's STATUSTEXT as the reason.
 * MAVSDK logs to stdout from its own threads: its log is routed to the ``mavsdk`` Python logger instead.
 
 One Mavsdk instance per vehicle: a System cannot be traced back to the connection it was seen on, and vehicles
@@ -32,7 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from types import TracebackType
 
-from gcs_planner.errors import LinkError
+from gcs_planner.errors import LinkError, ProtocolError
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
 from gcs_planner.mission.items import Firmware, MissionItem, MissionType, describe
 from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
@@ -58,7 +59,7 @@ _DOWNLOAD = {MissionType.MISSION: "download_mission", MissionType.FENCE: "downlo
              MissionType.RALLY: "download_rallypoints"}
 
 
-class MavsdkTransferError(Exception):
+class MavsdkTransferError(ProtocolError):
     """A MissionRaw call failed: `result` is MAVSDK's MissionRawResult name (e.g. 'TIMEOUT', 'ERROR')."""
 
     def __init__(self, operation: str, result: str) -> None:
@@ -152,20 +153,19 @@ class MessageLog:
     def texts_since(self, t0_s: float) -> tuple[str, ...]:
         """STATUSTEXTs received since `t0_s`, long ones reassembled (MAVLink 2 sends them in 50-character
         chunks sharing a non-zero `id`, numbered by `chunk_seq`)."""
-        out: list[str] = []
+        order: list[int | str] = []  # a chunk group's id, or a one-part text, in order of first arrival
         chunks: dict[int, list[tuple[int, str]]] = {}
         for f in self.since(t0_s, "STATUSTEXT"):
             text = str(f.get("text", "")).rstrip("\x00")
             text_id = int(f.get("id", 0) or 0)
             if text_id == 0:
-                out.append(text)
-                continue
-            if text_id not in chunks:
-                chunks[text_id] = []
-                out.append(f"\x00{text_id}")  # placeholder keeps the order of first arrival
-            chunks[text_id].append((int(f.get("chunk_seq", 0) or 0), text))
-        return tuple("".join(s for _, s in sorted(chunks[int(x[1:])])) if x.startswith("\x00") else x
-                     for x in out)
+                order.append(text)
+            else:
+                if text_id not in chunks:
+                    chunks[text_id] = []
+                    order.append(text_id)
+                chunks[text_id].append((int(f.get("chunk_seq", 0) or 0), text))
+        return tuple(x if isinstance(x, str) else "".join(s for _, s in sorted(chunks[x])) for x in order)
 
 
 @dataclass(frozen=True)
