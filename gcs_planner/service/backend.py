@@ -94,7 +94,10 @@ class NativeBackend:
             opt = self.options
             if not sess.wait_heartbeat(opt.heartbeat_timeout_s):
                 raise _Rejected("TIMEOUT", f"no HEARTBEAT from the vehicle at {vehicle.connection} within "
-                                           f"{opt.heartbeat_timeout_s:g} s (is it running? right port?)")
+                                           f"{opt.heartbeat_timeout_s:g} s (is it running? right port? "
+                                           + ("same signing key as the vehicle?)" if opt.signing_key is not None
+                                              else "a vehicle that requires MAVLink signing ignores unsigned "
+                                                   "ground stations: --signing-key-file)"))
             firmware = sess.firmware
             caps = None
             if not opt.mission_only:
