@@ -122,7 +122,7 @@ class VehicleChannel:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return None
-            if self.link.pump(min(remaining, 0.02)):
+            if self.link.pump(min(remaining, 0.02), self):
                 continue  # we were the reader this round
             try:  # another channel is reading the socket; it files our messages in our queue
                 return self._queue.get(timeout=min(remaining, 0.005))
@@ -220,9 +220,10 @@ class MavLink:
             addr = (self.endpoint.host, self.endpoint.port)
         return addr
 
-    def pump(self, timeout_s: float) -> bool:
+    def pump(self, timeout_s: float, want: VehicleChannel | None = None) -> bool:
         """If no other thread is reading: wait up to `timeout_s` s for datagrams, file each message under its
-        sender and return True. Returns False at once when another thread is the reader."""
+        sender and return True (as soon as `want` has a message: every extra syscall costs a lock hand-over
+        between the per-vehicle threads). Returns False at once when another thread is the reader."""
         if not self._pump_lock.acquire(blocking=False):
             return False
         try:
@@ -240,6 +241,8 @@ class MavLink:
                 except OSError:
                     break  # ICMP port unreachable on udpout: the vehicle is down
                 self._dispatch(data, addr)
+                if want is not None and not want._queue.empty():
+                    break
             return True
         finally:
             self._pump_lock.release()
