@@ -14,6 +14,7 @@ from gcs_planner.errors import EncodingError
 from gcs_planner.geo import geodetic_to_enu
 from gcs_planner.mission.encode import (
     CLIMB_MPS,
+    MIN_SPEED_MPS,
     SYNC_MIN_HOLD_S,
     encode_plan,
     encode_vehicle,
@@ -270,15 +271,16 @@ def test_timing_property(legs, climb_z):
     for dx, dy, z, dt, wait in legs:
         last = wps[-1]
         nxt = (last[0] + dx, last[1] + dy, z)
-        if math.dist(nxt, last) < 0.1:
-            continue
+        if math.dist(nxt, last) < 0.1 or math.dist(nxt, last) / dt < 0.5:
+            continue  # too slow a leg is flown at MIN_SPEED_MPS and waited out: its own test
         wps.append(nxt)
         times.append(times[-1] + dt)
         if wait:
             wps.append(nxt)
             times.append(times[-1] + dt)
-    wps += [(0.0, 0.0, wps[-1][2]) if math.hypot(*wps[-1][:2]) > 0.1 else wps[-1], (0.0, 0.0, 0.0)]
-    times += [times[-1] + 5.0, times[-1] + 10.0]
+    back = math.hypot(*wps[-1][:2])
+    wps += [(0.0, 0.0, wps[-1][2]) if back > 0.1 else wps[-1], (0.0, 0.0, 0.0)]
+    times += [times[-1] + max(back, 0.1) / 2.0, times[-1] + max(back, 0.1) / 2.0 + 10.0]  # back at 2 m/s
     if math.dist(wps[-3], wps[-2]) < 1e-9:
         del wps[-2], times[-2]
     d = _drone(wps, times)
@@ -289,3 +291,18 @@ def test_timing_property(legs, climb_z):
         cands = [tt for w, tt in zip(wps, times, strict=True) if math.dist(w, pos) < 0.03]
         assert cands
         assert min(abs(t - shift - c) for c in cands) < 1e-3 * max(1.0, t) + slack
+
+
+def test_too_slow_leg_flies_at_the_minimum_and_waits():
+    plan = sample_plan(1)
+    d = _drone([(0, 0, 0), (0, 0, 30), (1, 0, 30), (11, 0, 30), (0, 0, 30), (0, 0, 0)], [0, 8, 18, 20, 25, 35])
+    vm = encode_vehicle(plan, d, accel_mps2=INSTANT)
+    speeds = [it.param2 for it in vm.mission if it.command == Command.DO_CHANGE_SPEED]
+    assert min(speeds) == pytest.approx(MIN_SPEED_MPS)  # 1 m in 10 s would be 0.1 m/s
+    wp = [it for it in vm.mission if it.command == Command.NAV_WAYPOINT]
+    # then waits at (1, 0) instead of crawling: about 10 s - 1 m / 0.2 m/s (+ the sync hold's fraction), whole s
+    assert 4.0 <= wp[1].param1 <= 6.0 and wp[1].param1 == int(wp[1].param1)
+    shift = sync_shift_s(replace(plan, drones=(d,)), accel_mps2=INSTANT)
+    arrivals = simulate(replace(plan, drones=(d,)), vm.mission)
+    t_next = [t for t, pos, _ in arrivals if math.dist(pos, (11, 0, 30)) < 0.03][0]
+    assert t_next - shift == pytest.approx(20.0, abs=0.05)  # back on schedule at the next waypoint

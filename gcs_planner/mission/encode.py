@@ -23,7 +23,8 @@ Mission, in order (profile-neutral, seq from 0, no home item):
   A leg shorter than ``MIN_LEG_M`` is a wait: it becomes hold time (param1) on the waypoint before it. ArduPilot
   stores the hold as whole seconds, so holds are whole seconds and the fraction is added to the next leg's time.
   A hold makes the vehicle stop, which costs v_in / 2a braking and v_out / 2a accelerating (a = ACCEL_MPS2): that
-  is taken off the hold; a wait shorter than that is flown as a slower next leg, without stopping.
+  is taken off the hold; a wait shorter than that is flown as a slower next leg, without stopping. A leg slower
+  than MIN_SPEED_MPS (ArduPilot's floor) is flown at that speed and the rest of its time waited at its end.
 * ``NAV_WAYPOINT`` lat/lon = degrees * 1e7 (pymap3d via gcs_planner.geo), alt relative to home = local z.
 * ``NAV_LAND`` on the pad (the last item). Waypoints straight above the pad at the end (a vertical descent) are
   covered by the landing. Not RTL: RTL ignores the plan's altitudes and sends every drone home at once.
@@ -55,6 +56,7 @@ GROUND_Z_M = 0.01  # at or below this, a waypoint is on the ground
 SYNC_DZ_M = 1.0  # the sync waypoint is this far above the takeoff target
 CLIMB_MPS = 2.5  # assumed takeoff climb rate: ArduPilot WPNAV_SPEED_UP default, sitl_stub (PX4 default: 3.0)
 ACCEL_MPS2 = 3.0  # assumed horizontal acceleration: PX4 MPC_ACC_HOR, sitl_stub (ArduPilot WPNAV_ACCEL: 2.5)
+MIN_SPEED_MPS = 0.2  # ArduPilot's floor for a waypoint speed (WPNAV_WP_SPEED_MIN, 20 cm/s)
 SYNC_MIN_HOLD_S = 1.0  # every drone holds at least this long at its sync waypoint (so every drone stops there)
 MOUNT_MODE_MAVLINK_TARGETING = 2
 NADIR_PITCH_DEG = -90.0
@@ -253,11 +255,15 @@ def encode_mission(plan: Plan, drone: DroneTrajectory, *, climb_mps: float = CLI
                                 f"(reached at {times[t]} s, leaves the previous point at {at_s + spent} s); "
                                 "the plan's timing is broken")
         speed = length / dt  # 3-D, as the planner and the verifier bound it (and as sitl_stub flies it)
+        early_s = 0.0
+        if speed < MIN_SPEED_MPS:  # slower than a vehicle flies: fly at the minimum, then wait at the target
+            speed = MIN_SPEED_MPS
+            early_s = dt - length / speed
         if not (math.isfinite(commanded) and abs(speed - commanded) <= 1e-4 * max(1.0, commanded)):
             items.append(_speed_item(speed))
             commanded = speed
         pending = _nav(Command.NAV_WAYPOINT, plan.origin, target[0], target[1], target[2])
-        position, at_s, hold_s, arrive_mps = target, times[t], 0.0, speed
+        position, at_s, hold_s, arrive_mps = target, times[t] - early_s, early_s, speed
     if pending is not None:  # the last waypoint before the landing: hold what the plan waits there, no stop model
         items.append(replace(pending, param1=float(math.floor(hold_s + 1e-6))))
     items.append(_nav(Command.NAV_LAND, plan.origin, pad[0], pad[1], 0.0))
