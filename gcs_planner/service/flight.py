@@ -107,7 +107,7 @@ def _fly_one(sess: VehicleSession, barrier: threading.Barrier, last_seq: int, ti
         return FlightOutcome(False, False, False, reason=f"arming refused (COMMAND_ACK result {arm})"
                              if arm is not None else "arming not acknowledged")
     try:
-        barrier.wait(timeout=max(5.0, timeout_s / 4))
+        barrier.wait(timeout=max(8.0, timeout_s / 4))  # longer than one vehicle's worst-case arming (4 x 1.5 s)
     except threading.BrokenBarrierError:
         sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
         return FlightOutcome(True, False, False, reason="another vehicle failed to arm: disarmed, not started")
