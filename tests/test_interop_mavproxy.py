@@ -61,8 +61,9 @@ def test_mavproxy_loads_our_waypoints_into_an_ardupilot_stub(tmp_path: Path) -> 
             proxy.close()
 
     assert not any("Traceback" in line for line in proxy.lines), "\n".join(proxy.lines)
-    # Row 0 is home (ArduPilot keeps its own); rows 1.. are the plan's items, to 1e-7 degree.
+    # Row 0 is home (ArduPilot keeps its own, here the same pad); rows 1.. are the plan's items, to 1e-7 degree.
     assert len(stored) == len(expected)
+    assert_items_equal(expected[:1], stored[:1], xy_tol=1, what="home row")
     uploads = [t for t in transfers if t["direction"] == "upload"]
     assert uploads and uploads[-1]["result"] == "ACCEPTED" and uploads[-1]["count"] == len(expected), transfers
     assert uploads[-1]["gcs"][0] == 255  # it was MAVProxy (sysid 255) that uploaded, not one of ours
