@@ -137,6 +137,9 @@ def test_speed_spacing_takeoff_lat_count():
     assert find(problems, f"seq {s + 1} DO_CHANGE_SPEED: speed 7.20 m/s above speed_mps 5.00 by 2.20 m/s")
     assert find(problems, f"seq {w[1] + 1} NAV_WAYPOINT: only 0.000 m from seq {w[0] + 1}")
     assert find(problems, f"seq {w[2] + 1} NAV_WAYPOINT: latitude 95.0000000 deg is outside -90..90")
+    items[w[0]] = replace(items[w[0]], param1=-3.0)
+    assert find(check_missions(replace(vm, mission=tuple(items)), fleet),
+                f"seq {w[0] + 1} NAV_WAYPOINT: hold -3 s outside 0..65535")
     no_takeoff = replace(vm, mission=tuple(it.with_seq(k) for k, it in enumerate(vm.mission[1:])))
     assert find(check_missions(no_takeoff, fleet), "seq 1 DO_MOUNT_CONTROL: the first item must be NAV_TAKEOFF")
     (count,) = find(check_missions(vm, fleet, max_items=5), "item count")

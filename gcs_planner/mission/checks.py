@@ -33,6 +33,7 @@ from gcs_planner.mission.wpl import read_wpl
 FENCE_TOL_M = 0.05  # coordinates are 1e-7 deg (~1.1 cm): allow a little on the fence line
 ALT_TOL_M = 1e-3
 SPEED_TOL = 1e-4
+MAX_HOLD_S = 65535
 RELATIVE_FRAMES = frozenset({Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT})
 AMSL_FRAMES = frozenset({Frame.GLOBAL, Frame.GLOBAL_INT})
 NAV_POINTS = frozenset({Command.NAV_TAKEOFF, Command.NAV_WAYPOINT, Command.NAV_LAND})
@@ -332,6 +333,8 @@ def check_vehicle(missions: VehicleMissions, fleet: FleetFile, *, firmware: str 
                 add(it, f"speed {speed:.2f} m/s must be > 0 (or -1 for no change)")
         if it.command not in NAV_POINTS and it.command != Command.NAV_RETURN_TO_LAUNCH:
             continue
+        if it.command == Command.NAV_WAYPOINT and not values and not 0 <= it.param1 <= MAX_HOLD_S:
+            add(it, f"hold {it.param1:g} s outside 0..{MAX_HOLD_S} (ArduPilot stores whole seconds, uint16)")
         if it.command == Command.NAV_RETURN_TO_LAUNCH:
             add(it, "RTL in the mission ignores the plan (its own altitude, straight home); use NAV_LAND")
             continue
