@@ -10,6 +10,7 @@ import os
 import socket
 import threading
 import time
+from dataclasses import replace
 
 os.environ["MAVLINK20"] = "1"
 
@@ -44,6 +45,9 @@ class FakeVehicle:
         self._incoming: dict[int, list] = {}
         self._expect: dict[int, int] = {}
         self.seen_targets: list[int] = []
+        self.refuse_arm = False
+        self.armed = False
+        self.commands: list[tuple[int, float]] = []
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._loop, daemon=True)
 
@@ -70,7 +74,7 @@ class FakeVehicle:
         while not self._stop.is_set():
             if time.monotonic() - last_hb > 0.2:
                 last_hb = time.monotonic()
-                self.send(mav2.MAVLink_heartbeat_message(2, self.autopilot, 0, 0, 4, 3))
+                self.send(mav2.MAVLink_heartbeat_message(2, self.autopilot, 128 if self.armed else 0, 0, 4, 3))
             try:
                 data, addr = self.sock.recvfrom(4096)
             except (TimeoutError, OSError):
@@ -86,7 +90,16 @@ class FakeVehicle:
             self.seen_targets.append(target)
             if target not in (0, self.sysid):
                 return
-        if t == "COMMAND_LONG" and m.command == 512:  # type: ignore[attr-defined]
+        if t == "COMMAND_LONG" and m.command in (400, 300):  # type: ignore[attr-defined]
+            cmd = int(m.command)  # type: ignore[attr-defined]
+            self.commands.append((cmd, float(m.param1)))  # type: ignore[attr-defined]
+            result = 0
+            if cmd == 400:
+                result = 4 if (self.refuse_arm and m.param1 == 1) else 0  # type: ignore[attr-defined]
+                if result == 0:
+                    self.armed = m.param1 == 1  # type: ignore[attr-defined]
+            self.send(mav2.MAVLink_command_ack_message(cmd, result, 0, 0, 0, 0))
+        elif t == "COMMAND_LONG" and m.command == 512:  # type: ignore[attr-defined]
             self.send(mav2.MAVLink_autopilot_version_message(self.caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                                               0, 0, 0, [0] * 18))
         elif t == "MISSION_COUNT":
@@ -232,8 +245,6 @@ def test_native_backend_without_fence_capability_rejects_unless_mission_only() -
             be.close()
         assert not r.accepted and r.result == "NO_FENCE_SUPPORT" and "MISSION_FENCE" in r.reason
         assert v.stored[0] == [] and v.stored[1] == []  # nothing sent
-        from dataclasses import replace
-
         be = NativeBackend([_target(v)], replace(FAST, mission_only=True))
         try:
             r = be.upload(_target(v), _missions())
@@ -285,3 +296,26 @@ def test_driver_bounds_a_vehicle_that_never_finishes() -> None:
     r = s.run(Upload(_items(3), MissionType.MISSION), max_duration_s=2.0)
     assert not r.ok and r.result == "TIMEOUT" and "bound of 2 s" in r.reason
     assert 19 <= len(ch.sent) <= 23  # COUNT, ~20 items, the cancel ACK
+
+
+def test_fleet_starts_only_as_a_whole_when_one_refuses_to_arm() -> None:
+    from gcs_planner.service.flight import fly_fleet
+    from gcs_planner.service.upload import PreparedUpload, upload_fleet
+
+    with FakeVehicle(5) as a, FakeVehicle(6) as b:
+        b.refuse_arm = True
+        targets = [_target(a, 0), _target(b, 1)]
+        be = NativeBackend(targets, FAST)
+        try:
+            missions = {0: _missions(), 1: replace(_missions(), vehicle_id=1)}
+            prepared = PreparedUpload(None, None, missions, {0: (), 1: ()})  # type: ignore[arg-type]
+            uploaded = upload_fleet(prepared, targets, FAST, backend=be)
+            assert uploaded.all_accepted
+            res = fly_fleet(be, targets, uploaded, missions, timeout_s=5.0)
+        finally:
+            be.close()
+    out = {v.vehicle_id: v.flight for v in res.vehicles}
+    assert out[1] is not None and not out[1].armed and "arming refused" in out[1].reason
+    assert out[0] is not None and out[0].armed and not out[0].started and "disarmed" in out[0].reason
+    assert (400, 0.0) in a.commands and not a.armed  # armed, then disarmed
+    assert all(c != 300 for c, _ in a.commands + b.commands)  # nobody was started
