@@ -55,6 +55,8 @@ class UdpProxy:
         self._cut.set()
 
     def restore(self) -> None:
+        """Forward again (and forget any cut_after_items)."""
+        self._cut_after = None
         self._cut.clear()
 
     def cut_after_items(self, n: int) -> None:

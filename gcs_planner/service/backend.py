@@ -163,6 +163,12 @@ class NativeBackend:
                 news = [t for t in sess.statustexts[texts_before:] if t]
                 if news:
                     reason += f"; vehicle says: {news[-1]}"
+                if (firmware == Firmware.ARDUPILOT and mtype != MissionType.FENCE
+                        and (up.seq is not None or up.restarts > 0)):
+                    # The vehicle took our COUNT (it asked for items): ArduPilot truncated its list there.
+                    reason += (f"; ArduPilot uploads are not atomic: the vehicle's {mission_type_name(mtype)} is "
+                               f"now incomplete (cut at MISSION_COUNT and partly overwritten), re-upload it "
+                               f"before flying")
                 raise _Rejected(up.result, reason, mtype, up.seq, item)
             if self.options.readback:
                 self._readback(sess, mtype, items, firmware, up, transfers)
