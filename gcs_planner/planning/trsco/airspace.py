@@ -67,11 +67,13 @@ class Airspace:
 
     def clear(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Is the segment a->b clear? The raster first; where it says no, an exact segment-to-box distance."""
-        if self.segment_deficit(a, b) <= 0.0:
+        deficit = self.segment_deficit(a, b)
+        if deficit <= 0.0:
             return True
-        if self.segment_deficit(a, b, self.blocked_m) > 0.0:
-            return False
-        return self.exact_distance(a, b) >= self.clearance_m
+        if not math.isfinite(deficit):
+            return False  # it touches the area edge or a no-fly zone
+        c = self.clearance_m
+        return self.exact_distance(a, b) >= c
 
     def exact_distance(self, a: np.ndarray, b: np.ndarray) -> float:
         """Smallest 3-D distance from segment a->b to any building box (inf when none is within clearance)."""

@@ -245,15 +245,19 @@ def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) ->
     return starts[0]
 
 
-def timed(points: np.ndarray, speed_mps: float, start_delay_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Times at `speed_mps` along the points; a positive delay becomes a hover at the top of the climb.
+def timed(points: np.ndarray, speed_mps: float, start_delay_s: float = 0.0,
+          hover: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Times at `speed_mps` along the points, after a start delay spent at the pad.
 
-    The hover is a repeated second point (the climb top above the pad), so the take-off stays one vertical
-    segment and a mission encoder can turn the repeat into a hold time.
+    hover=True: the delay is a hover at the top of the climb (a repeated second point), so the take-off stays
+    one vertical segment and a mission encoder can turn the repeat into a hold time. hover=False: the take-off
+    itself is stretched over the delay (a slow vertical climb), for when hovering there is in someone's way.
     """
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
     t = np.concatenate([[0.0], np.cumsum(seg / speed_mps)])
-    if start_delay_s > 0:
+    if start_delay_s > 0 and hover:
         pts = np.vstack([points[:2], points[1:]])
         return pts, np.concatenate([t[:2], t[1:] + start_delay_s])
+    if start_delay_s > 0:
+        return points, np.concatenate([[0.0], t[1:] + start_delay_s])
     return points, t
