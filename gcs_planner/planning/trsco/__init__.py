@@ -38,11 +38,20 @@ class TrscoSettings:
     optimise: bool = True
 
 
-def _building_deficit(air: Airspace, pts: np.ndarray) -> float:
-    """1.0 if some non-pad segment of one flight is not clear of buildings / area / no-fly zones, else -1.0."""
+def _building_deficit(air: Airspace, pts: np.ndarray, built: np.ndarray | None = None) -> float:
+    """1.0 if some non-pad segment of one flight is not clear of buildings / area / no-fly zones, else -1.0.
+
+    With `built` (the constructed flight, every leg of which was tested when it was made), only segments with a
+    moved end point are tested again.
+    """
     if len(pts) < 4:
         return -1.0
-    return 1.0 if not air.clear_many(pts[1:-2], pts[2:-1]).all() else -1.0
+    a, b = pts[1:-2], pts[2:-1]
+    if built is not None and built.shape == pts.shape:
+        moved = np.any(np.abs(pts - built) > 0.0, axis=1)
+        sel = moved[1:-2] | moved[2:-1]
+        a, b = a[sel], b[sel]
+    return 1.0 if len(a) and not air.clear_many(a, b).all() else -1.0
 
 
 def plan(world: World, allocation: Allocation, *, progress: Progress | None = None,
@@ -87,7 +96,8 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     reason = ""
 
     def problems(xx: np.ndarray) -> tuple[float, float]:
-        return violation(fleet, xx), max(_building_deficit(air, p) for p in fleet.split(xx))
+        return violation(fleet, xx), max(_building_deficit(air, p, b)
+                                         for p, b in zip(fleet.split(xx), fleet.split(x0), strict=True))
 
     viol, deficit = problems(x)
     if (viol > 1e-6 or deficit > 0.0) and x is not x0:

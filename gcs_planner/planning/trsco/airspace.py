@@ -255,6 +255,36 @@ class Airspace:
         key = math.floor(z_m * 4.0) / 4.0 if z_m > top - 1.0 else math.floor(z_m / 2.5) * 2.5
         if not self._connected(su, sv, gu, gv, key):
             return None
+        cells = self._route_window(su, sv, gu, gv, key)
+        if cells is None:
+            cells = self._route_full(su, sv, gu, gv, key)
+        if cells is None:
+            return None
+        return self._pull(cells, start_xy, goal_xy, z_m)
+
+    def _route_window(self, su: int, sv: int, gu: int, gv: int, key: float) -> list[tuple[int, int]] | None:
+        """Dijkstra on a small window around the two cells (cheap to build); None if the path leaves it."""
+        nu, nv = self.shape
+        pad = max(6, max(abs(su - gu), abs(sv - gv)) // 2 + 4)
+        u0, u1 = max(0, min(su, gu) - pad), min(nu, max(su, gu) + pad + 1)
+        v0, v1 = max(0, min(sv, gv) - pad), min(nv, max(sv, gv) + pad + 1)
+        free = self.floor_m[u0:u1, v0:v1] <= key
+        free[su - u0, sv - v0] = free[gu - u0, gv - v0] = True
+        wn = v1 - v0
+        src, dst = (su - u0) * wn + (sv - v0), (gu - u0) * wn + (gv - v0)
+        dist, pred = csgraph.dijkstra(_grid_graph(free, self.h_m), indices=src, return_predecessors=True,
+                                      directed=False)
+        if not np.isfinite(dist[dst]):
+            return None
+        chain = [dst]
+        while chain[-1] != src:
+            chain.append(int(pred[chain[-1]]))
+        chain.reverse()
+        return [((c // wn) + u0, (c % wn) + v0) for c in chain]
+
+    def _route_full(self, su: int, sv: int, gu: int, gv: int, key: float) -> list[tuple[int, int]] | None:
+        """Dijkstra on the cached whole-raster graph of the level, with a growing search radius."""
+        nu, nv = self.shape
         graph, free = self._graph_at(key)
 
         def sources(u: int, v: int) -> list[int]:
@@ -266,12 +296,12 @@ class Airspace:
         src, dst = sources(su, sv), sources(gu, gv)
         if not src or not dst:
             return None
-        limit = 3.0 * self.h_m * (abs(su - gu) + abs(sv - gv)) + 40.0
-        dist, pred, origin = csgraph.dijkstra(graph, indices=src, return_predecessors=True, directed=False,
-                                              min_only=True, limit=limit)
-        if not np.isfinite(dist[dst]).any():
-            dist, pred, origin = csgraph.dijkstra(graph, indices=src, return_predecessors=True, directed=False,
-                                                  min_only=True)
+        straight = self.h_m * math.hypot(su - gu, sv - gv)
+        for limit in (1.6 * straight + 12.0, 4.0 * straight + 40.0, np.inf):  # the search region grows only if
+            dist, pred, _ = csgraph.dijkstra(graph, indices=src, return_predecessors=True, directed=False,
+                                             min_only=True, limit=limit)  # the detour is long (path exists)
+            if np.isfinite(dist[dst]).any():
+                break
         end = dst[int(np.argmin(dist[dst]))]
         if not np.isfinite(dist[end]):
             return None
@@ -280,7 +310,10 @@ class Airspace:
             chain.append(int(pred[chain[-1]]))
         chain.reverse()
         cells = [(su, sv), *[(c // nv, c % nv) for c in chain], (gu, gv)]
-        cells = [c for k, c in enumerate(cells) if k == 0 or c != cells[k - 1]]
+        return [c for k, c in enumerate(cells) if k == 0 or c != cells[k - 1]]
+
+    def _pull(self, cells: list[tuple[int, int]], start_xy: tuple[float, float], goal_xy: tuple[float, float],
+              z_m: float) -> list[tuple[float, float]] | None:
         ox, oy = self.origin_m
         pts = [np.array([start_xy[0], start_xy[1], z_m])]
         pts += [np.array([ox + (cu + 0.5) * self.h_m, oy + (cv + 0.5) * self.h_m, z_m]) for cu, cv in cells[1:-1]]

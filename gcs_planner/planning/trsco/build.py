@@ -104,7 +104,8 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     if not order:
         order = [k for k in range(len(cands)) if raster_ok[k]]
     if not order:
-        order = [k for k in range(1, len(cands)) if air.clear(starts[k], ends[k])][:1]
+        order = [next((k for k in range(1, len(cands)) if air.clear(starts[k], ends[k])), -1)]
+        order = [k for k in order if k >= 0]
     if order:
         a[2], b[2] = cands[order[0]]
         return []
