@@ -218,7 +218,7 @@ class MavsdkVehicle:
     mavsdk 4.1.0's MissionRawServer takes missions only; every mission it receives is kept in `incoming`
     (result name, our MissionItems). Its HEARTBEAT reports MAV_TYPE_GENERIC / MAV_AUTOPILOT_GENERIC."""
 
-    def __init__(self, port: int, sysid: int = 1) -> None:
+    def __init__(self, port: int, sysid: int = 1, *, url: str | None = None) -> None:
         _route_mavsdk_log()
         from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
         from mavsdk.plugins.mission_raw_server import MissionRawServer
@@ -229,8 +229,9 @@ class MavsdkVehicle:
         self.sysid = sysid
         self._mavsdk = Mavsdk(config)
         config.destroy()
-        result = self._mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        assert result == ConnectionResult.SUCCESS, f"MAVSDK vehicle could not listen on {port}: {result}"
+        url = url or f"udpin://127.0.0.1:{port}"  # or e.g. udpout://127.0.0.1:GCS_PORT to call a listening GCS
+        result = self._mavsdk.add_any_connection(url)
+        assert result == ConnectionResult.SUCCESS, f"MAVSDK vehicle could not open {url}: {result}"
         self._server = MissionRawServer(self._mavsdk.server_component())
         self.incoming: list[tuple[str, tuple[MissionItem, ...]]] = []
         self._got = threading.Condition()

@@ -102,3 +102,27 @@ def test_full_upload_fence_rally_mission_reach_a_mavsdk_vehicle(tmp_path: Path,
     assert_items_equal(missions.fence, by_type[MissionType.FENCE], xy_tol=0, what="fence MAVSDK received")
     assert_items_equal(missions.rally, by_type[MissionType.RALLY], xy_tol=0, what="rally MAVSDK received")
     assert_items_equal(sent, by_type[MissionType.MISSION], xy_tol=0, what="mission MAVSDK received")
+
+
+def test_three_mavsdk_vehicles_on_one_listening_link_are_told_apart_by_sysid(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Our shared-link mode against third-party vehicles: three MAVSDK autopilots call one udpin port of ours;
+    the client finds each by the sysid in fleet.json and each vehicle receives its own mission only."""
+    plan = write_verified_plan_dir(tmp_path, drones=3, firmware="px4")
+    fleet = read_fleet(tmp_path / "fleet.json")
+    sent = {d.id: mission_for_firmware(encode_vehicle(plan, d), "px4", pad_home(plan, d)) for d in plan.drones}
+    port = free_udp_port()
+    vehicles = [MavsdkVehicle(0, sysid=e.sysid, url=f"udpout://127.0.0.1:{port}") for e in fleet.vehicles]
+    try:
+        args = [a for e in fleet.vehicles for a in ("--vehicle", f"{e.id}=udpin:127.0.0.1:{port}")]
+        code = main(["upload", str(tmp_path), *args, "--mission-only", "--json", *FAST])
+        received = [v.wait_missions(1, timeout_s=5.0) for v in vehicles]
+    finally:
+        for v in vehicles:
+            v.close()
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0, [(v["vehicle_id"], v["result"], v["reason"]) for v in out["vehicles"]]
+    assert [v["sysid"] for v in out["vehicles"]] == [e.sysid for e in fleet.vehicles]
+    for entry, got in zip(fleet.vehicles, received, strict=True):
+        assert len(got) == 1, f"vehicle {entry.id} received {len(got)} missions"
+        assert_items_equal(sent[entry.id], got[0][1], xy_tol=0, what=f"mission vehicle {entry.id} received")
