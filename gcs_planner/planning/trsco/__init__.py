@@ -36,6 +36,27 @@ class TrscoSettings:
     weights: Weights = Weights()
     solver: str = "piqp"
     optimise: bool = True
+    flat_quantiles: tuple[float | None, ...] = (1.0, None)
+
+
+def _shortest(air: Airspace, task: object, dev_m: float, quantiles: tuple[float | None, ...]) -> Path:
+    """The shortest of the constructions tried (as allocated, and with flattened sweep altitudes)."""
+    best: Path | None = None
+    error: NoSafePoint | None = None
+    for q in quantiles:
+        if best is not None and best.dropped_presets == 0:
+            break  # the first construction that reaches every preset is kept (flat sweeps are the shorter)
+        try:
+            p = build_path(air, task.id, task.pad_m, task.presets_m, dev_m, q)  # type: ignore[attr-defined]
+        except NoSafePoint as exc:
+            error = exc
+            continue
+        if best is None or (p.dropped_presets, p.length_m) < (best.dropped_presets, best.length_m):
+            best = p
+    if best is None:
+        assert error is not None
+        raise error
+    return best
 
 
 def _building_deficit(air: Airspace, pts: np.ndarray, built: np.ndarray | None = None) -> float:
@@ -65,7 +86,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     paths: list[Path] = []
     for task in allocation.tasks:
         try:
-            paths.append(build_path(air, task.id, task.pad_m, task.presets_m, lim.deviation_m))
+            paths.append(_shortest(air, task, lim.deviation_m, settings.flat_quantiles))
         except NoSafePoint as exc:
             return MethodResult((), "no_safe_plan", 0, reason=str(exc),
                                 extra={"setup_time_s": time.perf_counter() - started})

@@ -169,8 +169,13 @@ def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
 
 
 def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
-               presets: tuple[tuple[float, float, float], ...], dev_m: float) -> Path:
-    """The safe initial flight of one drone. Raises NoSafePoint with a certificate when none can be built."""
+               presets: tuple[tuple[float, float, float], ...], dev_m: float,
+               flat_quantile: float | None = None) -> Path:
+    """The safe initial flight of one drone. Raises NoSafePoint with a certificate when none can be built.
+
+    flat_quantile: if given, every sweep point is first lifted to that quantile of the lifted sweep altitudes
+    (1.0 = one flat sweep altitude): fewer climbs and descents over roofs, a wider camera footprint.
+    """
     sweep, kept = [], []
     problems = []
     for k, p in enumerate(presets):
@@ -179,6 +184,10 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
             kept.append(k)
         except NoSafePoint as exc:
             problems.append(str(exc))
+    if flat_quantile is not None and sweep:
+        level = float(np.quantile([q[2] for q in sweep], flat_quantile))
+        for q in sweep:
+            q[2] = max(q[2], level)
     presets = tuple(presets[k] for k in kept)
     pts: list[np.ndarray] = []
     pre: list[tuple[float, float] | None] = []
