@@ -58,7 +58,7 @@ def render_table(result: FleetResult, title: str) -> None:
                 line += f", flight: {r[8]}"
             print(line)
     n_ok = sum(v.accepted for v in result.vehicles)
-    summary = f"{n_ok}/{len(result.vehicles)} accepted in {result.elapsed_s:.2f} s"
+    summary = f"{n_ok}/{len(result.vehicles)} accepted"
     if result.flown:
         n_done = sum(v.completed for v in result.vehicles)
         summary += f"; {n_done}/{len(result.vehicles)} completed"
@@ -66,7 +66,7 @@ def render_table(result: FleetResult, title: str) -> None:
             summary += f"; min separation {result.min_separation_m:.2f} m"
     if result.note:
         summary += f"; {result.note}"
-    print(summary)
+    print(f"{summary}; {result.elapsed_s:.2f} s in all")
 
 
 @contextmanager
