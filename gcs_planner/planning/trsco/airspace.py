@@ -37,6 +37,51 @@ class Airspace:
     clearance_m: float
     _labels: dict[float, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
     _graphs: dict[float, tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False, compare=False)
+    _table: list[list[np.ndarray]] = field(default_factory=list, repr=False, compare=False)
+
+    def box_floors(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Vectorised `box_floor` for boxes lo[i] .. hi[i] (m x 2 arrays): a 2-D sparse max table, O(1) each."""
+        if not self._table:
+            levels = [[self.floor_m]]
+            nu, nv = self.shape
+            k = 1
+            while (1 << k) <= nu:  # along u
+                prev = levels[-1][0]
+                step = 1 << (k - 1)
+                levels.append([np.maximum(prev[:-step], prev[step:])])
+                k += 1
+            for row in levels:
+                k = 1
+                while (1 << k) <= nv:
+                    prev = row[-1]
+                    step = 1 << (k - 1)
+                    row.append(np.maximum(prev[:, :-step], prev[:, step:]))
+                    k += 1
+            self._table.extend(levels)
+        ox, oy = self.origin_m
+        h = self.h_m
+        nu, nv = self.shape
+        u0 = np.floor((lo[:, 0] - ox) / h - _TINY).astype(np.int64)
+        u1 = np.floor((hi[:, 0] - ox) / h + _TINY).astype(np.int64)
+        v0 = np.floor((lo[:, 1] - oy) / h - _TINY).astype(np.int64)
+        v1 = np.floor((hi[:, 1] - oy) / h + _TINY).astype(np.int64)
+        out = np.full(len(lo), np.inf)
+        ok = (u0 >= 0) & (v0 >= 0) & (u1 < nu) & (v1 < nv)
+        if not ok.any():
+            return out
+        u0, u1, v0, v1 = u0[ok], u1[ok], v0[ok], v1[ok]
+        ku = np.floor(np.log2(u1 - u0 + 1)).astype(int)
+        kv = np.floor(np.log2(v1 - v0 + 1)).astype(int)
+        res = np.empty(len(u0))
+        for a in np.unique(ku):
+            for b in np.unique(kv[ku == a]):
+                sel = (ku == a) & (kv == b)
+                t = self._table[a][b]
+                ua, ub = u0[sel], u1[sel] - (1 << a) + 1
+                va, vb = v0[sel], v1[sel] - (1 << b) + 1
+                res[sel] = np.maximum(np.maximum(t[ua, va], t[ua, vb]), np.maximum(t[ub, va], t[ub, vb]))
+        out[ok] = res
+        return out
 
     @property
     def shape(self) -> tuple[int, int]:

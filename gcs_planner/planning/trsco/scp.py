@@ -207,15 +207,33 @@ def _bounds(fleet: Fleet, pts: np.ndarray, r: float) -> tuple[np.ndarray, np.nda
         hi[m, 1] = np.minimum(hi[m, 1], pre[m, 1] + by)
     pin = fleet.all_fixed.copy()
     a_idx = fleet.seg_a
-    live = ~(pin[a_idx] & pin[a_idx + 1])
+    live = a_idx[~(pin[a_idx] & pin[a_idx + 1])]
     air = fleet.air
-    for a in a_idx[live]:
-        box = _corridor(air, pts[a], pts[a + 1], r)
-        if box is None:
-            pin[a] = pin[a + 1] = True
-            continue
-        lo[a:a + 2] = np.maximum(lo[a:a + 2], box[0])
-        hi[a:a + 2] = np.minimum(hi[a:a + 2], box[1])
+    # corridor per live segment: its bounding box grown by r, r/2 or 0, the first whose floor is below the
+    # segment's lowest end (all segments at once through the sparse max table)
+    pa, pb = pts[live], pts[live + 1]
+    zmin = np.minimum(pa[:, 2], pb[:, 2])
+    lo_xy, hi_xy = np.minimum(pa[:, :2], pb[:, :2]), np.maximum(pa[:, :2], pb[:, :2])
+    box_lo = np.full((len(live), 3), np.nan)
+    box_hi = np.full((len(live), 3), np.nan)
+    todo = np.ones(len(live), bool)
+    for grow in (r, 0.5 * r, 0.0):
+        if not todo.any():
+            break
+        f = air.box_floors(lo_xy[todo] - grow, hi_xy[todo] + grow) + CORRIDOR_MARGIN_M
+        hit = f <= zmin[todo]
+        rows = np.flatnonzero(todo)[hit]
+        box_lo[rows, :2] = lo_xy[rows] - grow
+        box_hi[rows, :2] = hi_xy[rows] + grow
+        box_lo[rows, 2] = f[hit]
+        box_hi[rows, 2] = np.inf
+        todo[rows] = False
+    pin[live[todo]] = True
+    pin[live[todo] + 1] = True
+    done = ~todo
+    for shift in (0, 1):
+        np.maximum.at(lo, live[done] + shift, box_lo[done])
+        np.minimum.at(hi, live[done] + shift, box_hi[done])
     lo[pin] = pts[pin]
     hi[pin] = pts[pin]
     return np.minimum(lo, pts), np.maximum(hi, pts)  # the current point is always feasible (guards round-off)
