@@ -1,4 +1,5 @@
-"""`gcs-planner bench`: planners side by side on the same generated scenarios, or (--upload) the upload benchmark.
+"""`gcs-planner bench`: planners side by side on the same generated scenarios, or (--upload) the upload benchmark,
+or (--faults / --resources) the reliability benchmark.
 
 Exit 0 when the benchmark ran (whatever the figures), 2 on bad arguments.
 """
@@ -43,9 +44,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     up.add_argument("--items", type=int, default=100, help="mission items per vehicle for --upload [100]")
     up.add_argument("--profile", default="px4", choices=("px4", "ardupilot"), help="stub profile for --upload")
     up.add_argument("--runs", type=int, default=3, help="repetitions per fleet size for --upload [3]")
+    from gcs_planner.service.reliability_bench import add_arguments as add_reliability_arguments
+
+    add_reliability_arguments(parser)  # --faults / --resources (light import: no link stack until it runs)
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "faults", False) or getattr(args, "resources", False):
+        from gcs_planner.service.reliability_bench import run_reliability_bench
+
+        return int(run_reliability_bench(args))
     if args.upload:
         from gcs_planner.service.upload_bench import run_upload_bench
 

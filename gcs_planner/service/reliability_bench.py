@@ -1,0 +1,403 @@
+"""Reliability benchmark: uploads over faulty links, and one big fleet's resource use.
+
+`bench_faults` uploads an N-item mission (NAV_TAKEOFF + waypoints, valid on both profiles) to a stub fleet whose
+sockets drop / duplicate / reorder / delay datagrams both ways, for every (loss, retries, timeout) case, `runs`
+times, and reports the share of vehicles accepted (read back and verified), the wall time per run, the failure
+kinds, and how many vehicles were reported accepted while holding other items than sent (must be 0). Each case's
+fleet runs in its own child process; cases run side by side (`parallel`), as they mostly wait on timeouts.
+
+`bench_resources` uploads M items to each of V vehicles (default 50 x 200) in one run: wall time, client and stub
+CPU seconds, peak RSS of both processes, and whether threads or sockets were left behind.
+
+Timed part in both: the concurrent upload + read-back, after the heartbeat exchange (untimed).
+
+Run: `python -m gcs_planner.service.reliability_bench [--faults] [--resources] ...` (see --help), or
+`gcs-planner bench --faults` / `--resources`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import resource
+import statistics
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from gcs_planner.errors import LinkError, ScenarioError
+from gcs_planner.files import write_json_atomic
+
+if TYPE_CHECKING:  # the link stack (pymavlink) loads only when a benchmark runs, not for `gcs-planner --help`
+    from gcs_planner.mission.items import MissionItem
+    from gcs_planner.service.results import FleetResult, UploadOptions, VehicleTarget
+    from gcs_planner.service.upload import PreparedUpload
+
+
+@dataclass(frozen=True)
+class FaultCase:
+    """One link condition and client setting. Probabilities per datagram, each way; latency one way (ms)."""
+
+    loss: float
+    retries: int
+    timeout_s: float = 1.5
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    latency_ms: float = 0.0
+    profile: str = "ardupilot"
+
+    @property
+    def label(self) -> str:
+        extra = ""
+        if self.duplicate or self.reorder or self.latency_ms:
+            extra = f", dup {self.duplicate:.0%} reorder {self.reorder:.0%} latency {self.latency_ms:g} ms"
+        return (f"{self.profile} loss {self.loss:.0%}{extra}, retries {self.retries}, "
+                f"timeout {self.timeout_s * 1000:g} ms")
+
+
+@dataclass(frozen=True)
+class FaultRow:
+    """A case's outcome over `runs` runs of `vehicles` x `items`."""
+
+    case: FaultCase
+    vehicles: int
+    items: int
+    runs: int
+    accepted: int  # vehicle uploads accepted (read back and verified), over all runs
+    success_rate: float  # accepted / (vehicles * runs)
+    runs_all_accepted: int
+    median_s: float
+    max_s: float
+    failures: dict[str, int] = field(default_factory=dict)  # result name -> count
+    wrong_accepted: int = 0  # accepted but the vehicle holds other items: must stay 0
+
+
+@dataclass(frozen=True)
+class ResourceRow:
+    vehicles: int
+    items: int
+    profile: str
+    all_accepted: bool
+    wall_s: float
+    client_cpu_s: float
+    stub_cpu_s: float
+    client_peak_rss_mib: float
+    stub_peak_rss_mib: float
+    threads_left: int
+    fds_left: int
+
+
+# ------------------------------------------------------------------ the stub child process
+def _stub_main(conn: Any, config: dict[str, Any]) -> None:
+    """Child process: run a StubFleet; answer 'stored' (every vehicle's stored mission) and 'usage' requests."""
+    from sitl_stub import FleetConfig, StubFleet
+
+    with StubFleet(FleetConfig(**config)) as fleet:
+        conn.send((fleet.addresses, fleet.sysids))
+        while True:
+            cmd = conn.recv()
+            if cmd == "stored":
+                conn.send([fleet.stored_mission(k) for k in range(len(fleet.sysids))])
+            elif cmd == "usage":
+                ru = resource.getrusage(resource.RUSAGE_SELF)
+                conn.send((ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0))
+            else:
+                break
+
+
+class _StubProcess:
+    """A StubFleet in a spawned child process (its own interpreter lock: the figures are the client's)."""
+
+    def __init__(self, config: dict[str, Any], start_timeout_s: float = 60.0) -> None:
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_stub_main, args=(child, config), daemon=True)
+        self._proc.start()
+        child.close()
+        if not self._conn.poll(start_timeout_s):
+            self.close()
+            raise LinkError(f"the simulated fleet ({config.get('vehicles')} vehicles) did not start within "
+                            f"{start_timeout_s:g} s")
+        self.addresses, self.sysids = self._conn.recv()
+
+    def ask(self, cmd: str, timeout_s: float = 30.0) -> Any:
+        self._conn.send(cmd)
+        if not self._conn.poll(timeout_s):
+            raise LinkError(f"the simulated fleet did not answer {cmd!r} within {timeout_s:g} s")
+        return self._conn.recv()
+
+    def close(self) -> None:
+        try:
+            self._conn.send("stop")
+        except (BrokenPipeError, OSError):
+            pass
+        self._proc.join(10.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(5.0)
+        if not self._proc.is_alive():
+            self._proc.close()  # releases its sentinel descriptor
+        self._conn.close()
+
+    def __enter__(self) -> _StubProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _prepared(vehicles: int, mission: tuple[MissionItem, ...]) -> PreparedUpload:
+    from gcs_planner.mission.encode import VehicleMissions
+    from gcs_planner.service.upload import PreparedUpload
+
+    return PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
+                          missions={k: VehicleMissions(k, mission, (), ()) for k in range(vehicles)},
+                          problems={k: () for k in range(vehicles)})
+
+
+def _targets(addresses: Sequence[tuple[str, int]], sysids: Sequence[int]) -> list[VehicleTarget]:
+    from gcs_planner.service.results import VehicleTarget
+    from gcs_planner.service.upload_bench import BENCH_HOME
+
+    return [VehicleTarget(k, f"udpout:{h}:{p}", s, BENCH_HOME)
+            for k, ((h, p), s) in enumerate(zip(addresses, sysids, strict=True))]
+
+
+def _timed_upload(vehicles: int, mission: tuple[MissionItem, ...], stub: _StubProcess,
+                  opts: UploadOptions) -> tuple[FleetResult, float]:
+    """Heartbeats first (untimed, as a ground station is connected before it uploads), then the timed
+    concurrent upload + read-back."""
+    from gcs_planner.service.backend import NativeBackend
+    from gcs_planner.service.upload import upload_fleet
+
+    targets = _targets(stub.addresses, stub.sysids)
+    backend = NativeBackend(targets, opts)
+    try:
+        for t in targets:
+            backend.session(t).wait_heartbeat(opts.heartbeat_timeout_s)
+        t0 = time.perf_counter()
+        res = upload_fleet(_prepared(vehicles, mission), targets, opts, backend=backend)
+        return res, time.perf_counter() - t0
+    finally:
+        backend.close()
+
+
+def _holds(mission: tuple[MissionItem, ...], stored: list[dict], profile: str) -> bool:
+    items = stored[1:] if profile == "ardupilot" else stored
+    return len(items) == len(mission) and all(
+        (a.command, a.x, a.y) == (b["command"], b["x"], b["y"]) and abs(a.z - b["z"]) <= 1e-3
+        for a, b in zip(mission, items, strict=True))
+
+
+# ------------------------------------------------------------------ faults
+def run_fault_case(case: FaultCase, vehicles: int, items: int, runs: int, seed: int = 1) -> FaultRow:
+    """`runs` fresh fleets (seed + run) with the case's faults; one concurrent upload + read-back each."""
+    from gcs_planner.service.results import UploadOptions
+    from gcs_planner.service.upload_bench import bench_mission
+
+    mission = bench_mission(items)
+    opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, retries=case.retries, timeout_s=case.timeout_s,
+                         heartbeat_timeout_s=max(10.0, 4 * case.timeout_s))
+    times: list[float] = []
+    accepted = all_ok = wrong = 0
+    failures: Counter[str] = Counter()
+    for run in range(runs):
+        config = {"vehicles": vehicles, "profile": case.profile, "no_space_s": 0.0, "max_items": 100_000,
+                  "loss": case.loss, "duplicate": case.duplicate, "reorder": case.reorder,
+                  "latency_ms": case.latency_ms, "seed": seed * 1000 + run}
+        with _StubProcess(config) as stub:
+            res, took = _timed_upload(vehicles, mission, stub, opts)
+            times.append(took)
+            time.sleep(max(0.2, 2 * case.latency_ms / 1000.0))  # delayed datagrams land before we look
+            stored = stub.ask("stored")
+        ok_here = 0
+        for k, v in enumerate(res.vehicles):
+            if v.accepted:
+                ok_here += 1
+                if not _holds(mission, stored[k], case.profile):
+                    wrong += 1
+            else:
+                failures[v.result] += 1
+        accepted += ok_here
+        all_ok += ok_here == vehicles
+    return FaultRow(case=case, vehicles=vehicles, items=items, runs=runs, accepted=accepted,
+                    success_rate=round(accepted / (vehicles * runs), 4), runs_all_accepted=all_ok,
+                    median_s=round(statistics.median(times), 2), max_s=round(max(times), 2),
+                    failures=dict(failures), wrong_accepted=wrong)
+
+
+def default_cases(profile: str = "ardupilot") -> list[FaultCase]:
+    """The issue's grid: loss 0 / 10 / 30 % each way x retries 5 (spec default) / 30; a short-timeout variant at
+    30 %; duplication + reordering 10 % with 200 ms latency (and 10 % loss)."""
+    return [FaultCase(0.0, 5, profile=profile),
+            FaultCase(0.1, 5, profile=profile), FaultCase(0.1, 30, profile=profile),
+            FaultCase(0.3, 5, profile=profile), FaultCase(0.3, 30, profile=profile),
+            FaultCase(0.3, 30, timeout_s=0.5, profile=profile),
+            FaultCase(0.1, 5, duplicate=0.1, reorder=0.1, latency_ms=200.0, profile=profile)]
+
+
+def bench_faults(cases: Sequence[FaultCase], vehicles: int = 10, items: int = 100, runs: int = 3,
+                 parallel: int = 4, progress: Any = None) -> list[FaultRow]:
+    """Every case (side by side, at most `parallel` at once); rows in the order of `cases`."""
+    if vehicles < 1 or items < 1 or runs < 1:
+        raise ScenarioError(f"bench: vehicles, items and runs must be >= 1, got {vehicles}, {items}, {runs}")
+
+    def one(case: FaultCase) -> FaultRow:
+        row = run_fault_case(case, vehicles, items, runs)
+        if progress is not None:
+            progress(row)
+        return row
+
+    with ThreadPoolExecutor(max_workers=max(1, parallel)) as pool:
+        return list(pool.map(one, cases))
+
+
+# ------------------------------------------------------------------ resources
+def _fds() -> int:
+    try:
+        return len(os.listdir("/proc/self/fd"))
+    except OSError:
+        return -1
+
+
+def bench_resources(vehicles: int = 50, items: int = 200, profile: str = "px4") -> ResourceRow:
+    """One upload + read-back of `items` to each of `vehicles` at once; CPU, memory, leftovers."""
+    from gcs_planner.service.results import UploadOptions
+    from gcs_planner.service.upload_bench import bench_mission
+
+    mission = bench_mission(items)
+    opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, heartbeat_timeout_s=20.0)
+    config = {"vehicles": vehicles, "profile": profile, "no_space_s": 0.0, "max_items": 100_000}
+    with _StubProcess(config) as stub:
+        threads0, fds0 = threading.active_count(), _fds()  # the client's own threads and sockets only
+        cpu_stub0, _ = stub.ask("usage")
+        ru0 = resource.getrusage(resource.RUSAGE_SELF)
+        res, wall = _timed_upload(vehicles, mission, stub, opts)
+        ru1 = resource.getrusage(resource.RUSAGE_SELF)
+        cpu_stub1, rss_stub = stub.ask("usage")
+        time.sleep(0.2)
+        threads_left, fds_left = threading.active_count() - threads0, _fds() - fds0
+    return ResourceRow(vehicles=vehicles, items=items, profile=profile, all_accepted=res.all_accepted,
+                       wall_s=round(wall, 3),
+                       client_cpu_s=round(ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime, 3),
+                       stub_cpu_s=round(cpu_stub1 - cpu_stub0, 3), client_peak_rss_mib=round(ru1.ru_maxrss / 1024, 1),
+                       stub_peak_rss_mib=round(rss_stub, 1), threads_left=threads_left, fds_left=fds_left)
+
+
+# ------------------------------------------------------------------ rendering and CLI
+def render_faults(rows: Sequence[FaultRow]) -> str:
+    lines = ["| profile | loss each way | dup / reorder / latency | retries | timeout ms | vehicles x items | runs | "
+             "success rate | runs all accepted | median s | max s | failures | wrong accepted |",
+             "| --- | ---: | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | --- | ---: |"]
+    for r in rows:
+        c = r.case
+        extra = (f"{c.duplicate:.0%} / {c.reorder:.0%} / {c.latency_ms:g} ms"
+                 if c.duplicate or c.reorder or c.latency_ms else "-")
+        fails = ", ".join(f"{k} {v}" for k, v in sorted(r.failures.items())) or "-"
+        lines.append(f"| {c.profile} | {c.loss:.0%} | {extra} | {c.retries} | {c.timeout_s * 1000:g} | "
+                     f"{r.vehicles} x {r.items} | {r.runs} | {r.success_rate:.1%} | {r.runs_all_accepted}/{r.runs} | "
+                     f"{r.median_s:.1f} | {r.max_s:.1f} | {fails} | {r.wrong_accepted} |")
+    return "\n".join(lines)
+
+
+def render_resources(row: ResourceRow) -> str:
+    return ("| vehicles x items | profile | all accepted | wall s | client CPU s | stub CPU s | client peak RSS MiB | "
+            "stub peak RSS MiB | threads left | fds left |\n| --- | --- | :---: | ---: | ---: | ---: | ---: | ---: | "
+            "---: | ---: |\n"
+            f"| {row.vehicles} x {row.items} | {row.profile} | {'yes' if row.all_accepted else 'NO'} | "
+            f"{row.wall_s:.2f} | {row.client_cpu_s:.2f} | {row.stub_cpu_s:.2f} | {row.client_peak_rss_mib:.0f} | "
+            f"{row.stub_peak_rss_mib:.0f} | {row.threads_left} | {row.fds_left} |")
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ScenarioError(f"bench: {what} must be comma-separated numbers, got {text!r}") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("reliability benchmark")
+    g.add_argument("--faults", action="store_true", help="uploads over lossy / duplicating / slow links")
+    g.add_argument("--resources", action="store_true", help="one big fleet upload: CPU, memory, leftovers")
+    g.add_argument("--fault-vehicles", type=int, default=10, help="vehicles per faulty fleet [10]")
+    g.add_argument("--fault-items", type=int, default=100, help="mission items per vehicle [100]")
+    g.add_argument("--fault-runs", type=int, default=3, help="runs per case [3]")
+    g.add_argument("--fault-profiles", default="ardupilot", help="stub profiles, comma-separated [ardupilot]")
+    g.add_argument("--loss", default=None, help="custom grid: loss levels, e.g. 0,0.1,0.3 (with --retries-grid)")
+    g.add_argument("--retries-grid", default="5,30", help="custom grid: retry settings [5,30]")
+    g.add_argument("--timeout-ms-grid", default="1500", help="custom grid: per-message timeouts, ms [1500]")
+    g.add_argument("--parallel", type=int, default=4, help="cases run side by side [4]")
+    g.add_argument("--resource-vehicles", type=int, default=50, help="vehicles for --resources [50]")
+    g.add_argument("--resource-items", type=int, default=200, help="items per vehicle for --resources [200]")
+
+
+def run_reliability_bench(args: argparse.Namespace) -> int:
+    """Run what args ask for; print markdown (or --json); write args.out (file or dir) as JSON. Exit 0 when no
+    vehicle was ever reported accepted with a wrong mission and the resource run left nothing behind."""
+    faults, resources = bool(getattr(args, "faults", False)), bool(getattr(args, "resources", False))
+    if not faults and not resources:
+        faults = resources = True
+    out: dict[str, Any] = {"machine": {"nproc": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                                       else os.cpu_count()}}
+    ok = True
+    text: list[str] = []
+    if faults:
+        profiles = [p.strip() for p in str(args.fault_profiles).split(",") if p.strip()]
+        for p in profiles:
+            if p not in ("ardupilot", "px4"):
+                raise ScenarioError(f"bench: unknown profile {p!r} (ardupilot, px4)")
+        if args.loss is None:
+            cases = [c for p in profiles for c in default_cases(p)]
+        else:
+            cases = [FaultCase(loss, int(r), timeout_s=t / 1000.0, profile=p) for p in profiles
+                     for loss in _floats(args.loss, "--loss") for r in _floats(args.retries_grid, "--retries-grid")
+                     for t in _floats(args.timeout_ms_grid, "--timeout-ms-grid")]
+
+        def show(row: FaultRow) -> None:
+            if not getattr(args, "json", False):
+                print(f"  {row.case.label}: {row.success_rate:.1%} accepted, median {row.median_s:.1f} s",
+                      file=sys.stderr, flush=True)
+
+        rows = bench_faults(cases, args.fault_vehicles, args.fault_items, args.fault_runs, args.parallel, show)
+        ok = ok and all(r.wrong_accepted == 0 for r in rows)
+        out["faults"] = [asdict(r) for r in rows]
+        text.append(f"faulty links: {args.fault_vehicles} vehicles x {args.fault_items} items, upload + read-back, "
+                    f"stub in a child process per case\n" + render_faults(rows))
+    if resources:
+        row = bench_resources(args.resource_vehicles, args.resource_items)
+        ok = ok and row.all_accepted and row.threads_left <= 0 and row.fds_left <= 0
+        out["resources"] = asdict(row)
+        text.append("one big fleet upload\n" + render_resources(row))
+    dest = getattr(args, "out", None)
+    if dest:
+        path = Path(dest)
+        write_json_atomic(path if path.suffix == ".json" else path / "reliability-bench.json", out)
+    print(json.dumps(out, indent=1) if getattr(args, "json", False) else "\n\n".join(text))
+    return 0 if ok else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m gcs_planner.service.reliability_bench",
+                                     description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.add_argument("--out", default=None, help="write the JSON here (file or directory)")
+    args = parser.parse_args(argv)
+    try:
+        return run_reliability_bench(args)
+    except (ScenarioError, LinkError) as exc:
+        print(f"reliability_bench: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

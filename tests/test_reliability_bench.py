@@ -1,0 +1,46 @@
+"""The reliability benchmark at a tiny size (the README figures come from its full 10 x 100 / 50 x 200 run)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from gcs_planner.cli.main import main
+from gcs_planner.service.reliability_bench import (
+    FaultCase,
+    bench_faults,
+    bench_resources,
+    render_faults,
+    render_resources,
+)
+
+
+def test_fault_cases_report_success_rate_time_and_never_wrong() -> None:
+    rows = bench_faults([FaultCase(0.0, 5, timeout_s=0.5), FaultCase(0.2, 10, timeout_s=0.3, profile="px4")],
+                        vehicles=2, items=8, runs=1, parallel=2)
+    assert [r.case.loss for r in rows] == [0.0, 0.2]  # order of the cases
+    clean, lossy = rows
+    assert clean.success_rate == 1.0 and clean.runs_all_accepted == 1 and clean.failures == {}
+    assert 0.0 <= lossy.success_rate <= 1.0 and lossy.accepted + sum(lossy.failures.values()) == 2
+    assert clean.wrong_accepted == 0 and lossy.wrong_accepted == 0
+    assert clean.median_s < 5.0
+    table = render_faults(rows)
+    assert table.count("\n") == 3 and "| px4 | 20% |" in table
+
+
+def test_resources_row_reports_cpu_memory_and_no_leftovers() -> None:
+    row = bench_resources(vehicles=4, items=30, profile="ardupilot")
+    assert row.all_accepted and row.threads_left <= 0 and row.fds_left <= 0
+    assert row.client_peak_rss_mib > 10 and row.stub_peak_rss_mib > 10 and row.client_cpu_s >= 0
+    assert "4 x 30" in render_resources(row)
+
+
+def test_bench_cli_faults_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["bench", "--faults", "--fault-vehicles", "1", "--fault-items", "3", "--fault-runs", "1",
+                 "--loss", "0", "--retries-grid", "5", "--json", "--out", str(tmp_path)])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["faults"][0]["success_rate"] == 1.0
+    assert json.loads((tmp_path / "reliability-bench.json").read_text())["faults"][0]["vehicles"] == 1
+    assert main(["bench", "--faults", "--fault-profiles", "nope", "--loss", "0"]) == 2  # bad input, one line
