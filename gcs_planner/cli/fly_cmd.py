@@ -11,7 +11,8 @@ import json
 from pathlib import Path
 
 from gcs_planner.cli._fleet_render import progress_bar, render_table
-from gcs_planner.service.fly import DEFAULT_SCENARIO, REPORT_FILE, fly
+
+DEFAULT_SCENARIO = "missions/paper-5.toml"  # the service's default (gcs_planner.service.fly), kept light here
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs_planner.service.fly import REPORT_FILE, fly
+
     with progress_bar(None, "planning, uploading, flying", not args.json) as step:
         report = fly(args.scenario, args.out, method=args.method, profile=args.profile, speedup=args.speedup,
                      progress=step)

@@ -11,17 +11,29 @@ import argparse
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gcs_planner.cli._fleet_render import progress_bar, render_table
 from gcs_planner.errors import FileFormatError
-from gcs_planner.link.connection import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID, parse_connection, read_signing_key
-from gcs_planner.service.backend import Backend, NativeBackend
+from gcs_planner.protocol.identity import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID
 from gcs_planner.service.results import UploadOptions, VehicleTarget
-from gcs_planner.service.upload import prepare_upload, targets_for, upload_fleet
+
+if TYPE_CHECKING:
+    from gcs_planner.service.backend import Backend
+
+# Heavy modules (pymavlink, the service) are imported when the command runs: the dispatcher loads every
+# command's arguments at start-up.
+
+
+def _native_backend(targets: Sequence[VehicleTarget], options: UploadOptions) -> Backend:
+    from gcs_planner.service.backend import NativeBackend
+
+    return NativeBackend(targets, options)
+
 
 # --backend NAME -> factory(targets, options). Other backends register here.
 BACKENDS: dict[str, Callable[[Sequence[VehicleTarget], UploadOptions], Backend]] = {
-    "native": lambda targets, options: NativeBackend(targets, options),
+    "native": lambda targets, options: _native_backend(targets, options),
     "mavsdk": lambda targets, options: _mavsdk_backend(targets, options),
 }
 
@@ -63,6 +75,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def parse_vehicle_args(values: Sequence[str]) -> dict[int, str]:
     """['3=udpout:127.0.0.1:14551', ...] -> {3: 'udpout:127.0.0.1:14551'}; FileFormatError names a bad one."""
+    from gcs_planner.link.connection import parse_connection
+
     out: dict[int, str] = {}
     for v in values:
         vid, sep, conn = v.partition("=")
@@ -92,6 +106,8 @@ def options_from_args(args: argparse.Namespace) -> UploadOptions:
                               f"{args.gcs_compid}")
     key = None
     if args.signing_key_file is not None:
+        from gcs_planner.link.connection import read_signing_key
+
         try:
             key = read_signing_key(args.signing_key_file)
         except Exception as exc:
@@ -104,6 +120,8 @@ def options_from_args(args: argparse.Namespace) -> UploadOptions:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs_planner.service.upload import prepare_upload, targets_for, upload_fleet
+
     prepared = prepare_upload(args.dir)
     options = options_from_args(args)
     vehicles = parse_vehicle_args(args.vehicle) if args.vehicle else None

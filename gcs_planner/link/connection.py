@@ -26,12 +26,9 @@ from pymavlink import mavutil  # noqa: E402
 
 from gcs_planner.errors import LinkError  # noqa: E402
 from gcs_planner.link.codec import MAV, encode  # noqa: E402
+from gcs_planner.protocol.identity import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID  # noqa: E402,F401 (re-exported)
 from gcs_planner.protocol.messages import ProtocolMessage  # noqa: E402
 
-# Our identity. MAVSDK's vehicle role ignores 255/190 (QGC's usual pair); ArduPilot answers any sysid on the
-# mission protocol. 245 is the conventional "secondary GCS" system id; compid 190 = MAV_COMP_ID_MISSIONPLANNER.
-DEFAULT_GCS_SYSID = 245
-DEFAULT_GCS_COMPID = 190
 VEHICLE_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 _MAV_TYPE_GCS = 6
 _MAV_AUTOPILOT_INVALID = 8

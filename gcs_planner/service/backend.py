@@ -121,7 +121,8 @@ class NativeBackend:
                 sent += self._upload_one(sess, mtype, items, firmware, transfers)
         except _Rejected as r:
             return VehicleResult(
-                vehicle_id=vehicle.vehicle_id, sysid=sess.sysid if sess else vehicle.sysid,
+                vehicle_id=vehicle.vehicle_id,
+                sysid=sess.sysid if sess is not None and sess.sysid is not None else vehicle.sysid,
                 connection=vehicle.connection, accepted=False, result=r.result,
                 firmware=sess.firmware if sess and sess.heartbeat is not None else None,
                 mission_type=None if r.mission_type is None else mission_type_name(r.mission_type), seq=r.seq,

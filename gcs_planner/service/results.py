@@ -6,7 +6,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from gcs_planner.link.connection import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID
+from gcs_planner.protocol.identity import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID
 from gcs_planner.protocol.transfer import DEFAULT_NO_SPACE_WAIT_S, DEFAULT_RETRIES, DEFAULT_TIMEOUT_S
 
 Home = tuple[float, float, float]  # (lat_deg, lon_deg, alt_amsl_m)
