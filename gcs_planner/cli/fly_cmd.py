@@ -41,8 +41,10 @@ def run(args: argparse.Namespace) -> int:
           f"profile {report.profile}, speedup {report.speedup:g}x")
     render_table(report.fleet, f"fly {report.scenario}")
     sep = report.min_separation_m
+    planned = m.get("min_separation_m")
     print(f"min separation observed {'n/a' if sep is None else f'{sep:.2f} m'} "
-          f"(required {report.separation_required_m:.2f} m), fence breaches {report.breaches}")
+          f"(planned {'n/a' if planned is None else f'{planned:.2f} m'}, required "
+          f"{report.separation_required_m:.2f} m), fence breaches {report.breaches}")
     if report.fleet.flown and not report.separation_ok:
         print("WARNING: the simulated fleet flew closer than the scenario's separation: the vehicles did not keep "
               "the plan's timeline (see report.json stub.fleet.min_separation_pair)")
