@@ -78,6 +78,15 @@ def test_chunked_statustexts_are_reassembled_in_order() -> None:
     assert log.since(0.0, "MISSION_CURRENT") == [{"mission_state": 1}]
 
 
+def test_repeated_downloaded_items_are_dropped_but_conflicting_ones_kept() -> None:
+    from gcs_planner.service.mavsdk_backend import drop_repeated_items
+
+    a, b, c = (MissionItem(seq=k, frame=6, command=16, x=k) for k in range(3))
+    assert drop_repeated_items([a, b, a, b, c]) == (a, b, c)
+    other_b = MissionItem(seq=1, frame=6, command=16, x=99)
+    assert drop_repeated_items([a, b, other_b, c]) == (a, b, other_b, c)  # left for the comparison to refuse
+
+
 def test_exactly_one_item_is_marked_current() -> None:
     items = [MissionItem(seq=k, frame=6, command=16, current=int(k == 2)) for k in range(4)]
     assert [it.current for it in mark_current(items)] == [1, 0, 0, 0]
@@ -201,3 +210,41 @@ def test_unreachable_vehicle_is_a_timeout_result_not_an_exception() -> None:
     result = MavsdkBackend((), UploadOptions(heartbeat_timeout_s=0.5)).upload(target, encode_vehicle(plan, drone))
     assert not result.accepted and result.result == "TIMEOUT"
     assert "no heartbeat from system 1" in result.reason and result.elapsed_s < 5.0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_on_a_lossy_link_mavsdk_uploads_end_verified_or_clearly_failed(tmp_path: Path, seed: int) -> None:
+    """5 % loss, duplication and reordering each way (the stub's faults). MAVSDK 4.1.0's own transfer often gives
+    up there (TIMEOUT; PROTOCOL_ERROR on duplicates; its download can even return a duplicated item twice, which
+    the backend drops); whatever happens, a vehicle reported accepted holds exactly the plan's items, and a
+    failure says what failed."""
+    from interop_helpers import stored_to_items
+
+    from gcs_planner.mission.encode import encode_vehicle, mission_for_firmware
+    from gcs_planner.mission.fleet_file import read_fleet
+    from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
+    from gcs_planner.service.mavsdk_backend import MavsdkBackend
+    from gcs_planner.service.results import UploadOptions, VehicleTarget
+    from sitl_stub import FleetConfig, StubFleet
+
+    profile = "ardupilot" if seed % 2 else "px4"
+    plan = write_verified_plan_dir(tmp_path, drones=1, firmware=profile)
+    entry = read_fleet(tmp_path / "fleet.json").vehicles[0]
+    missions = encode_vehicle(plan, plan.drones[0])
+    config = FleetConfig(vehicles=1, profile=profile, homes_file=str(tmp_path / "fleet.json"), no_space_s=0.0,
+                         loss=0.05, duplicate=0.05, reorder=0.05, seed=seed)
+    with StubFleet(config) as fleet:
+        host, port = fleet.addresses[0]
+        target = VehicleTarget(entry.id, f"udpout:{host}:{port}", entry.sysid, entry.home)
+        result = MavsdkBackend((), UploadOptions(feasibility_wait_s=0.3, capability_timeout_s=2.0,
+                                                heartbeat_timeout_s=5.0)).upload(target, missions)
+        stored = {t: stored_to_items(fleet.stored_mission(0, t), t) for t in (0, 1, 2)}
+    if result.accepted:
+        sent = mission_for_firmware(missions, profile, entry.home)
+        assert compare_readback(strip_vehicle_home(sent, profile, 0), strip_vehicle_home(stored[0], profile, 0)) \
+            is None
+        assert compare_readback(missions.fence, stored[1]) is None
+        assert compare_readback(missions.rally, stored[2]) is None
+    else:
+        assert result.result != "ACCEPTED" and result.reason, result
+        assert result.result.startswith("MAVSDK_") or result.result in ("TIMEOUT", "READBACK_MISMATCH"), result

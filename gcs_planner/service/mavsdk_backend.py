@@ -337,7 +337,22 @@ class MavsdkSession:
             if exc.result.name == "NO_MISSION_AVAILABLE":
                 return ()
             raise MavsdkTransferError(_DOWNLOAD[MissionType(mission_type)], exc.result.name) from exc
-        return tuple(from_mavsdk_item(r) for r in raw)
+        return drop_repeated_items(tuple(from_mavsdk_item(r) for r in raw))
+
+
+def drop_repeated_items(items: Sequence[MissionItem]) -> tuple[MissionItem, ...]:
+    """Items with exact repeats of an earlier seq removed. mavsdk 4.1.0's download keeps an item the link
+    duplicated (seen with the stub's --duplicate/--reorder faults: seq 0, 1, 0, 1, 2, ...); a repeat that differs
+    from the first copy is kept, so the read-back comparison still refuses it."""
+    first: dict[int, MissionItem] = {}
+    out: list[MissionItem] = []
+    for it in items:
+        seen = first.get(it.seq)
+        if seen is not None and seen == it:
+            continue
+        first.setdefault(it.seq, it)
+        out.append(it)
+    return tuple(out)
 
 
 MAV_MISSION_STATE_NO_MISSION = 1
@@ -410,7 +425,7 @@ class MavsdkBackend:
                     transfers.append(TransferSummary(_TYPE_NAME[mission_type], "upload", len(items),
                                                      f"MAVSDK_{exc.result}", time.monotonic() - started))
                     texts = self._wait_texts(watch, started)
-                    return failed(f"MAVSDK_{exc.result}", f"{_TYPE_NAME[mission_type].lower()} upload refused: "
+                    return failed(f"MAVSDK_{exc.result}", f"{_TYPE_NAME[mission_type].lower()} upload failed: "
                                   f"MAVSDK {exc.operation} returned {exc.result}" +
                                   (f" ({texts[-1]})" if texts else ""), sysid=info.sysid, firmware=fw,
                                   mission_type=mission_type, statustext=texts)
