@@ -21,7 +21,7 @@ from gcs_planner.service.fly import fly
 from gcs_planner.service.results import UploadOptions, VehicleTarget
 from gcs_planner.service.upload import prepare_from, prepare_upload, upload_fleet
 
-FAST = UploadOptions(timeout_s=0.5, retries=3, feasibility_wait_s=0.6, heartbeat_timeout_s=2.0,
+FAST = UploadOptions(timeout_s=0.5, retries=3, feasibility_wait_s=1.0, heartbeat_timeout_s=2.0,
                      capability_timeout_s=1.0, no_space_wait_s=2.0)
 STUB = {"no_space_s": 0.3}
 
