@@ -437,6 +437,8 @@ class MavsdkBackend:
                     try:
                         got = session.download(mission_type)
                     except MavsdkTransferError as exc:
+                        transfers.append(TransferSummary(_TYPE_NAME[mission_type], "download", 0,
+                                                         f"MAVSDK_{exc.result}", time.monotonic() - acked))
                         return failed(f"MAVSDK_{exc.result}", f"read-back of the {_TYPE_NAME[mission_type].lower()}"
                                       f" failed: MAVSDK {exc.operation} returned {exc.result}", sysid=info.sysid,
                                       firmware=fw, mission_type=mission_type)
