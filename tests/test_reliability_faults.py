@@ -9,15 +9,24 @@ scenario's, not the sum); every test then checks its own scenario.
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import pytest
+from _e2e_plans import strip_plan
 
 from gcs_planner.link.driver import _default_bound
 from gcs_planner.mission.encode import VehicleMissions
+from gcs_planner.mission.export import export_plan_dir
 from gcs_planner.mission.items import MissionItem
+from gcs_planner.planning.trajectories import write_plan
 from gcs_planner.protocol.transfer import Download, TransferConfig, Upload
 from gcs_planner.service.results import FleetResult, UploadOptions, VehicleTarget
 from gcs_planner.service.upload import PreparedUpload, upload_fleet
@@ -97,11 +106,50 @@ def run_scenario(sc: Scenario) -> Outcome:
     return Outcome(res, stored, report, mission, elapsed)
 
 
+def run_cli_scenario(tmp: Path, profile: str, loss: float, seed: int) -> tuple[int, dict, dict]:
+    """The real `gcs-planner upload` in a child process (capabilities, fence, rally, mission, each read back)
+    over a lossy link with `--retries 30`; returns (exit code, its --json output, stub report)."""
+    from sitl_stub import FleetConfig, StubFleet
+
+    plan = strip_plan(2)
+    write_plan(tmp / "trajectories.json", plan)
+    export_plan_dir(plan, tmp, profile)
+    cfg = FleetConfig(vehicles=2, profile=profile, homes_file=str(tmp / "fleet.json"), no_space_s=0.0, loss=loss,
+                      seed=seed)
+    with StubFleet(cfg) as fleet:
+        args = ["upload", str(tmp), "--json", "--retries", "30", "--timeout-ms", "500", "--feasibility-wait-ms",
+                "1000"]
+        for k, (h, p) in enumerate(fleet.addresses):
+            args += ["--vehicle", f"{k}=udpout:{h}:{p}"]
+        done = subprocess.run([sys.executable, "-m", "gcs_planner", *args], capture_output=True, timeout=200,
+                              env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)})
+        report = fleet.report()
+    return done.returncode, json.loads(done.stdout.decode()), report
+
+
+CLI_SCENARIOS = {"cli-loss30-retries30-ardupilot": ("ardupilot", 0.3, 21),
+                 "cli-loss30-retries30-px4": ("px4", 0.3, 22)}
+
+
 @pytest.fixture(scope="module")
-def outcomes() -> dict[str, Outcome]:
-    with ThreadPoolExecutor(max_workers=len(SCENARIOS)) as pool:
+def outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    with ThreadPoolExecutor(max_workers=len(SCENARIOS) + len(CLI_SCENARIOS)) as pool:
         futures = {sc.name: pool.submit(run_scenario, sc) for sc in SCENARIOS}
+        futures |= {name: pool.submit(run_cli_scenario, tmp_path_factory.mktemp(name), *spec)
+                    for name, spec in CLI_SCENARIOS.items()}
         return {name: f.result(timeout=240) for name, f in futures.items()}
+
+
+@pytest.mark.parametrize("name", sorted(CLI_SCENARIOS))
+def test_cli_full_upload_over_30_percent_loss_with_retries_30(outcomes: dict[str, Any], name: str) -> None:
+    """Not just the mission: capability request, fence, rally and mission (each read back) all get through."""
+    code, res, report = outcomes[name]
+    bad = [(v["vehicle_id"], v["result"], v["reason"]) for v in res["vehicles"] if not v["accepted"]]
+    assert code == 0 and res["all_accepted"], bad
+    for v in res["vehicles"]:
+        assert [(t["mission_type"], t["direction"]) for t in v["transfers"]] == [
+            (m, d) for m in ("FENCE", "RALLY", "MISSION") for d in ("upload", "download")]
+    assert sum(v["counters"].get("fault_dropped", 0) for v in report["vehicles"]) > 10
 
 
 def _same_items(sent: tuple[MissionItem, ...], stored: list[dict]) -> bool:
@@ -130,7 +178,7 @@ def _check_invariants(sc: Scenario, out: Outcome) -> None:
 
 
 @pytest.mark.parametrize("sc", SCENARIOS, ids=lambda s: s.name)
-def test_upload_is_verified_or_fails_clearly(outcomes: dict[str, Outcome], sc: Scenario) -> None:
+def test_upload_is_verified_or_fails_clearly(outcomes: dict[str, Any], sc: Scenario) -> None:
     out = outcomes[sc.name]
     _check_invariants(sc, out)
     if sc.must_succeed:
@@ -146,7 +194,7 @@ def test_upload_is_verified_or_fails_clearly(outcomes: dict[str, Outcome], sc: S
         assert faults["reordered"] > 0, faults
 
 
-def test_stress_does_fail_somewhere(outcomes: dict[str, Outcome]) -> None:
+def test_stress_does_fail_somewhere(outcomes: dict[str, Any]) -> None:
     """At 50 % loss each way with 2 retries some uploads must fail, so the invariants above were exercised on
     failures (partial ArduPilot missions included) and not only on successes."""
     failed = sum(not v.accepted for name in ("stress-ardupilot", "stress-px4")
@@ -154,7 +202,7 @@ def test_stress_does_fail_somewhere(outcomes: dict[str, Outcome]) -> None:
     assert failed >= 1
 
 
-def test_ardupilot_failure_leaves_partial_mission_not_reported_accepted(outcomes: dict[str, Outcome]) -> None:
+def test_ardupilot_failure_leaves_partial_mission_not_reported_accepted(outcomes: dict[str, Any]) -> None:
     """ArduPilot uploads are not atomic: a failed upload may leave a partial mission on the vehicle; it must
     never be what the client calls accepted (checked in _check_invariants) and the stub shows the damage."""
     out = outcomes["stress-ardupilot"]

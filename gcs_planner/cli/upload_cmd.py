@@ -116,7 +116,10 @@ def options_from_args(args: argparse.Namespace) -> UploadOptions:
     return UploadOptions(timeout_s=timeout_s, retries=args.retries, gcs_sysid=args.gcs_sysid,
                          gcs_compid=args.gcs_compid, mission_only=args.mission_only, signing_key=key,
                          feasibility_wait_s=max(0.0, args.feasibility_wait_ms / 1000.0),
-                         heartbeat_timeout_s=max(5.0, 3 * timeout_s), capability_timeout_s=max(3.0, 2 * timeout_s))
+                         # a lossy link loses heartbeats and capability answers too: wait as patiently as
+                         # --retries asks the transfers to
+                         heartbeat_timeout_s=max(5.0, 3 * timeout_s, 0.5 * timeout_s * (args.retries + 1)),
+                         capability_timeout_s=max(3.0, 2 * timeout_s, timeout_s * (args.retries + 1)))
 
 
 def run(args: argparse.Namespace) -> int:

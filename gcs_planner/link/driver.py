@@ -190,17 +190,24 @@ class VehicleSession:
         return None
 
     def request_capabilities(self, timeout_s: float) -> int | None:
-        """AUTOPILOT_VERSION.capabilities via REQUEST_MESSAGE (512), falling back to the older
-        REQUEST_AUTOPILOT_CAPABILITIES (520); None when the vehicle sends neither within `timeout_s` (s)."""
+        """AUTOPILOT_VERSION.capabilities via REQUEST_MESSAGE (512), alternating with the older
+        REQUEST_AUTOPILOT_CAPABILITIES (520) and asked again every <= 1 s (a lossy link drops requests and
+        answers alike); None when the vehicle sends neither within `timeout_s` (s)."""
         if self.capabilities is not None:
             return self.capabilities
-        half = max(timeout_s / 2, 0.05)
-        for cmd, params in ((MAV_CMD_REQUEST_MESSAGE, (MSG_AUTOPILOT_VERSION,)),
-                            (MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,))):
+        interval = min(1.0, max(timeout_s / 4, 0.05))
+        deadline = self.clock() + timeout_s
+        requests = ((MAV_CMD_REQUEST_MESSAGE, (MSG_AUTOPILOT_VERSION,)), (MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,)))
+        attempt = 0
+        while True:
+            remaining = deadline - self.clock()
+            if remaining <= 0:
+                return None
+            cmd, params = requests[attempt % 2]
+            attempt += 1
             self.channel.command_long(cmd, *params)
-            if self.wait_for(lambda: self.capabilities is not None, half):
+            if self.wait_for(lambda: self.capabilities is not None, min(interval, remaining)):
                 return self.capabilities
-        return None
 
 
 def _default_bound(transfer: Transfer) -> float:
