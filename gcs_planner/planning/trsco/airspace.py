@@ -38,6 +38,7 @@ class Airspace:
     _labels: dict[float, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
     _graphs: dict[float, tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False, compare=False)
     _table: list[list[np.ndarray]] = field(default_factory=list, repr=False, compare=False)
+    _padded: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def box_floors(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Vectorised `box_floor` for boxes lo[i] .. hi[i] (m x 2 arrays): a 2-D sparse max table, O(1) each."""
@@ -155,42 +156,44 @@ class Airspace:
         m = a.shape[0]
         if m == 0:
             return np.zeros(0)
+        if self._padded is None:
+            object.__setattr__(self, "_padded", np.pad(self.floor_m, 1, constant_values=np.inf))
+        grid = self._padded
         ox, oy = self.origin_m
         h = self.h_m
+        nu, nv = self.shape
         d = b - a
         parts = [np.zeros((m, 1)), np.ones((m, 1))]
         for k, o in ((0, ox), (1, oy)):
             g0 = (np.minimum(a[:, k], b[:, k]) - o) / h
             g1 = (np.maximum(a[:, k], b[:, k]) - o) / h
             first = np.ceil(g0)
-            count = np.where(np.abs(d[:, k]) > 1e-12, np.maximum(np.floor(g1) - first + 1, 0), 0).astype(int)
-            width = int(count.max()) if m else 0
+            moving = np.abs(d[:, k]) > 1e-12
+            count = np.where(moving, np.maximum(np.floor(g1) - first + 1, 0), 0).astype(np.int64)
+            width = int(count.max())
             if width:
-                lines = first[:, None] + np.arange(width)[None, :]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    t = (lines * h + o - a[:, k:k + 1]) / d[:, k:k + 1]
-                t = np.where(np.arange(width)[None, :] < count[:, None], t, 1.0)
-                parts.append(np.clip(t, 0.0, 1.0))
+                col = np.arange(width)[None, :]
+                dk = np.where(moving, d[:, k], 1.0)[:, None]
+                t = ((first[:, None] + col) * h + o - a[:, k:k + 1]) / dk
+                t = np.where(col < count[:, None], t, 1.0)
+                parts.append(np.minimum(np.maximum(t, 0.0), 1.0))
         t = np.sort(np.concatenate(parts, axis=1), axis=1)
         z = a[:, 2:3] + t * d[:, 2:3]
         zmin = np.minimum(z[:, :-1], z[:, 1:])
         tm = 0.5 * (t[:, :-1] + t[:, 1:])
-        u = np.floor((a[:, 0:1] + tm * d[:, 0:1] - ox) / h).astype(np.int64)
-        v = np.floor((a[:, 1:2] + tm * d[:, 1:2] - oy) / h).astype(np.int64)
-        nu, nv = self.shape
-        inside = (u >= 0) & (v >= 0) & (u < nu) & (v < nv)
-        fl = np.where(inside, self.floor_m[np.clip(u, 0, nu - 1), np.clip(v, 0, nv - 1)], np.inf)
-        worst = np.max(fl - zmin, axis=1)
+        # indices into the raster padded with one ring of +inf (off the raster = not clear)
+        u = np.minimum(np.maximum(np.floor((a[:, 0:1] + tm * d[:, 0:1] - ox) / h) + 1, 0), nu + 1).astype(np.int64)
+        v = np.minimum(np.maximum(np.floor((a[:, 1:2] + tm * d[:, 1:2] - oy) / h) + 1, 0), nv + 1).astype(np.int64)
+        worst = np.max(grid[u, v] - zmin, axis=1)
         # end points: every fine cell they touch (they may sit on a grid line)
-        for p in (a, b):
-            for du in (-1e-9, 1e-9):
-                for dv in (-1e-9, 1e-9):
-                    uu = np.floor((p[:, 0] - ox) / h + du).astype(np.int64)
-                    vv = np.floor((p[:, 1] - oy) / h + dv).astype(np.int64)
-                    ok = (uu >= 0) & (vv >= 0) & (uu < nu) & (vv < nv)
-                    f = np.where(ok, self.floor_m[np.clip(uu, 0, nu - 1), np.clip(vv, 0, nv - 1)], np.inf)
-                    worst = np.maximum(worst, f - p[:, 2])
-        return worst
+        ends = np.vstack([a, b])
+        gu = (ends[:, 0] - ox) / h
+        gv = (ends[:, 1] - oy) / h
+        us = [np.minimum(np.maximum(np.floor(gu + e) + 1, 0), nu + 1).astype(np.int64) for e in (-1e-9, 1e-9)]
+        vs = [np.minimum(np.maximum(np.floor(gv + e) + 1, 0), nv + 1).astype(np.int64) for e in (-1e-9, 1e-9)]
+        f = np.maximum(np.maximum(grid[us[0], vs[0]], grid[us[0], vs[1]]),
+                       np.maximum(grid[us[1], vs[0]], grid[us[1], vs[1]])) - ends[:, 2]
+        return np.maximum(worst, np.maximum(f[:m], f[m:]))
 
     def clear_many(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Batched `clear`: the raster for all segments at once, the exact test only where the raster says no."""
@@ -227,6 +230,8 @@ class Airspace:
         <= 0 means the whole segment is >= clearance from every building (and inside the area, outside no-fly
         zones). Exact on the raster: the segment is cut at every grid line it crosses.
         """
+        if raster is None:
+            return float(self.deficits(np.asarray(a, float)[None, :], np.asarray(b, float)[None, :])[0])
         ox, oy = self.origin_m
         h = self.h_m
         d = b - a

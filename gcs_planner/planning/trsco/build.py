@@ -129,7 +129,7 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     if best is None:
         raise NoSafePoint(f"drone {drone}: {what} from ({a[0]:.1f}, {a[1]:.1f}) to ({b[0]:.1f}, {b[1]:.1f}) is cut "
                           f"off by keep-out (tall buildings, no-fly zones or the area edge) at every altitude")
-    return [p for p in best[1] if not (np.allclose(p, a) or np.allclose(p, b))]
+    return [p for p in best[1] if min(float(np.max(np.abs(p - a))), float(np.max(np.abs(p - b)))) > 1e-9]
 
 
 def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
@@ -163,7 +163,8 @@ def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
         total = horiz + (level - a[2]) + (level - b[2])
         i = int(np.argmin(total))
         if best is None or total[i] < best[0]:
-            pts = [p for p in (a3, c3[good[i]], b3) if not (np.allclose(p, a) or np.allclose(p, b))]
+            pts = [p for p in (a3, c3[good[i]], b3)
+                   if min(float(np.max(np.abs(p - a))), float(np.max(np.abs(p - b)))) > 1e-9]
             best = (float(total[i]), pts)
     return best
 
@@ -194,7 +195,7 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     fixed: list[bool] = []
 
     def add(p: np.ndarray, preset: tuple[float, float] | None, pin: bool = False) -> None:
-        if pts and np.allclose(pts[-1], p, atol=1e-9):
+        if pts and float(np.max(np.abs(pts[-1] - p))) <= 1e-9:
             if preset is not None:
                 pre[-1] = preset
             return
