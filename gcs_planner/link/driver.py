@@ -35,6 +35,8 @@ CAP_MISSION_RALLY = 32768
 MISSION_STATE_NO_MISSION = 1
 
 _HEARTBEAT_PERIOD_S = 1.0
+_HEARTBEAT_REQUEST_PERIOD_S = 0.5
+MSG_HEARTBEAT = 0
 
 
 class VehicleSession:
@@ -139,9 +141,31 @@ class VehicleSession:
             self.pump(remaining)
         return True
 
-    def wait_heartbeat(self, timeout_s: float) -> bool:
-        """Wait for the vehicle's heartbeat (sending ours meanwhile); True when one arrived within `timeout_s`."""
-        return self.wait_for(lambda: self.heartbeat is not None, timeout_s)
+    def wait_heartbeat(self, timeout_s: float, expected_sysid: int | None = None) -> bool:
+        """Wait up to `timeout_s` (s) for the vehicle's heartbeat. Besides sending ours, asks for one
+        (REQUEST_MESSAGE HEARTBEAT every 0.5 s, to `expected_sysid` until the vehicle is known): a vehicle
+        sends its own only once a second, so waiting alone costs half a second on average."""
+        deadline = self.clock() + timeout_s
+        next_request = self.clock()
+        while self.heartbeat is None:
+            now = self.clock()
+            if now >= deadline:
+                return False
+            if now >= next_request:
+                next_request = now + _HEARTBEAT_REQUEST_PERIOD_S
+                self.keepalive()
+                self._request_heartbeat(expected_sysid)
+            self.pump(min(deadline, next_request) - now)
+        return True
+
+    def _request_heartbeat(self, expected_sysid: int | None) -> None:
+        target = self.channel.sysid if self.channel.sysid is not None else (expected_sysid or 0)
+        msg = MAV.MAVLink_command_long_message(target, self.channel.compid, MAV_CMD_REQUEST_MESSAGE, 0,
+                                               MSG_HEARTBEAT, 0, 0, 0, 0, 0, 0)
+        try:
+            self.channel.link.send_to(target, msg)
+        except LinkError:
+            pass
 
     # -- transfers and commands -------------------------------------------------------------------------------
     def run(self, transfer: Transfer, max_duration_s: float | None = None) -> TransferResult:

@@ -92,7 +92,7 @@ class NativeBackend:
         try:
             sess = self.session(vehicle)
             opt = self.options
-            if not sess.wait_heartbeat(opt.heartbeat_timeout_s):
+            if not sess.wait_heartbeat(opt.heartbeat_timeout_s, vehicle.sysid):
                 raise _Rejected("TIMEOUT", f"no HEARTBEAT from the vehicle at {vehicle.connection} within "
                                            f"{opt.heartbeat_timeout_s:g} s (is it running? right port? "
                                            + ("same signing key as the vehicle?)" if opt.signing_key is not None
