@@ -156,3 +156,21 @@ def test_stub_cli_and_upload_cli_with_fleet_base_port(tmp_path: Path) -> None:
     assert out["all_accepted"] and [v["sysid"] for v in out["vehicles"]] == [1, 2]
     report = json.loads((tmp_path / "stub.json").read_text())
     assert all(len(v["mission"]) > 0 for v in report["vehicles"])
+
+
+def test_heartbeat_is_requested_not_waited_for() -> None:
+    import time
+
+    from gcs_planner.link.driver import VehicleSession
+
+    with StubFleet(FleetConfig(vehicles=1, profile="px4")) as stub:
+        (h, p), = stub.addresses
+        took = []
+        for _ in range(3):  # the stub's own heartbeats come once a second; a request is answered at once
+            with MavLink(f"udpout:{h}:{p}") as link:
+                s = VehicleSession(link.channel(None))
+                t0 = time.monotonic()
+                assert s.wait_heartbeat(2.0, expected_sysid=stub.sysids[0])
+                took.append(time.monotonic() - t0)
+                assert s.sysid == stub.sysids[0] and s.firmware == "px4"
+    assert sorted(took)[1] < 0.3, took
