@@ -39,6 +39,7 @@ class Airspace:
     _graphs: dict[float, tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False, compare=False)
     _table: list[list[np.ndarray]] = field(default_factory=list, repr=False, compare=False)
     _padded: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _rects: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def box_floors(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Vectorised `box_floor` for boxes lo[i] .. hi[i] (m x 2 arrays): a 2-D sparse max table, O(1) each."""
@@ -121,33 +122,49 @@ class Airspace:
         c = self.clearance_m
         return self.exact_distance(a, b) >= c
 
+    def _boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The buildings as few boxes: runs of equal-height cells merged into rectangles (cached)."""
+        if self._rects is None:
+            object.__setattr__(self, "_rects", _merge_cells(self.heights_m, self.cell_m))
+        return self._rects  # type: ignore[return-value]
+
     def exact_distance(self, a: np.ndarray, b: np.ndarray) -> float:
         """Smallest 3-D distance from segment a->b to any building box (inf when none is within clearance)."""
-        c = self.cell_m
-        n = self.heights_m.shape[0]
-        reach = self.clearance_m + c
-        lo_xy = np.minimum(a[:2], b[:2]) - reach
-        hi_xy = np.maximum(a[:2], b[:2]) + reach
-        i0, j0 = max(0, math.floor(lo_xy[0] / c)), max(0, math.floor(lo_xy[1] / c))
-        i1, j1 = min(n - 1, math.floor(hi_xy[0] / c)), min(n - 1, math.floor(hi_xy[1] / c))
-        if i0 > i1 or j0 > j1:
+        lo, hi = self._boxes()
+        if lo.shape[0] == 0:
             return math.inf
-        sub = self.heights_m[i0:i1 + 1, j0:j1 + 1]
-        ii, jj = np.nonzero(sub > 0)
-        if ii.size == 0:
+        reach = self.clearance_m + 1e-6
+        s_lo = np.minimum(a, b) - reach
+        s_hi = np.maximum(a, b) + reach
+        near = np.all((lo <= s_hi) & (hi >= s_lo), axis=1)
+        if not near.any():
             return math.inf
-        # keep only cells whose centre is within clearance + half a diagonal of the segment (horizontally)
-        cx, cy = (ii + i0 + 0.5) * c, (jj + j0 + 0.5) * c
-        d2 = b[:2] - a[:2]
-        den = float(d2 @ d2)
-        tt = np.clip(((cx - a[0]) * d2[0] + (cy - a[1]) * d2[1]) / den, 0.0, 1.0) if den > 1e-18 else np.zeros(ii.size)
-        near = np.hypot(cx - a[0] - tt * d2[0], cy - a[1] - tt * d2[1]) <= self.clearance_m + 0.7072 * c + 1e-9
-        ii, jj = ii[near], jj[near]
-        if ii.size == 0:
-            return math.inf
-        lo = np.stack([(ii + i0) * c, (jj + j0) * c, np.zeros(ii.size)], axis=1)
-        hi = np.stack([(ii + i0 + 1) * c, (jj + j0 + 1) * c, sub[ii, jj]], axis=1)
-        return float(np.sqrt(_segment_box_dist2(a, b, lo, hi).min()))
+        return float(np.sqrt(_segment_box_dist2(a, b, lo[near], hi[near]).min()))
+
+    def point_floors(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Exact lowest clear z at points (inf where the area or a no-fly zone forbids it)."""
+        x = np.asarray(x_m, float)
+        y = np.asarray(y_m, float)
+        lo, hi = self._boxes()
+        c2 = (self.clearance_m + 2e-3) ** 2
+        out = np.zeros(x.shape)
+        if lo.shape[0]:
+            dx = np.maximum(np.maximum(lo[None, :, 0] - x[:, None], x[:, None] - hi[None, :, 0]), 0.0)
+            dy = np.maximum(np.maximum(lo[None, :, 1] - y[:, None], y[:, None] - hi[None, :, 1]), 0.0)
+            d2 = dx * dx + dy * dy
+            val = np.where(d2 < c2, hi[None, :, 2] + np.sqrt(np.maximum(c2 - d2, 0.0)), 0.0)
+            out = val.max(axis=1)
+        return np.where(self._blocked_at(x, y), np.inf, out)
+
+    def _blocked_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        ox, oy = self.origin_m
+        nu, nv = self.shape
+        u = np.floor((x - ox) / self.h_m).astype(np.int64)
+        v = np.floor((y - oy) / self.h_m).astype(np.int64)
+        ok = (u >= 0) & (v >= 0) & (u < nu) & (v < nv)
+        res = np.ones(x.shape, bool)
+        res[ok] = np.isinf(self.blocked_m[u[ok], v[ok]])
+        return res
 
     def deficits(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Batched `segment_deficit` for segments a[i] -> b[i] (m x 3 arrays); same exact raster test."""
@@ -204,25 +221,7 @@ class Airspace:
 
     def point_floor(self, x_m: float, y_m: float) -> float:
         """Exact lowest clear z at a point (inf where the area or a no-fly zone forbids it)."""
-        if self.box_floor(x_m, y_m, x_m, y_m) == math.inf:
-            return math.inf
-        c = self.cell_m
-        n = self.heights_m.shape[0]
-        k = int(math.ceil(self.clearance_m / c)) + 1
-        i, j = math.floor(x_m / c), math.floor(y_m / c)
-        best = 0.0
-        for ii in range(max(0, i - k), min(n, i + k + 1)):
-            dx = max(ii * c - x_m, x_m - (ii + 1) * c, 0.0)
-            for jj in range(max(0, j - k), min(n, j + k + 1)):
-                h = self.heights_m[ii, jj]
-                if h <= 0:
-                    continue
-                dy = max(jj * c - y_m, y_m - (jj + 1) * c, 0.0)
-                d2 = dx * dx + dy * dy
-                c2 = (self.clearance_m + 2e-3) ** 2
-                if d2 < c2:
-                    best = max(best, h + math.sqrt(c2 - d2))
-        return best
+        return float(self.point_floors(np.array([x_m]), np.array([y_m]))[0])
 
     def segment_deficit(self, a: np.ndarray, b: np.ndarray, raster: np.ndarray | None = None) -> float:
         """max over fine cells the segment a->b crosses of (floor - lowest z of the segment inside that cell).
@@ -392,6 +391,28 @@ class Airspace:
                 out.append((float(pts[j][0]), float(pts[j][1])))
             i = j
         return out
+
+
+def _merge_cells(heights: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cover the built cells exactly by rectangles of equal height (greedy: runs along j, then grown along i)."""
+    n_i, n_j = heights.shape
+    done = heights <= 0
+    lo, hi = [], []
+    for i in range(n_i):
+        for j in range(n_j):
+            if done[i, j]:
+                continue
+            h = heights[i, j]
+            j1 = j
+            while j1 + 1 < n_j and not done[i, j1 + 1] and heights[i, j1 + 1] == h:
+                j1 += 1
+            i1 = i
+            while i1 + 1 < n_i and not done[i1 + 1, j:j1 + 1].any() and np.all(heights[i1 + 1, j:j1 + 1] == h):
+                i1 += 1
+            done[i:i1 + 1, j:j1 + 1] = True
+            lo.append((i * cell_m, j * cell_m, 0.0))
+            hi.append(((i1 + 1) * cell_m, (j1 + 1) * cell_m, h))
+    return np.array(lo, float).reshape(-1, 3), np.array(hi, float).reshape(-1, 3)
 
 
 def _touch(lab: np.ndarray, u: int, v: int) -> set[int]:

@@ -55,16 +55,19 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     best: tuple[float, np.ndarray] | None = None
     reach = 0.95 * dev_m
     steps = max(2, int(math.ceil(reach / (air.h_m / 2))))
-    for gx in np.linspace(-reach, reach, 2 * steps + 1):
-        for gy in np.linspace(-reach, reach, 2 * steps + 1):
-            r = math.hypot(gx, gy)
-            if r > reach:
-                continue
-            f = max(z, low, min(air.floor_at(x + gx, y + gy), air.point_floor(x + gx, y + gy)) + MARGIN_M)
-            if f > top:
-                continue
-            if f <= top and (best is None or r < best[0]):
-                best = (r, np.array([x + gx, y + gy, f]))
+    g = np.linspace(-reach, reach, 2 * steps + 1)
+    gx, gy = (v.ravel() for v in np.meshgrid(g, g, indexing="ij"))
+    r = np.hypot(gx, gy)
+    inside = r <= reach
+    gx, gy, r = gx[inside], gy[inside], r[inside]
+    px, py = x + gx, y + gy
+    raster = air.box_floors(np.column_stack([px, py]), np.column_stack([px, py]))
+    floor = np.minimum(raster, air.point_floors(px, py))
+    need_z = np.maximum(np.maximum(z, low), floor + MARGIN_M)
+    ok = np.flatnonzero(need_z <= top)
+    if ok.size:
+        k = int(ok[np.argmin(r[ok])])
+        best = (float(r[k]), np.array([px[k], py[k], need_z[k]]))
     if best is None:
         raise NoSafePoint(
             f"drone {drone}: preset {index} at ({x:.1f}, {y:.1f}) has no safe point within deviation_m {dev_m:g} "
