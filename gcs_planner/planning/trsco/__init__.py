@@ -22,7 +22,7 @@ from gcs_planner.planning.trsco.airspace import Airspace, build_airspace
 from gcs_planner.planning.trsco.build import NoSafePoint, Path, build_path
 from gcs_planner.planning.trsco.region import RegionSettings, trust_region
 from gcs_planner.planning.trsco.schedule import schedule
-from gcs_planner.planning.trsco.scp import Fleet, Weights, make_fleet, merit, solve_step, violation
+from gcs_planner.planning.trsco.scp import Fleet, Weights, make_fleet, merit, objective, solve_step, violation
 from gcs_planner.world.allocation import Allocation
 from gcs_planner.world.world import World
 
@@ -109,8 +109,19 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     x = x0
     iterations, iter_times, status = 0, (), "constructed"
     if settings.optimise:
+        memo: dict[bytes, float] = {}
+
+        def viol(xx: np.ndarray) -> float:  # merit, history and convergence test all ask for it
+            key = xx.tobytes()
+            if key not in memo:
+                if len(memo) > 8:
+                    memo.clear()
+                memo[key] = violation(fleet, xx)
+            return memo[key]
+
         res = trust_region(x0, lambda xx, r: solve_step(fleet, xx, r, settings.solver),
-                           lambda xx: merit(fleet, xx), lambda xx: violation(fleet, xx), settings.region, progress)
+                           lambda xx: objective(fleet, xx) + settings.weights.penalty * viol(xx), viol,
+                           settings.region, progress)
         x, iterations, iter_times, status = res.x, res.iterations, res.iteration_times_s, res.status
     marks["scp_s"] = time.perf_counter() - started
     # self-check; fall back to the construction if the optimised plan is somehow worse
