@@ -40,11 +40,5 @@ def test_scenario_flown_end_to_end(tmp_path: Path, scenario: str, profile: str) 
         assert sv["flight"]["completed"] and sv["flight"]["breaches"] == 0
     assert rep.min_separation_m is not None
     required = plan.limits.separation_m
-    planned = plan.metrics.min_separation_m
-    if rep.min_separation_m < required:
-        # Known open issue (reported): the plan assumes instant speed changes and leaves only planned - required
-        # metres of margin; the simulated vehicles accelerate at 3 m/s2, climb at 2.5 m/s and cut waypoints
-        # within 0.5 m, so they trail the planned timeline by up to a few metres.
-        pytest.xfail(f"observed separation {rep.min_separation_m:.2f} m < required {required} m (planned "
-                     f"{planned:.2f} m): vehicle dynamics vs a plan without a tracking margin")
-    assert rep.min_separation_m >= required
+    assert rep.min_separation_m >= required, (f"flew {rep.min_separation_m:.2f} m apart (planned "
+                                              f"{plan.metrics.min_separation_m:.2f} m, required {required} m)")
