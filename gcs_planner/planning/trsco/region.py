@@ -23,7 +23,7 @@ class RegionSettings:
 
     radius_m: float = 2.0
     radius_min_m: float = 0.05
-    radius_max_m: float = 8.0
+    radius_max_m: float = 3.0
     accept_ratio: float = 0.1
     grow_ratio: float = 0.75
     shrink_ratio: float = 0.25

@@ -287,6 +287,21 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
     cur = np.linalg.norm(d0, axis=1)
     big_r = fleet.speed_mps * fleet.seg_dt * (1.0 - 1e-6)
     need = ~(fleet.all_fixed[a_idx] & fleet.all_fixed[a_idx + 1]) & (cur + 2.0 * _SQRT3 * r > big_r)
+    # where the trust box alone bounds the sideways part (|lateral| <= 2 sqrt(3) r), one row along the segment
+    # suffices: e1 . d <= sqrt(R^2 - 12 r^2) (it must still hold the current segment)
+    along = np.sqrt(np.maximum(big_r * big_r - 12.0 * r * r, 0.0))
+    one = need & (along >= cur)
+    need &= ~one
+    if one.any():
+        sa, k = a_idx[one], int(one.sum())
+        e1 = d0[one] / np.maximum(cur[one], 1e-12)[:, None]
+        col_a = 3 * sa[:, None] + np.arange(3)[None, :]
+        rows.append(np.repeat(n_rows + np.arange(k), 6))
+        cols.append(np.concatenate([col_a, col_a + 3], axis=1).ravel())
+        vals.append(np.concatenate([-e1, e1], axis=1).ravel())
+        g_lo.append(-along[one])
+        g_hi.append(along[one])
+        n_rows += k
     if need.any():
         sa, c0, br = a_idx[need], cur[need], big_r[need]
         a_half = np.maximum(c0, np.minimum(br, c0 + 0.5 * (br - c0)))
