@@ -364,8 +364,16 @@ class Airspace:
     def _pull(self, cells: list[tuple[int, int]], start_xy: tuple[float, float], goal_xy: tuple[float, float],
               z_m: float) -> list[tuple[float, float]] | None:
         ox, oy = self.origin_m
+        # keep the cells where the grid path turns (a straight run between turns is one visible leg anyway)
+        inner = cells[1:-1]
+        if len(inner) > 2:
+            c = np.array(inner)
+            step = np.diff(c, axis=0)
+            turn = np.any(step[1:] != step[:-1], axis=1)
+            keep = np.concatenate([[True], turn, [True]])
+            inner = [inner[k] for k in np.flatnonzero(keep)]
         pts = [np.array([start_xy[0], start_xy[1], z_m])]
-        pts += [np.array([ox + (cu + 0.5) * self.h_m, oy + (cv + 0.5) * self.h_m, z_m]) for cu, cv in cells[1:-1]]
+        pts += [np.array([ox + (cu + 0.5) * self.h_m, oy + (cv + 0.5) * self.h_m, z_m]) for cu, cv in inner]
         pts.append(np.array([goal_xy[0], goal_xy[1], z_m]))
         # string pulling: from each kept point, jump to the farthest point still visible (the raster decides
         # between cell centres; the exact test is needed only for legs that touch the start or the goal)
