@@ -1,9 +1,11 @@
 """`--method trsco`: the planner we ship. Safe construction first, then a trust-region SCP that only improves it.
 
 1. `airspace`: a conservative fine floor raster (buildings + clearance, area edge, no-fly zones).
-2. `build`: per drone pad -> vertical climb -> transit -> sweep -> transit -> descent, every leg repaired
-   (raised) or routed around keep-out, so it clears every building before any optimisation.
-3. `schedule`: greedy departure delays (a hover at the climb top) so drones are separated in continuous time.
+2. `build`: per drone pad -> vertical climb -> transit -> sweep (one flat altitude first) -> transit -> descent,
+   every leg repaired (raised, one-corner detour) or routed around keep-out, so it clears every building before
+   any optimisation.
+3. `schedule`: greedy departure delays (a hover at the climb top, or a slow climb) so drones are separated in
+   continuous time.
 4. `scp` + `region`: trust-region SCP over all waypoints with inner convex approximations (corridor boxes,
    separating planes, speed boxes, deviation boxes, band), accepted by the true merit.
 5. A final self-check on the result; the independent verifier in the service has the last word.
@@ -23,7 +25,7 @@ from gcs_planner.planning.trsco.build import NoSafePoint, Path, build_path
 from gcs_planner.planning.trsco.region import RegionSettings, trust_region
 from gcs_planner.planning.trsco.schedule import schedule
 from gcs_planner.planning.trsco.scp import Fleet, Weights, make_fleet, merit, objective, solve_step, violation
-from gcs_planner.world.allocation import Allocation
+from gcs_planner.world.allocation import Allocation, DroneTask
 from gcs_planner.world.world import World
 
 
@@ -39,15 +41,15 @@ class TrscoSettings:
     flat_quantiles: tuple[float | None, ...] = (1.0, None)
 
 
-def _shortest(air: Airspace, task: object, dev_m: float, quantiles: tuple[float | None, ...]) -> Path:
-    """The shortest of the constructions tried (as allocated, and with flattened sweep altitudes)."""
+def _shortest(air: Airspace, task: DroneTask, dev_m: float, quantiles: tuple[float | None, ...]) -> Path:
+    """The first construction that reaches every preset, else the one skipping fewest (then shortest)."""
     best: Path | None = None
     error: NoSafePoint | None = None
     for q in quantiles:
         if best is not None and best.dropped_presets == 0:
             break  # the first construction that reaches every preset is kept (flat sweeps are the shorter)
         try:
-            p = build_path(air, task.id, task.pad_m, task.presets_m, dev_m, q)  # type: ignore[attr-defined]
+            p = build_path(air, task.id, task.pad_m, task.presets_m, dev_m, q)
         except NoSafePoint as exc:
             error = exc
             continue
