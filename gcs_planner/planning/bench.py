@@ -62,6 +62,7 @@ class Run:
     time_per_iteration_s: float
     path_length_m: float
     reference_length_m: float
+    worst_drone_path_ratio: float  # max over drones of its path / its reference polyline
     smoothness: float
     coverage_fraction: float
     verified: bool
@@ -83,20 +84,29 @@ class Row:
     median_path_length_m: float
     median_path_ratio: float  # path / reference polyline (pad -> presets -> pad)
     max_path_ratio: float
+    median_worst_drone_ratio: float  # per run the worst drone's path / its reference; median over runs
     median_smoothness: float
     median_coverage_fraction: float
     verified_share: float
     statuses: dict[str, int]
 
 
-def _reference_length(outcome: Any) -> float:
+def _length(w: Sequence[Sequence[float]]) -> float:
+    return sum(math.dist(a, b) for a, b in zip(w, w[1:], strict=False))
+
+
+def _reference_lengths(outcome: Any) -> tuple[float, float]:
+    """Total reference length (m) and the worst per-drone ratio path / reference."""
     from gcs_planner.world.allocation import reference_flight
 
-    total = 0.0
+    total, worst = 0.0, 0.0
+    flown = {d.id: _length(d.waypoints_m) for d in outcome.plan.drones}
     for task in outcome.allocation.tasks:
-        w = reference_flight(outcome.world, task).waypoints_m
-        total += sum(math.dist(a, b) for a, b in zip(w, w[1:], strict=False))
-    return total
+        ref = _length(reference_flight(outcome.world, task).waypoints_m)
+        total += ref
+        if ref > 0 and task.id in flown:
+            worst = max(worst, flown[task.id] / ref)
+    return total, worst
 
 
 def run_one(method: str, scenario: Scenario, seed: int) -> Run:
@@ -109,14 +119,15 @@ def run_one(method: str, scenario: Scenario, seed: int) -> Run:
         out = plan_scenario_full(scenario, method)
     except PlannerError as exc:
         wall = time.perf_counter() - started
-        return Run(method, n, seed, wall, 0, math.nan, math.nan, math.nan, math.nan, math.nan, False,
+        return Run(method, n, seed, wall, 0, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, False,
                    "error", str(exc)[:300])
     m = out.plan.metrics
     assert m is not None
     its = max(int(m.iterations), 0)
     iter_times = out.result.iteration_times_s
     per_it = statistics.median(iter_times) if iter_times else (m.solve_time_s / its if its else math.nan)
-    return Run(method, n, seed, m.solve_time_s, its, per_it, m.path_length_m, _reference_length(out), m.smoothness,
+    ref_total, worst = _reference_lengths(out)
+    return Run(method, n, seed, m.solve_time_s, its, per_it, m.path_length_m, ref_total, worst, m.smoothness,
                m.coverage_fraction, bool(m.verified), out.result.status, out.result.reason[:300])
 
 
@@ -142,7 +153,8 @@ def aggregate(runs: Sequence[Run]) -> list[Row]:
                         _median([float(r.iterations) for r in rs]), _median([r.time_per_iteration_s for r in rs]),
                         _median([r.path_length_m for r in rs]), _median(ratios),
                         max((x for x in ratios if not math.isnan(x)), default=math.nan),
-                        _median([r.smoothness for r in rs]), _median([r.coverage_fraction for r in rs]),
+                        _median([r.worst_drone_path_ratio for r in rs]), _median([r.smoothness for r in rs]),
+                        _median([r.coverage_fraction for r in rs]),
                         sum(r.verified for r in rs) / len(rs), statuses))
     return rows
 
@@ -183,14 +195,15 @@ def _fmt(v: float, spec: str) -> str:
 def render_markdown(rows: Sequence[Row], spec: BenchSpec) -> str:
     """The table recorded in README."""
     head = ("| method | drones | seeds | median wall (s) | max wall (s) | iterations | time/iter (ms) | path (m) | "
-            "path / reference | max path / ref | smoothness | coverage | verified |")
-    lines = [head, "|" + "---|" * 13]
+            "path / reference | max path / ref | worst drone / ref | smoothness | coverage | verified |")
+    lines = [head, "|" + "---|" * 14]
     for r in rows:
         lines.append(
             f"| {r.method} | {r.drones} | {r.seeds} | {_fmt(r.median_wall_s, '.3f')} | {_fmt(r.max_wall_s, '.3f')} | "
             f"{_fmt(r.median_iterations, '.0f')} | {_fmt(r.median_time_per_iteration_s * 1000, '.1f')} | "
             f"{_fmt(r.median_path_length_m, '.0f')} | {_fmt(r.median_path_ratio, '.3f')} | "
-            f"{_fmt(r.max_path_ratio, '.3f')} | {_fmt(r.median_smoothness, '.0f')} | "
+            f"{_fmt(r.max_path_ratio, '.3f')} | {_fmt(r.median_worst_drone_ratio, '.3f')} | "
+            f"{_fmt(r.median_smoothness, '.0f')} | "
             f"{_fmt(r.median_coverage_fraction, '.3f')} | {r.verified_share * 100:.0f} % |")
     notes = []
     if any(m.startswith("paper") for m in spec.methods):
