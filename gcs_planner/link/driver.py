@@ -16,7 +16,7 @@ from gcs_planner.errors import LinkError
 from gcs_planner.link.codec import MAV, decode, opaque_id
 from gcs_planner.link.connection import VehicleChannel
 from gcs_planner.mission.items import Firmware
-from gcs_planner.protocol.transfer import TIMEOUT, Transfer, TransferResult
+from gcs_planner.protocol.transfer import TIMEOUT, Transfer, TransferResult, Upload
 
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_MISSION_START = 300
@@ -240,7 +240,8 @@ def _default_bound(transfer: Transfer) -> float:
     only a vehicle that never lets a transfer end is."""
     cfg = transfer.config
     n = max(transfer._count(), 1)  # upload: items to send; download: MISSION_COUNT once received
-    return cfg.no_space_wait_s + cfg.timeout_s * (cfg.retries + 1) * 3 + cfg.timeout_s * n + 10.0
+    rounds = 1 + (cfg.restarts if isinstance(transfer, Upload) else 0)  # an upload may start over
+    return cfg.no_space_wait_s + rounds * (cfg.timeout_s * (cfg.retries + 1) * 3 + cfg.timeout_s * n) + 10.0
 
 
 def mode_auto_params(firmware: str) -> tuple[float, float, float]:

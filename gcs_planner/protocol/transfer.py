@@ -332,6 +332,12 @@ class Upload(_Transfer):
                 f"NO_SPACE: vehicle has no room for {len(self.items)} items "
                 f"(still refused after {self.config.no_space_wait_s:g} s)"))
             return None
+        if msg.result == MissionResult.OPERATION_CANCELLED and self._last_sent is not None:
+            # The vehicle took items, then gave up on us (ArduPilot cancels after ~8 s without a new item: a
+            # lossy link, not a refusal). Start over from MISSION_COUNT if the restart budget allows.
+            restart = self._exhausted(now_s)
+            if restart is not None:
+                return restart
         if msg.result == MissionResult.INVALID_SEQUENCE and self._last_sent is not None:
             # ArduPilot ACKs INVALID_SEQUENCE for a duplicate item but keeps the transfer open; it re-requests
             # the one it wants. Keep waiting; the timeout still bounds us.

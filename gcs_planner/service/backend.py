@@ -135,7 +135,9 @@ class NativeBackend:
 
     def _config(self) -> TransferConfig:
         o = self.options
-        return TransferConfig(timeout_s=o.timeout_s, retries=o.retries, no_space_wait_s=o.no_space_wait_s)
+        # restarts from MISSION_COUNT after a stall or a vehicle's cancel: more patience (--retries) buys more
+        return TransferConfig(timeout_s=o.timeout_s, retries=o.retries, no_space_wait_s=o.no_space_wait_s,
+                              restarts=max(1, o.retries // 10))
 
     def _upload_one(self, sess: VehicleSession, mtype: int, items: tuple[MissionItem, ...], firmware: str,
                     transfers: list[TransferSummary]) -> int:
