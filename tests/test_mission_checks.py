@@ -91,7 +91,16 @@ def test_through_no_fly_zone():
     assert not [p for p in texts(problems) if "inside no-fly zone" in p]  # both ends are outside it
     # a waypoint inside the zone is named as such
     _, fleet, vm = setup(flight([(5.0, 20.0, 30.0), (25.0, 20.0, 30.0)]), no_fly_zones=(zone,))
-    assert find(check_missions(vm, fleet), "is inside no-fly zone 0 by 5.0 m")
+    assert find(check_missions(vm, fleet), "is inside no-fly zone 0 by 5.00 m")
+
+
+def test_waypoint_on_a_no_fly_border_is_refused():
+    """Zones are closed: PX4's feasibility check calls a waypoint on the border inside, and so do we."""
+    zone = ((20.0, 10.0), (30.0, 10.0), (30.0, 30.0), (20.0, 30.0))
+    _, fleet, vm = setup(flight([(5.0, 20.0, 30.0), (20.0, 20.0, 30.0)]), no_fly_zones=(zone,))
+    assert find(check_missions(vm, fleet), "on the border of no-fly zone 0")
+    _, fleet, vm = setup(flight([(5.0, 20.0, 30.0), (19.5, 20.0, 30.0)]), no_fly_zones=(zone,))
+    assert not [p for p in texts(check_missions(vm, fleet)) if "no-fly zone 0" in p]
 
 
 def test_nan_and_infinite_values():

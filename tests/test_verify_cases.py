@@ -153,7 +153,10 @@ def test_no_fly_zone_crossed_between_waypoints() -> None:
     hits = [v for v in r.violations if v.kind == "no_fly"]
     assert [(v.segment, round(v.amount_m, 6)) for v in hits] == [(1, 4.0), (2, 4.0)]
     along_border = out_and_back(0, (-5.0, 20.0), [(25.0, 20.0)], 40.0)
-    assert verify_plan(plan(along_border, zones=(zone,))).ok
+    border = verify_plan(plan(along_border, zones=(zone,)))
+    assert not border.ok and any("touches the border" in v.detail for v in border.violations)
+    beside = out_and_back(0, (-5.0, 20.5), [(25.0, 20.5)], 40.0)
+    assert verify_plan(plan(beside, zones=(zone,))).ok
 
 
 def test_flying_exactly_at_clearance_over_a_roof_passes() -> None:

@@ -121,7 +121,8 @@ class _Geometry:
         self.inclusion = Polygon([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
         self.inclusion_tol = self.inclusion.buffer(FENCE_TOL_M)
         self.zones = [Polygon(z) for z in fleet.no_fly_zones]
-        self.zones_tol = [z.buffer(-FENCE_TOL_M) for z in self.zones]
+        # no-fly zones are closed and grown by the coordinate tolerance: on the border counts as inside (PX4 does)
+        self.zones_tol = [z.buffer(FENCE_TOL_M) for z in self.zones]
         self.origin = fleet.origin
 
     def local(self, item: MissionItem) -> tuple[float, float]:
@@ -134,10 +135,11 @@ class _Geometry:
         if not self.inclusion_tol.covers(pt):
             out.append(f"position ({xy[0]:.1f}, {xy[1]:.1f}) m is outside the inclusion fence by "
                        f"{self.inclusion.exterior.distance(pt):.1f} m")
-        for k, (zone, inner) in enumerate(zip(self.zones, self.zones_tol, strict=True)):
-            if not inner.is_empty and inner.contains(pt):
-                out.append(f"position ({xy[0]:.1f}, {xy[1]:.1f}) m is inside no-fly zone {k} by "
-                           f"{zone.exterior.distance(pt):.1f} m")
+        for k, (zone, grown) in enumerate(zip(self.zones, self.zones_tol, strict=True)):
+            if grown.intersects(pt):
+                where = (f"inside no-fly zone {k} by {zone.exterior.distance(pt):.2f} m" if zone.contains(pt)
+                         else f"on the border of no-fly zone {k} (within {FENCE_TOL_M} m)")
+                out.append(f"position ({xy[0]:.1f}, {xy[1]:.1f}) m is {where}")
         return out
 
     def leg_problems(self, a: tuple[float, float], b: tuple[float, float], from_seq: int) -> list[str]:
@@ -148,8 +150,8 @@ class _Geometry:
         if not self.inclusion_tol.covers(line):
             out.append(f"leg from seq {from_seq} leaves the inclusion fence for "
                        f"{line.difference(self.inclusion).length:.1f} m")
-        for k, (zone, inner) in enumerate(zip(self.zones, self.zones_tol, strict=True)):
-            if not inner.is_empty and line.intersects(inner):
+        for k, (zone, grown) in enumerate(zip(self.zones, self.zones_tol, strict=True)):
+            if line.intersects(grown):
                 out.append(f"leg from seq {from_seq} crosses no-fly zone {k} for "
                            f"{line.intersection(zone).length:.1f} m")
         return out

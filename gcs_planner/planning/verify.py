@@ -17,7 +17,8 @@ What is checked (each violation names drone, segment, kind and amount):
 * ``deviation``: sweep waypoints (preset not null) within deviation_m, horizontally, of their preset.
 * ``speed``: segment length / duration <= speed_mps (+1e-6); ``time``: times start >= 0 and never decrease.
 * ``area``: every waypoint inside the operating area (segments follow: the area is convex).
-* ``no_fly``: no segment enters the interior of a no-fly zone (shapely; running along a border is allowed).
+* ``no_fly``: no segment touches a no-fly zone, border included (zones are closed sets, as PX4's feasibility
+  check treats them: a waypoint on the border is inside).
 * ``path``: each drone's 3-D path length <= max_path_m.
 
 ``segment`` is the segment index s (waypoint s -> s + 1) for segment checks, the waypoint index for waypoint
@@ -333,11 +334,12 @@ def _check_no_fly(plan: Plan) -> list[Violation]:
                          shapely.linestrings(np.stack([a, b], axis=1)))  # vertical segments are points
         for k, zone in enumerate(zones):
             shapely.prepare(zone)
-            hit = shapely.intersects(geoms, zone) & ~shapely.touches(geoms, zone)
+            hit = shapely.intersects(geoms, zone)
             for s in np.nonzero(hit)[0]:
                 g = geoms[s]
                 inside = shapely.intersection(g, zone)
                 amount = float(inside.length) if inside.length > 0 else float(zone.boundary.distance(g))
-                out.append(Violation(d.id, int(s), "no_fly", amount,
-                                     f"segment {s} enters no-fly zone {k} ({amount:.3f} m inside)"))
+                detail = (f"segment {s} touches the border of no-fly zone {k}" if shapely.touches(g, zone)
+                          else f"segment {s} enters no-fly zone {k} ({amount:.3f} m inside)")
+                out.append(Violation(d.id, int(s), "no_fly", amount, detail))
     return out
