@@ -77,6 +77,9 @@ def _num(value: object, default: float = 0.0) -> float:
     return f if math.isfinite(f) else default
 
 
+_GEOFENCE_BIT = 1 << 20  # MAV_SYS_STATUS_GEOFENCE
+
+
 class Vehicle:
     """A simulated ArduPilot- or PX4-like multicopter on its own UDP socket."""
 
@@ -567,7 +570,11 @@ class Vehicle:
         return self.packer.heartbeat_encode(MAV_TYPE_QUADROTOR, autopilot, base, self.custom_mode(), status, 3)
 
     def _sys_status(self) -> mavlink2.MAVLink_message:
-        return self.packer.sys_status_encode(0, 0, 0, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0)
+        # gyro, accel, mag, baro, GPS and geofence present and enabled; the geofence is healthy until a breach
+        # (ArduPilot's convention: ground stations such as MAVProxy read a clear health bit as "fence breach")
+        sensors = 0x01 | 0x02 | 0x04 | 0x08 | 0x20 | _GEOFENCE_BIT
+        health = sensors & ~_GEOFENCE_BIT if self.flight.breaches else sensors
+        return self.packer.sys_status_encode(sensors, sensors, health, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0)
 
     def position_geodetic(self) -> tuple[float, float, float]:
         return self.frame.to_geodetic(*self.flight.pos)

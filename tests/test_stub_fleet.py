@@ -93,6 +93,10 @@ def test_fence_breach_triggers_rtl_and_is_counted() -> None:
     cfg = FleetConfig(vehicles=1, profile="ardupilot", no_space_s=0.0, speedup=100.0)
     with StubFleet(cfg) as fleet, Gcs() as gcs:
         addr, sysid = fleet.addresses[0], fleet.sysids[0]
+        geofence_bit = 1 << 20
+        gcs.send(gcs.mav.command_long_encode(sysid, 1, 512, 0, 1.0, 0, 0, 0, 0, 0, 0), addr)  # SYS_STATUS
+        status = gcs.recv("SYS_STATUS", 3.0, src=sysid)
+        assert status is not None and status.onboard_control_sensors_health & geofence_bit  # healthy: no breach
         assert gcs.upload(addr, sysid, square_fence(30.0), mission_type=1)[0].type == 0
         items = simple_mission(0, land=False) + [wp(20, 0, 10), wp(60, 0, 10), wp(60, 20, 10), wp(0, 0, 0, command=21)]
         assert gcs.upload(addr, sysid, _mission("ardupilot", items))[0].type == 0  # ardupilot accepts ...
@@ -106,6 +110,9 @@ def test_fence_breach_triggers_rtl_and_is_counted() -> None:
         assert abs(pos["lat"] - v["home"]["lat"]) < 1e-6 and abs(pos["lon"] - v["home"]["lon"]) < 1e-6
         gcs.drain(0.1)
         assert any(t.startswith("Fence breach") for t in gcs.texts())
+        gcs.send(gcs.mav.command_long_encode(sysid, 1, 512, 0, 1.0, 0, 0, 0, 0, 0, 0), addr)
+        status = gcs.recv("SYS_STATUS", 3.0, src=sysid)
+        assert status is not None and not status.onboard_control_sensors_health & geofence_bit
 
 
 def test_ceiling_set_over_mavlink_breaches_in_flight() -> None:
