@@ -16,7 +16,7 @@ screened area: the length term alone pulls neighbouring lanes together).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -63,6 +63,8 @@ class Fleet:
     seg_dt: np.ndarray
     all_presets: np.ndarray
     all_fixed: np.ndarray
+    pair_cache: dict[bytes, tuple[float, list[tuple[int, int, np.ndarray, np.ndarray]]]] = field(
+        default_factory=dict, repr=False, compare=False)
 
     def split(self, x: np.ndarray) -> list[np.ndarray]:
         return [x[o:o + 3 * n].reshape(n, 3) for o, n in zip(self.offsets, self.sizes, strict=True)]
@@ -107,7 +109,25 @@ def objective(fleet: Fleet, x: np.ndarray) -> float:
 
 
 def close_pairs(fleet: Fleet, x: np.ndarray, reach_m: float) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
-    """Drone pairs whose bounding boxes come within reach_m, with their merged times and interval distances."""
+    """Drone pairs whose bounding boxes come within reach_m, with their merged times and interval distances.
+
+    The merit, the history and the next subproblem all ask about the same iterate: the last few answers are
+    kept (an answer for a larger reach serves a smaller one: callers filter by the interval distances).
+    """
+    cache = fleet.pair_cache
+    key = x.tobytes()
+    hit = cache.get(key)
+    if hit is not None and hit[0] >= reach_m:
+        return hit[1]
+    reach = max(reach_m, fleet.separation_m + 2.0 * _SQRT3 * 3.0 + SEP_MARGIN_M)
+    out = _close_pairs(fleet, x, reach)
+    if len(cache) > 16:
+        cache.clear()
+    cache[key] = (reach, out)
+    return out
+
+
+def _close_pairs(fleet: Fleet, x: np.ndarray, reach_m: float) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
     pts = fleet.split(x)
     lo = np.array([p.min(axis=0) for p in pts])
     hi = np.array([p.max(axis=0) for p in pts])
