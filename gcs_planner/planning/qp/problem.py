@@ -60,13 +60,17 @@ class QPProblem:
     def build(cls, P: sp.spmatrix | np.ndarray, q: np.ndarray, *, A: sp.spmatrix | None = None,
               b: np.ndarray | None = None, G: sp.spmatrix | None = None, g_l: np.ndarray | None = None,
               g_u: np.ndarray | None = None, x_l: np.ndarray | None = None,
-              x_u: np.ndarray | None = None) -> QPProblem:
-        """Check shapes, symmetrise P, fill missing bounds with +-inf. Raises SolverError on a malformed input."""
+              x_u: np.ndarray | None = None, symmetric: bool = False) -> QPProblem:
+        """Check shapes, symmetrise P (unless the caller built it symmetric), fill missing bounds with +-inf.
+
+        Raises SolverError on a malformed input.
+        """
         q_arr = np.asarray(q, dtype=float).reshape(-1)
         n = q_arr.shape[0]
         p = _csc(P, n, n, "P")
-        p = sp.csc_matrix((p + p.T) * 0.5)
-        p.sort_indices()
+        if not symmetric:
+            p = sp.csc_matrix((p + p.T) * 0.5)
+            p.sort_indices()
         m_eq = 0 if A is None else A.shape[0]
         m_in = 0 if G is None else G.shape[0]
         prob = cls(P=p, q=_vec(q_arr, n, 0.0, "q"), A=_csc(A, m_eq, n, "A"), b=_vec(b, m_eq, 0.0, "b"),
@@ -94,9 +98,9 @@ class QPProblem:
         if free.all():
             return self, free, np.zeros(self.n)
         xf = np.where(free, 0.0, self.x_l)
-        p = self.P.tocsc()
-        p_ff = p[free][:, free]
-        q = self.q[free] + (p[free][:, ~free] @ xf[~free])
+        p_rows = self.P.tocsr()[free]
+        p_ff = p_rows[:, free]
+        q = self.q[free] + (p_rows @ xf)
         kw: dict[str, object] = {}
         if self.A.shape[0]:
             kw["A"] = self.A[:, free]
@@ -106,7 +110,8 @@ class QPProblem:
             kw["G"] = self.G[:, free]
             kw["g_l"] = self.g_l - shift
             kw["g_u"] = self.g_u - shift
-        return QPProblem.build(p_ff, q, x_l=self.x_l[free], x_u=self.x_u[free], **kw), free, xf  # type: ignore[arg-type]
+        return (QPProblem.build(p_ff, q, x_l=self.x_l[free], x_u=self.x_u[free], symmetric=True,
+                                **kw), free, xf)  # type: ignore[arg-type]
 
     def objective(self, x: np.ndarray) -> float:
         """1/2 x'Px + q'x."""

@@ -394,9 +394,10 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
     ubv = np.concatenate([hi.ravel(), np.full(n_s, np.inf)])
     if n_rows:
         g = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_rows, n_all))
-        prob = QPProblem.build(p, qv, G=g, g_l=np.concatenate(g_lo), g_u=np.concatenate(g_hi), x_l=lbv, x_u=ubv)
+        prob = QPProblem.build(p, qv, G=g, g_l=np.concatenate(g_lo), g_u=np.concatenate(g_hi), x_l=lbv, x_u=ubv,
+                               symmetric=True)
     else:
-        prob = QPProblem.build(p, qv, x_l=lbv, x_u=ubv)
+        prob = QPProblem.build(p, qv, x_l=lbv, x_u=ubv, symmetric=True)
     x0 = np.concatenate([x, np.zeros(n_s)])
     model_cur = prob.objective(x0) + const + model_slack
     return Subproblem(prob, n_x, model_cur, const, n_rows - speed_rows, speed_rows)
