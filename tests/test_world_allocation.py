@@ -90,6 +90,41 @@ def test_presets_avoid_no_fly_zone() -> None:
             assert not poly.contains(shapely.Point(x, y))
 
 
+def _assert_presets_flyable(world: World, alloc) -> None:
+    for task in alloc.tasks:
+        p = np.asarray(task.presets_m)
+        assert len(p) >= 1, f"drone {task.id} has no preset"
+        assert world.flyable_mask(p[:, 0], p[:, 1], p[:, 2]).all()
+        if not world.forbidden.is_empty:
+            assert not np.any(shapely.intersects_xy(world.forbidden, p[:, 0], p[:, 1]))
+
+
+def test_share_under_a_no_fly_zone_is_re_split_with_a_neighbour() -> None:
+    # the plain bisection of paper-5 gives one share the block of cells i 19..49, j 17..33: a zone over it
+    # leaves that share nothing to screen from; it is merged with a neighbour and the pair is split again
+    zone = [[19.0, 17.0], [50.0, 17.0], [50.0, 34.0], [19.0, 34.0]]
+    world = _world("paper-5", no_fly_zones=[{"polygon": zone}])
+    alloc = allocate(world)
+    _check_partition(world, alloc)
+    _assert_presets_flyable(world, alloc)
+    poly = shapely.Polygon(zone)
+    for task in alloc.tasks:  # every share now holds street cells outside the zone
+        centres = (np.asarray(task.share_cells) + 0.5) * world.city.cell_m
+        assert not np.all(shapely.intersects_xy(poly, centres[:, 0], centres[:, 1])), task.id
+
+
+def test_share_whose_lanes_all_cross_keep_out_gets_presets_on_its_flyable_cells() -> None:
+    # paper class, 50 drones, seed 14: one share's sweep lanes (at its layer's lane spacing) all run through
+    # keep-out although the share has flyable cells; it used to fail the whole fleet plan
+    from gcs_planner.planning.bench import paper_scenario
+
+    world = build_world(paper_scenario(50, 14))
+    alloc = allocate(world)
+    _check_partition(world, alloc)
+    _assert_presets_flyable(world, alloc)
+    assert sum(len(t.presets_m) == world.scenario.fleet.waypoints for t in alloc.tasks) >= 45
+
+
 def test_share_without_flyable_preset_is_refused() -> None:
     zone = [[-10.0, -10.0], [60.0, -10.0], [60.0, 60.0], [-10.0, 60.0]]  # the whole area
     world = _world("paper-5", fleet={"pads": [[-9.5, -9.5], [-9.5, 0.0], [-9.5, 10.0], [-9.5, 20.0], [-9.5, 30.0]]})

@@ -6,7 +6,9 @@ Choices (documented in README "Allocation"):
   ``pedestrian_seed`` is given (a few seeded Gaussian hot spots on top of 1).
 * Split: balanced recursive bisection. The cell set is cut across its longer bounding-box side at the weight
   quantile n1 / n (n1 = n // 2 drones on one side), recursively, so every street cell is assigned to exactly one
-  drone, shares are compact contiguous blocks and their weights differ by at most one cell.
+  drone, shares are compact contiguous blocks and their weights differ by at most one cell. A share none of whose
+  cells can be screened from a flyable spot (keep-out, no-fly zone) is merged with a neighbour and the pair is
+  split again by screenable weight, so every share has something to screen.
 * Pads: shares are matched to the drones' pads by a minimum-total-distance assignment (pad -> share centroid).
 * Sweep layer: each drone gets a sweep altitude ``layer_z_m`` = altitude_min + 1 m + k (separation_m + 1 m), k in
   0..L-1 (L <= 3, as many as fit under altitude_max - 1 m); neighbouring shares get different layers (greedy
@@ -14,7 +16,8 @@ Choices (documented in README "Allocation"):
 * Presets: a boustrophedon sweep over the share with lanes along its longer side, lane spacing = camera footprint
   width 2 * layer_z * tan(fov / 2). Candidate points every cell_m / 2 along the sweep get z = max(layer, clearance
   floor + 0.5 m) and are kept only if flyable (in band, in area, outside keep-out and no-fly zones). fleet.waypoints
-  of them are picked evenly by arc length; a share with fewer flyable candidates gets fewer presets.
+  of them are picked evenly by arc length; a share with fewer flyable candidates gets fewer presets. When the lane
+  centre lines miss every flyable spot, the share's flyable cell centres (boustrophedon order) are the candidates.
 """
 
 from __future__ import annotations
@@ -148,6 +151,77 @@ def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float) -> np.ndarra
     return np.asarray(pts, float)
 
 
+def _candidates(world: World, pts: np.ndarray, layer_z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Preset altitude per (x, y) point and whether it is flyable there (band, area, keep-out, no-fly zones)."""
+    z = np.maximum(layer_z, world.clearance_floor_m(pts[:, 0], pts[:, 1]) + PRESET_MARGIN_M)
+    ok = world.flyable_mask(pts[:, 0], pts[:, 1], z)
+    if not world.forbidden.is_empty and ok.any():
+        ok &= ~np.asarray(shapely.intersects_xy(world.forbidden, pts[:, 0], pts[:, 1]), bool)
+    return z, ok
+
+
+def _cell_order(world: World, cells: np.ndarray, lane_m: float) -> np.ndarray:
+    """The share's cell centres (x, y) in boustrophedon order: by lane across the longer side, alternating."""
+    c = world.city.cell_m
+    centers = (cells + 0.5) * c
+    lo, hi = centers.min(axis=0), centers.max(axis=0)
+    along = 0 if (hi[0] - lo[0]) >= (hi[1] - lo[1]) else 1
+    band = np.floor((centers[:, 1 - along] - lo[1 - along]) / max(lane_m, c)).astype(int)
+    key = np.where(band % 2 == 0, centers[:, along], -centers[:, along])
+    return centers[np.lexsort((key, band))]
+
+
+def _screenable(world: World, cells: np.ndarray) -> np.ndarray:
+    """Per street cell: is there a flyable preset altitude over its centre (the allocation's preset rule)?"""
+    centers = (cells + 0.5) * world.city.cell_m
+    return _candidates(world, centers, world.altitude_min_m)[1]
+
+
+def _give_flyable_screening(world: World, groups: list[np.ndarray], weights: np.ndarray,
+                            cells: np.ndarray) -> list[np.ndarray]:
+    """Re-split so that every share holds at least one screenable cell.
+
+    A share none of whose cells can be screened from a flyable spot (it lies in keep-out or a no-fly zone) is
+    merged with the neighbouring share holding the most screenable cells and the union is bisected again by
+    screenable weight, so both halves get some. Every street cell stays in exactly one share. Shares that
+    already have screenable cells are left as they are. Raises nothing: a share that cannot be repaired (no
+    neighbour with two screenable cells) is left for `allocate` to refuse.
+    """
+    good = _screenable(world, cells)
+    if good.all():
+        return groups
+    index = np.full(world.street_mask.shape, -1)
+    index[cells[:, 0], cells[:, 1]] = np.arange(len(cells))
+    groups = list(groups)
+    for _ in range(2 * len(groups)):
+        owner = np.full(world.street_mask.shape, -1)
+        for k, g in enumerate(groups):
+            owner[g[:, 0], g[:, 1]] = k
+        counts = [int(good[index[g[:, 0], g[:, 1]]].sum()) for g in groups]
+        bad = [k for k, cnt in enumerate(counts) if cnt == 0]
+        if not bad:
+            break
+        k = bad[0]
+        mask = np.zeros(owner.shape, bool)
+        mask[groups[k][:, 0], groups[k][:, 1]] = True
+        near = set(owner[ndimage.binary_dilation(mask, structure=np.ones((3, 3), bool), iterations=3)].tolist())
+        near -= {-1, k}
+        centre = groups[k].mean(axis=0)
+        cand = [m for m in near if counts[m] >= 2]
+        if cand:  # the touching share with the most screenable cells
+            m = max(cand, key=lambda m: (counts[m], -float(np.linalg.norm(groups[m].mean(axis=0) - centre))))
+        else:  # none touches: the nearest share that can spare a screenable cell
+            far = [m for m in range(len(groups)) if counts[m] >= 2]
+            if not far:
+                break
+            m = min(far, key=lambda m: float(np.linalg.norm(groups[m].mean(axis=0) - centre)))
+        merged = np.vstack([groups[k], groups[m]])
+        sel = index[merged[:, 0], merged[:, 1]]
+        w = np.where(good[sel], weights[sel], 1e-6 * weights[sel])
+        groups[k], groups[m] = _bisect(merged, w, 2)
+    return groups
+
+
 def _presets(world: World, cells: np.ndarray, layer_z: float, count: int) -> tuple[tuple[Point3, ...], float]:
     tan_half = math.tan(math.radians(world.scenario.fov_deg) / 2)
     lane = max(2.0 * layer_z * tan_half, world.city.cell_m)
@@ -159,11 +233,13 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int) -> tup
         s = np.linspace(0, 1, n + 1)[1:, None]
         samples.append(a + s * (b - a))
     pts = np.concatenate(samples)
+    z, ok = _candidates(world, pts, layer_z)
+    if not ok.any():
+        # the lane centre lines miss every flyable spot of the share (they can all run through keep-out):
+        # fall back to the share's flyable cell centres, visited lane by lane in boustrophedon order
+        pts = _cell_order(world, cells, lane)
+        z, ok = _candidates(world, pts, layer_z)
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    z = np.maximum(layer_z, world.clearance_floor_m(pts[:, 0], pts[:, 1]) + PRESET_MARGIN_M)
-    ok = world.flyable_mask(pts[:, 0], pts[:, 1], z)
-    if not world.forbidden.is_empty:
-        ok &= ~np.asarray(shapely.intersects_xy(world.forbidden, pts[:, 0], pts[:, 1]), bool)
     idx = np.nonzero(ok)[0]
     if len(idx) == 0:
         return (), lane
@@ -199,7 +275,7 @@ def allocate(world: World, *, pedestrian_seed: int | None = None) -> Allocation:
     else:
         dens = pedestrian_density(world, pedestrian_seed)
         weights = dens[cells[:, 0], cells[:, 1]]
-    groups = _bisect(cells, weights, n)
+    groups = _give_flyable_screening(world, _bisect(cells, weights, n), weights, cells)
     c = world.city.cell_m
     centroids = np.array([(g.mean(axis=0) + 0.5) * c for g in groups])
     pads = np.asarray(world.pads_m, float)
