@@ -260,6 +260,32 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int) -> tup
     return tuple((float(pts[m, 0]), float(pts[m, 1]), float(z[m])) for m in pick), lane
 
 
+def _tasks(world: World, groups: list[np.ndarray]) -> list[DroneTask] | int:
+    """Match shares to pads, colour layers, place presets; the id of a drone left without presets instead."""
+    n = len(groups)
+    c = world.city.cell_m
+    centroids = np.array([(g.mean(axis=0) + 0.5) * c for g in groups])
+    pads = np.asarray(world.pads_m, float)
+    cost = np.linalg.norm(pads[:, None, :] - centroids[None, :, :], axis=2)
+    _, share_of = linear_sum_assignment(cost)  # drone k -> group share_of[k]
+    owner = np.full(world.street_mask.shape, -1)
+    for k in range(n):
+        g = groups[share_of[k]]
+        owner[g[:, 0], g[:, 1]] = k
+    layers = _layers(world)
+    colour = _colour(owner, n, len(layers))
+    tasks = []
+    for k in range(n):
+        g = groups[share_of[k]]
+        g = g[np.lexsort((g[:, 1], g[:, 0]))]
+        layer = layers[colour[k]]
+        presets, lane = _presets(world, g, layer, world.scenario.fleet.waypoints)
+        if not presets:
+            return k
+        tasks.append(DroneTask(k, world.pads_m[k], tuple((int(i), int(j)) for i, j in g), presets, layer, lane))
+    return tasks
+
+
 def allocate(world: World, *, pedestrian_seed: int | None = None) -> Allocation:
     """Split the street cells among the drones and give each drone its sweep presets.
 
@@ -275,29 +301,15 @@ def allocate(world: World, *, pedestrian_seed: int | None = None) -> Allocation:
     else:
         dens = pedestrian_density(world, pedestrian_seed)
         weights = dens[cells[:, 0], cells[:, 1]]
-    groups = _give_flyable_screening(world, _bisect(cells, weights, n), weights, cells)
-    c = world.city.cell_m
-    centroids = np.array([(g.mean(axis=0) + 0.5) * c for g in groups])
-    pads = np.asarray(world.pads_m, float)
-    cost = np.linalg.norm(pads[:, None, :] - centroids[None, :, :], axis=2)
-    _, share_of = linear_sum_assignment(cost)  # drone k -> group share_of[k]
-    owner = np.full(street.shape, -1)
-    for k in range(n):
-        g = groups[share_of[k]]
-        owner[g[:, 0], g[:, 1]] = k
-    layers = _layers(world)
-    colour = _colour(owner, n, len(layers))
-    tasks = []
-    for k in range(n):
-        g = groups[share_of[k]]
-        g = g[np.lexsort((g[:, 1], g[:, 0]))]
-        layer = layers[colour[k]]
-        presets, lane = _presets(world, g, layer, world.scenario.fleet.waypoints)
-        if not presets:
-            raise PlanningError(
-                f"allocation: drone {k}'s share ({len(g)} street cells) has no flyable preset: every candidate "
-                "is in keep-out, a no-fly zone or too close to buildings for the altitude band")
-        tasks.append(DroneTask(k, world.pads_m[k], tuple((int(i), int(j)) for i, j in g), presets, layer, lane))
+    groups = _bisect(cells, weights, n)
+    tasks = _tasks(world, groups)
+    if isinstance(tasks, int):  # some share has nothing flyable to screen: re-split it with a neighbour, once
+        # (only then: the screenability of every street cell costs as much as the whole allocation)
+        tasks = _tasks(world, _give_flyable_screening(world, groups, weights, cells))
+    if isinstance(tasks, int):
+        raise PlanningError(
+            f"allocation: drone {tasks}'s share has no flyable preset: every candidate is in keep-out, a no-fly "
+            "zone or too close to buildings for the altitude band, and no neighbouring share can spare one")
     return Allocation(tuple(tasks), int(len(cells)))
 
 
