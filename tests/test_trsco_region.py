@@ -63,3 +63,19 @@ def test_converges_on_small_step_and_respects_iteration_bound() -> None:
     far = trust_region(np.zeros(1), _quadratic_step(np.array([100.0])), lambda x: float((x[0] - 100.0) ** 2),
                        lambda x: 0.0, RegionSettings(radius_m=0.5, radius_max_m=1.0, max_iterations=3))
     assert far.status == "max_iterations" and far.iterations == 3
+
+
+def test_stops_when_an_accepted_step_gains_less_than_gain_tol() -> None:
+    target = np.array([100.0])
+    merit = lambda x: float((x[0] - 100.0) ** 2) + 1e4  # noqa: E731  (a constant: each step gains ~0.5 %)
+    settings = RegionSettings(radius_m=0.5, radius_max_m=0.5, max_iterations=5)
+    plain = trust_region(np.zeros(1), _quadratic_step(target), merit, lambda x: 0.0, settings)
+    early = trust_region(np.zeros(1), _quadratic_step(target), merit, lambda x: 0.0,
+                         RegionSettings(radius_m=0.5, radius_max_m=0.5, max_iterations=5, gain_tol=0.01))
+    assert plain.iterations == 5 and plain.status == "max_iterations"
+    assert early.iterations == 1 and early.status == "converged" and early.accepted == 1
+    assert early.merit < merit(np.zeros(1))  # the accepted step is kept
+    # a step that still gains more than gain_tol keeps the loop going
+    big = trust_region(np.zeros(1), _quadratic_step(target), lambda x: float((x[0] - 100.0) ** 2), lambda x: 0.0,
+                       RegionSettings(radius_m=0.5, radius_max_m=0.5, max_iterations=5, gain_tol=0.001))
+    assert big.iterations == 5

@@ -32,6 +32,7 @@ class RegionSettings:
     max_iterations: int = 3
     step_tol_m: float = 0.05
     decrease_tol: float = 1e-4
+    gain_tol: float = 0.0  # stop once an accepted step improves the merit by less than this share (0: never)
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ def trust_region(x0: np.ndarray, step: Callable[[np.ndarray, float], tuple[np.nd
     for it in range(1, s.max_iterations + 1):
         started = time.perf_counter()
         ok = failed = False
+        f_before = f
         try:
             x_new, predicted = step(x, r)
         except SolverError:
@@ -98,6 +100,9 @@ def trust_region(x0: np.ndarray, step: Callable[[np.ndarray, float], tuple[np.nd
             progress(history[-1])
         if ok and moved < s.step_tol_m and violation(x) <= 1e-9:
             status = "converged"
+            break
+        if ok and f_before - f < s.gain_tol * abs(f_before) and violation(x) <= 1e-9:
+            status = "converged"  # the last accepted step bought little: the next ones buy less (convex model)
             break
         if r < s.radius_min_m:
             status = "radius_collapsed"
