@@ -5,8 +5,13 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+from gcs_planner.errors import FileFormatError
+
+T = TypeVar("T")
 
 
 def write_text_atomic(path: Path, text: str) -> None:
@@ -32,3 +37,22 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
 def write_json_atomic(path: Path, obj: Any) -> None:
     """JSON with NaN refused (allow_nan=False): our files never carry NaN."""
     write_text_atomic(path, json.dumps(obj, indent=1, allow_nan=False) + "\n")
+
+
+def read_json_file(path: str | Path, build: Callable[[Any], T]) -> T:
+    """Read a JSON file and turn it into an object with `build`.
+
+    Every failure is a FileFormatError that names the file: unreadable, not JSON (or nested too deep), or whatever
+    `build` raises as FileFormatError (which names the field).
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise FileFormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, too deep / too long ints
+        raise FileFormatError(f"{path}: not valid JSON: {exc}") from None
+    try:
+        return build(data)
+    except FileFormatError as exc:
+        raise FileFormatError(f"{path}: {exc}") from None

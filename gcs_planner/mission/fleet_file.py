@@ -11,14 +11,13 @@ Format (see the common brief)::
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from gcs_planner.errors import FileFormatError
-from gcs_planner.files import write_json_atomic
+from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
 from gcs_planner.mission.items import Firmware
 from gcs_planner.world.scenario import Limits
@@ -207,14 +206,4 @@ def fleet_from_json(data: Any) -> FleetFile:
 
 def read_fleet(path: str | Path) -> FleetFile:
     """Read and validate fleet.json; FileFormatError names the file and the field."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise FileFormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, too deep / too long ints
-        raise FileFormatError(f"{path}: not valid JSON: {exc}") from None
-    try:
-        return fleet_from_json(data)
-    except FileFormatError as exc:
-        raise FileFormatError(f"{path}: {exc}") from None
+    return read_json_file(path, fleet_from_json)

@@ -16,7 +16,6 @@ All drones share one mission start: waypoint t of a drone is reached at its time
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -25,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.errors import FileFormatError
-from gcs_planner.files import write_json_atomic
+from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
 from gcs_planner.world.scenario import Limits
 
@@ -132,17 +131,7 @@ def write_plan(path: Path, plan: Plan) -> None:
 
 def read_plan(path: str | Path) -> Plan:
     """Read and validate a trajectories.json file; errors name the field."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise FileFormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, too deep / too long ints
-        raise FileFormatError(f"{path}: not valid JSON: {exc}") from None
-    try:
-        return plan_from_json(data)
-    except FileFormatError as exc:
-        raise FileFormatError(f"{path}: {exc}") from None
+    return read_json_file(path, plan_from_json)
 
 
 def _is_finite(v: float) -> bool:
