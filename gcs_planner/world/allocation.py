@@ -154,8 +154,13 @@ def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float) -> np.ndarra
 def _candidates(world: World, pts: np.ndarray, layer_z: float) -> tuple[np.ndarray, np.ndarray]:
     """Preset altitude per (x, y) point and whether it is flyable there (band, area, keep-out, no-fly zones)."""
     z = np.maximum(layer_z, world.clearance_floor_m(pts[:, 0], pts[:, 1]) + PRESET_MARGIN_M)
-    ok = world.flyable_mask(pts[:, 0], pts[:, 1], z)
-    if not world.forbidden.is_empty and ok.any():
+    # World.flyable_mask without its second clearance-floor evaluation: z is above the floor by construction
+    lim = world.scenario.limits
+    (ax0, ay0), (ax1, ay1) = world.area_m
+    x, y, eps = pts[:, 0], pts[:, 1], 1e-9
+    ok = (z >= lim.altitude_min_m - eps) & (z <= lim.altitude_max_m + eps)
+    ok &= (x >= ax0 - eps) & (x <= ax1 + eps) & (y >= ay0 - eps) & (y <= ay1 + eps)
+    if not world.forbidden.is_empty and ok.any():  # forbidden = keep-out | no-fly zones
         ok &= ~np.asarray(shapely.intersects_xy(world.forbidden, pts[:, 0], pts[:, 1]), bool)
     return z, ok
 
@@ -282,7 +287,7 @@ def _tasks(world: World, groups: list[np.ndarray]) -> list[DroneTask] | int:
         presets, lane = _presets(world, g, layer, world.scenario.fleet.waypoints)
         if not presets:
             return k
-        tasks.append(DroneTask(k, world.pads_m[k], tuple((int(i), int(j)) for i, j in g), presets, layer, lane))
+        tasks.append(DroneTask(k, world.pads_m[k], tuple(map(tuple, g.tolist())), presets, layer, lane))
     return tasks
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from scipy import ndimage
-from shapely.geometry import Point, Polygon, box
+from shapely.geometry import Point, Polygon
 from shapely.ops import unary_union
 
 from gcs_planner.errors import ScenarioError
@@ -199,8 +199,13 @@ def _cells_polygon(mask: np.ndarray, cell_m: float) -> shapely.Geometry:
     ii, jj = np.nonzero(mask)
     if len(ii) == 0:
         return Polygon()
-    return unary_union([box(i * cell_m, j * cell_m, (i + 1) * cell_m, (j + 1) * cell_m) for i, j in zip(ii, jj,
-                                                                                                   strict=True)])
+    # runs of cells along j become one box each (fewer, larger boxes for the union), built in one vectorised call
+    start = np.ones(len(ii), bool)
+    start[1:] = (ii[1:] != ii[:-1]) | (jj[1:] != jj[:-1] + 1)
+    first = np.flatnonzero(start)
+    last = np.append(first[1:] - 1, len(ii) - 1)
+    boxes = shapely.box(ii[first] * cell_m, jj[first] * cell_m, (ii[first] + 1) * cell_m, (jj[last] + 1) * cell_m)
+    return shapely.union_all(boxes)
 
 
 def _keepout_mask(tall: np.ndarray, cell_m: float, clearance_m: float) -> np.ndarray:
