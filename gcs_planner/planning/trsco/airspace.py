@@ -112,9 +112,13 @@ class Airspace:
         grid = self.floor_m if raster is None else raster
         return float(grid[u0:u1 + 1, v0:v1 + 1].max())
 
-    def clear(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """Is the segment a->b clear? The raster first; where it says no, an exact segment-to-box distance."""
-        deficit = self.segment_deficit(a, b)
+    def clear(self, a: np.ndarray, b: np.ndarray, deficit: float | None = None) -> bool:
+        """Is the segment a->b clear? The raster first; where it says no, an exact segment-to-box distance.
+
+        deficit: the segment's raster deficit when the caller already has it (from a batched `deficits`).
+        """
+        if deficit is None:
+            deficit = self.segment_deficit(a, b)
         if deficit <= 0.0:
             return True
         if not math.isfinite(deficit):
@@ -382,23 +386,44 @@ class Airspace:
 
         exact_start = self.box_floor(start_xy[0], start_xy[1], start_xy[0], start_xy[1]) > z_m
         exact_goal = self.box_floor(goal_xy[0], goal_xy[1], goal_xy[0], goal_xy[1]) > z_m
+        arr = np.array(pts)
         i = 0
         while i < last:
-            cand = np.array(pts[i + 1:])
-            vis = self.deficits(np.repeat(pts[i][None, :], len(cand), axis=0), cand) <= 0.0
-            if not vis[-1] and (exact_goal or (i == 0 and exact_start)):
-                vis[-1] = self.clear(pts[i], pts[last])
-            if not vis[0] and i == 0 and exact_start:
-                vis[0] = self.clear(pts[0], pts[1])
-            if not vis[0] and i + 1 == last and exact_goal:
-                vis[0] = vis[-1]
-            if not vis[0]:
+            j = self._farthest_visible(arr, i, exact_start, exact_goal)
+            if j is None:
                 return None
-            j = last if vis[-1] else i + int(np.argmin(vis))  # farthest point of the visible prefix
             if j != last:
                 out.append((float(pts[j][0]), float(pts[j][1])))
             i = j
         return out
+
+    def _farthest_visible(self, pts: np.ndarray, i: int, exact_start: bool, exact_goal: bool) -> int | None:
+        """The goal if visible from pts[i], else the end of the visible prefix pts[i+1..]; None if pts[i+1] is not.
+
+        The prefix is tested in chunks of growing size (most prefixes are short), the goal first.
+        """
+        last = len(pts) - 1
+        d_goal = float(self.deficits(pts[i:i + 1], pts[last:last + 1])[0])
+        goal_ok = d_goal <= 0.0
+        if not goal_ok and (exact_goal or (i == 0 and exact_start)):
+            goal_ok = self.clear(pts[i], pts[last], d_goal)
+        if goal_ok:
+            return last
+        if i + 1 == last:
+            return None  # the only candidate is the goal
+        lo, size = i + 1, 8
+        while lo < last:
+            hi = min(last, lo + size)
+            dv = self.deficits(np.repeat(pts[i:i + 1], hi - lo, axis=0), pts[lo:hi])
+            vis = dv <= 0.0
+            if lo == i + 1 and not vis[0] and i == 0 and exact_start:
+                vis[0] = self.clear(pts[0], pts[1], float(dv[0]))
+            if lo == i + 1 and not vis[0]:
+                return None
+            if not vis.all():
+                return lo + int(np.argmin(vis)) - 1
+            lo, size = hi, 2 * size
+        return last - 1
 
 
 def _merge_cells(heights: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray]:

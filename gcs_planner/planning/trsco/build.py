@@ -100,14 +100,15 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     cands += [(max(a[2], lv), max(b[2], lv)) for lv in ((need, top) if need < top else (top,))]
     starts = np.array([[a[0], a[1], za] for za, _ in cands])
     ends = np.array([[b[0], b[1], zb] for _, zb in cands])
-    raster_ok = air.deficits(starts, ends) <= 0.0
+    dfc = air.deficits(starts, ends)
+    raster_ok = dfc <= 0.0
     order = [0] if raster_ok[0] else []
-    if not raster_ok[0] and air.clear(starts[0], ends[0]):  # the raster is conservative: ask the exact test
+    if not raster_ok[0] and air.clear(starts[0], ends[0], float(dfc[0])):  # the raster is conservative: exact
         order = [0]
     if not order:
         order = [k for k in range(len(cands)) if raster_ok[k]]
     if not order:
-        order = [next((k for k in range(1, len(cands)) if air.clear(starts[k], ends[k])), -1)]
+        order = [next((k for k in range(1, len(cands)) if air.clear(starts[k], ends[k], float(dfc[k]))), -1)]
         order = [k for k in order if k >= 0]
     if order:
         a[2], b[2] = cands[order[0]]
@@ -250,11 +251,12 @@ def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) ->
     z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), top)
     zs = np.unique(np.concatenate([[z0], np.linspace(z0, top, 5)[1:]]))
     starts = np.column_stack([np.full(len(zs), pad[0]), np.full(len(zs), pad[1]), zs])
-    ok = air.deficits(starts, np.repeat(target[None, :], len(zs), axis=0)) <= 0.0
+    dfc = air.deficits(starts, np.repeat(target[None, :], len(zs), axis=0))
+    ok = dfc <= 0.0
     if ok.any():
         return starts[int(np.argmax(ok))]
-    for p in starts:  # the raster is conservative right at the pad: ask the exact test, lowest first
-        if air.clear(p, target):
+    for p, d in zip(starts, dfc, strict=True):  # the raster is conservative at the pad: the exact test, lowest first
+        if air.clear(p, target, float(d)):
             return p
     return starts[0]
 
