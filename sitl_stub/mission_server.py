@@ -254,9 +254,11 @@ class MissionServer:
             return []
         if seq != up.expected:
             self.counters["ignored_wrong_seq"] += 1
-            if self.profile == "ardupilot" and seq > up.expected:
-                return self._fail(up, Result.INVALID_SEQUENCE, f"item {seq} received, expected {up.expected}")
-            return []  # an old duplicate (ardupilot) or any wrong seq (px4): the retry timer re-requests
+            if self.profile == "ardupilot":
+                # ArduPilot ACKs INVALID_SEQUENCE for any item but the requested one (a duplicate, or a stale item
+                # of an abandoned round) and keeps the transfer open; its retry timer re-requests.
+                return [self._ack(up.addr, up.partner, up.mission_type, Result.INVALID_SEQUENCE)]
+            return []  # px4: any wrong seq is silently ignored; the retry timer re-requests
         item = item_from_msg(msg, mission_type)
         home_alt = self.home[2]
         rejection = check_item(item, self.profile, self._ceiling_m(), home_alt)

@@ -55,3 +55,20 @@ def test_restart_budget_and_transfer_bound_grow_with_retries() -> None:
     assert default.restarts >= 1 and patient.restarts > default.restarts
     items = bench_mission(100)
     assert _default_bound(Upload(items, M, patient)) > 2 * _default_bound(Upload(items, M, default))
+
+
+def test_invalid_sequence_after_a_restart_keeps_waiting() -> None:
+    """After starting over, a stale item of the abandoned round still in flight makes ArduPilot ACK
+    INVALID_SEQUENCE: that never refuses our COUNT, so the upload waits on (bounded by its timeout)."""
+    up = _upload(n=3)
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.1)
+    for t in (0.6, 1.1, 1.6, 2.1):  # the vehicle went quiet: 3 retries, then a restart from COUNT
+        out = up.poll(t)
+    assert out == (MissionCount(3, M),) and not up.done
+    up.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), 2.2)
+    assert not up.done
+    for k in range(3):
+        up.receive(MissionRequest(k, M), 2.3)
+    up.receive(MissionAck(MissionResult.ACCEPTED, M), 2.4)
+    assert up.result is not None and up.result.ok

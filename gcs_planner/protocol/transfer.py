@@ -338,9 +338,10 @@ class Upload(_Transfer):
             restart = self._exhausted(now_s)
             if restart is not None:
                 return restart
-        if msg.result == MissionResult.INVALID_SEQUENCE and self._last_sent is not None:
+        if msg.result == MissionResult.INVALID_SEQUENCE and (self._last_sent is not None or self.restarts):
             # ArduPilot ACKs INVALID_SEQUENCE for a duplicate item but keeps the transfer open; it re-requests
-            # the one it wants. Keep waiting; the timeout still bounds us.
+            # the one it wants (after a restart: a stale item of the abandoned round). Keep waiting; the
+            # timeout still bounds us.
             self._out_of_sequence += 1
             return None
         item = self.items[self._last_sent] if self._last_sent is not None else None
