@@ -34,7 +34,7 @@ class TrscoSettings:
     """speed_factor: planned speed as a share of speed_mps (slack for the optimiser); solver: QP backend."""
 
     speed_factor: float = 0.9
-    region: RegionSettings = RegionSettings(gain_tol=0.01)
+    region: RegionSettings = RegionSettings(gain_tol=0.02)
     weights: Weights = Weights()
     solver: str = "piqp"
     optimise: bool = True
