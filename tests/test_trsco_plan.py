@@ -114,3 +114,16 @@ def test_native_piqp_and_cvxpy_agree_on_a_trsco_subproblem(tmp_path: Path) -> No
     ref = solve(sub.qp, "cvxpy")
     assert np.allclose(native.x, ref.x, atol=1e-4)
     assert native.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-5)
+
+
+def test_objective_on_the_fixed_pattern_equals_the_sparse_products(tmp_path: Path) -> None:
+    import scipy.sparse as sp
+
+    fleet, x0 = _crossing_fleet(tmp_path)
+    x = x0 + np.random.default_rng(3).normal(scale=2.0, size=x0.size)
+    p = build_subproblem(fleet, x, 1.0).qp.P[:x.size, :x.size]
+    ref = sp.csr_matrix((x.size, x.size))
+    for d, weight in ((fleet.d1, fleet.weights.length), (fleet.d2, fleet.weights.smooth)):
+        a = np.maximum(np.linalg.norm((d @ x).reshape(-1, 3), axis=1), 1e-2)
+        ref = ref + d.T @ sp.diags(np.repeat(weight / a, 3)) @ d
+    assert abs(p - ref).max() < 1e-12 and abs(ref).max() > 0.1  # no presets here: no tracking diagonal

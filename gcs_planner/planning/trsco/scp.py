@@ -63,6 +63,10 @@ class Fleet:
     seg_dt: np.ndarray
     all_presets: np.ndarray
     all_fixed: np.ndarray
+    p_pattern: sp.csc_matrix | None = field(default=None, repr=False, compare=False)  # see `_objective_pattern`
+    p_of_d1: sp.csr_matrix | None = field(default=None, repr=False, compare=False)
+    p_of_d2: sp.csr_matrix | None = field(default=None, repr=False, compare=False)
+    p_track: np.ndarray | None = field(default=None, repr=False, compare=False)
     pair_cache: dict[bytes, tuple[float, list[tuple[int, int, np.ndarray, np.ndarray]]]] = field(
         default_factory=dict, repr=False, compare=False)
 
@@ -83,13 +87,62 @@ def make_fleet(times: list[np.ndarray], presets: list[np.ndarray], fixed: list[n
         d2_blocks.append(_diff_matrix(n, 2) if n > 2 else sp.csr_matrix((0, n)))
         seg_a.append(st + np.arange(n - 1))
         seg_dt.append(np.diff(t))
+    if not total:
+        return None  # type: ignore[return-value]
     d1 = sp.block_diag(d1_blocks, format="csr")
     d2 = sp.block_diag(d2_blocks, format="csr")
     eye3 = sp.eye(3, format="csr")
+    d1, d2 = sp.kron(d1, eye3, format="csr"), sp.kron(d2, eye3, format="csr")
+    all_presets = np.vstack(presets)
+    pattern, of_d1, of_d2, track = _objective_pattern(d1, d2, all_presets, weights)
     return Fleet(tuple(times), tuple(presets), tuple(fixed), offsets, sizes, air, speed_mps, separation_m,
-                 deviation_m, weights, sp.kron(d1, eye3, format="csr"), sp.kron(d2, eye3, format="csr"),
-                 np.concatenate(seg_a).astype(int), np.concatenate(seg_dt), np.vstack(presets),
-                 np.concatenate(fixed)) if total else None  # type: ignore[return-value]
+                 deviation_m, weights, d1, d2, np.concatenate(seg_a).astype(int), np.concatenate(seg_dt),
+                 all_presets, np.concatenate(fixed), pattern, of_d1, of_d2, track)
+
+
+def _objective_pattern(d1: sp.csr_matrix, d2: sp.csr_matrix, presets: np.ndarray,
+                       weights: Weights) -> tuple[sp.csc_matrix, sp.csr_matrix, sp.csr_matrix, np.ndarray]:
+    """The fixed pattern of the objective's P = D1' W1 D1 + D2' W2 D2 + T, and linear maps row weights -> P data.
+
+    Only the row weights W1, W2 change between iterations, so P's values are two sparse mat-vecs instead of four
+    sparse matrix products and a sum (most of the subproblem's assembly time).
+    """
+    n = d1.shape[1]
+    m = ~np.isnan(presets[:, 0])
+    t_diag = np.zeros((len(presets), 3))
+    t_diag[m, :2] = 2.0 * weights.track
+    pattern = (abs(d1.T) @ abs(d1) + abs(d2.T) @ abs(d2) + sp.eye(n)).tocsc()
+    pattern.sort_indices()
+    cols = np.repeat(np.arange(n), np.diff(pattern.indptr))
+    keys = cols.astype(np.int64) * n + pattern.indices  # sorted: csc order is column, then row
+
+    def weight_map(d: sp.csr_matrix) -> sp.csr_matrix:
+        coo = d.tocoo()
+        order = np.argsort(coo.row, kind="stable")
+        r, c, v = coo.row[order], coo.col[order], coo.data[order]
+        starts = np.searchsorted(r, np.arange(d.shape[0] + 1))
+        counts = np.diff(starts)
+        pr, pc, pv = [], [], []
+        for k in np.unique(counts):  # rows with the same number of nonzeros at once (2 for D1, 3 for D2)
+            if k == 0:
+                continue
+            rows = np.flatnonzero(counts == k)
+            idx = starts[rows][:, None] + np.arange(k)[None, :]
+            ci, vi = c[idx], v[idx]
+            for a in range(k):
+                for b in range(k):
+                    pr.append(np.searchsorted(keys, ci[:, b].astype(np.int64) * n + ci[:, a]))
+                    pc.append(rows)
+                    pv.append(vi[:, a] * vi[:, b])
+        if not pr:
+            return sp.csr_matrix((len(keys), d.shape[0]))
+        return sp.csr_matrix((np.concatenate(pv), (np.concatenate(pr), np.concatenate(pc))),
+                             shape=(len(keys), d.shape[0]))
+
+    diag_pos = np.searchsorted(keys, np.arange(n, dtype=np.int64) * n + np.arange(n))
+    track = np.zeros(len(keys))
+    track[diag_pos] = t_diag.ravel()
+    return pattern, weight_map(d1), weight_map(d2), track
 
 
 # --- true objective and violations --------------------------------------------------------------------
@@ -279,22 +332,21 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
     lo, hi = _bounds(fleet, pts, r)
     # objective: majorised length and smoothness (weights 1/a per row), exact tracking
     const = 0.0
-    p_terms = []
-    for d, weight in ((fleet.d1, w.length), (fleet.d2, w.smooth)):
+    p_data = np.array(fleet.p_track)
+    for d, weight, of_d in ((fleet.d1, w.length, fleet.p_of_d1), (fleet.d2, w.smooth, fleet.p_of_d2)):
         if d.shape[0] == 0:
             continue
         v = (d @ x).reshape(-1, 3)
         a = np.maximum(np.linalg.norm(v, axis=1), 1e-2)
-        p_terms.append(d.T @ sp.diags(np.repeat(weight / a, 3)) @ d)
+        p_data += of_d @ np.repeat(weight / a, 3)  # D' diag(weight / a) D on the fixed pattern
         const += float(0.5 * weight * a.sum())
     pre = fleet.all_presets
     m = ~np.isnan(pre[:, 0])
-    t_diag = np.zeros((len(pts), 3))
-    t_diag[m, :2] = 2.0 * w.track
     qk = np.zeros((len(pts), 3))
     qk[m, :2] = -2.0 * w.track * pre[m]
     const += float(w.track * (pre[m] ** 2).sum())
-    p_x = sum(p_terms[1:], p_terms[0]) + sp.diags(t_diag.ravel())
+    pat = fleet.p_pattern
+    p_x = sp.csc_matrix((p_data, pat.indices, pat.indptr), shape=pat.shape)
     rows: list[np.ndarray] = []
     cols: list[np.ndarray] = []
     vals: list[np.ndarray] = []
