@@ -20,9 +20,14 @@ _BIG = 1e30  # PIQP wants finite numbers or +-inf; clip huge bounds to inf-compa
 
 
 def _upper(p: sp.csc_matrix) -> sp.csc_matrix:
-    out = sp.triu(p, format="csc")
-    out.sort_indices()
-    return out
+    """The upper triangle of a CSC matrix with sorted indices (what QPProblem holds), by masking its arrays."""
+    p = sp.csc_matrix(p)
+    if not p.has_sorted_indices:
+        p.sort_indices()
+    cols = np.repeat(np.arange(p.shape[1]), np.diff(p.indptr))
+    keep = p.indices <= cols
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(cols[keep], minlength=p.shape[1]))])
+    return sp.csc_matrix((p.data[keep], p.indices[keep], indptr), shape=p.shape)
 
 
 def _args(prob: QPProblem) -> dict[str, object]:

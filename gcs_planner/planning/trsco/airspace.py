@@ -41,8 +41,8 @@ class Airspace:
     _padded: np.ndarray | None = field(default=None, repr=False, compare=False)
     _rects: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
-    def box_floors(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Vectorised `box_floor` for boxes lo[i] .. hi[i] (m x 2 arrays): a 2-D sparse max table, O(1) each."""
+    def build_table(self) -> None:
+        """The 2-D sparse max table behind `box_floors` (static data: built once, at set-up)."""
         if not self._table:
             levels = [[self.floor_m]]
             nu, nv = self.shape
@@ -60,6 +60,10 @@ class Airspace:
                     row.append(np.maximum(prev[:, :-step], prev[:, step:]))
                     k += 1
             self._table.extend(levels)
+
+    def box_floors(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Vectorised `box_floor` for boxes lo[i] .. hi[i] (m x 2 arrays): a 2-D sparse max table, O(1) each."""
+        self.build_table()
         ox, oy = self.origin_m
         h = self.h_m
         nu, nv = self.shape
@@ -551,5 +555,7 @@ def build_airspace(world: World) -> Airspace:
         blocked[inside] = np.inf
     floor.setflags(write=False)
     blocked.setflags(write=False)
-    return Airspace((ox, oy), h, floor, lim.altitude_min_m, lim.altitude_max_m, blocked, city.heights_m, cell,
-                    lim.clearance_m)
+    air = Airspace((ox, oy), h, floor, lim.altitude_min_m, lim.altitude_max_m, blocked, city.heights_m, cell,
+                   lim.clearance_m)
+    air.build_table()  # static: every SCP iteration's corridor boxes query it
+    return air
