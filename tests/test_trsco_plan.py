@@ -127,3 +127,19 @@ def test_objective_on_the_fixed_pattern_equals_the_sparse_products(tmp_path: Pat
         a = np.maximum(np.linalg.norm((d @ x).reshape(-1, 3), axis=1), 1e-2)
         ref = ref + d.T @ sp.diags(np.repeat(weight / a, 3)) @ d
     assert abs(p - ref).max() < 1e-12 and abs(ref).max() > 0.1  # no presets here: no tracking diagonal
+
+
+@pytest.mark.parametrize(("factor", "pads"), [(2, (20, 20, 20, 20)), (2, (3, 0, 7, 1)), (4, (9, 5, 0, 13))])
+def test_floor_dilation_on_the_city_grid_equals_the_fine_grid_form(factor: int, pads: tuple[int, ...]) -> None:
+    from gcs_planner.planning.trsco.airspace import _dilated_floor, _fine_dilation
+
+    rng = np.random.default_rng(factor + sum(pads))
+    heights = np.where(rng.random((17, 13)) < 0.3, rng.uniform(10.0, 50.0, (17, 13)), 0.0)
+    h = 1.0 / factor if factor == 2 else 5.0 / factor
+    fine = np.kron(heights, np.ones((factor, factor)))
+    fine = np.pad(np.where(fine > 0, fine, -np.inf), ((pads[0], pads[1]), (pads[2], pads[3])),
+                  constant_values=-np.inf)
+    direct = _fine_dilation(fine, h, 5.0)
+    fast = _dilated_floor(heights, factor, h, 5.0, pads)
+    assert fast.shape == direct.shape and np.array_equal(fast, direct)
+    assert np.isfinite(direct).sum() > fine.size // 4  # buildings do reach their surroundings
