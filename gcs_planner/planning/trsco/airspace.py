@@ -40,6 +40,8 @@ class Airspace:
     _table: list[list[np.ndarray]] = field(default_factory=list, repr=False, compare=False)
     _padded: np.ndarray | None = field(default=None, repr=False, compare=False)
     _rects: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    _routes: dict[tuple[float, ...], list[tuple[float, float]] | None] = field(default_factory=dict, repr=False,
+                                                                                compare=False)
 
     def build_table(self) -> None:
         """The 2-D sparse max table behind `box_floors` (static data: built once, at set-up)."""
@@ -301,6 +303,18 @@ class Airspace:
         Returns intermediate corner points (start and goal excluded) such that every horizontal leg at z_m is
         clear by `segment_deficit`.
         """
+        memo = (float(start_xy[0]), float(start_xy[1]), float(goal_xy[0]), float(goal_xy[1]), float(z_m))
+        if memo in self._routes:  # a pure query: the constructions of one drone ask some legs more than once
+            hit = self._routes[memo]
+            return None if hit is None else list(hit)
+        found = self._route(start_xy, goal_xy, z_m)
+        if len(self._routes) > 4096:
+            self._routes.clear()
+        self._routes[memo] = found
+        return None if found is None else list(found)
+
+    def _route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
+               z_m: float) -> list[tuple[float, float]] | None:
         su, sv = self.cell_of(*start_xy)
         gu, gv = self.cell_of(*goal_xy)
         nu, nv = self.shape

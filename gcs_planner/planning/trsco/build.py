@@ -118,7 +118,9 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     if best is not None:
         return best[1]
     flat = float(np.hypot(b[0] - a[0], b[1] - a[1]))
-    for level in sorted({low, 0.5 * (low + top), top}):
+    # levels within 1 m of the band top: only the top (their routes differ by at most 2 m of climbing, and
+    # routing three times 0.25 m apart cost a third of the construction)
+    for level in sorted({low, 0.5 * (low + top), top}) if top - low >= 1.0 else [top]:
         if best is not None and flat + 2 * level - a[2] - b[2] >= best[0]:
             break  # even a straight leg at this level would be longer than the best route found
         corners = air.route((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), level)
