@@ -38,6 +38,24 @@ def _csc(m: sp.spmatrix | np.ndarray | None, rows: int, cols: int, name: str) ->
     return out
 
 
+def _submatrix(m: sp.csc_matrix, rows: np.ndarray | None, cols: np.ndarray) -> sp.csc_matrix:
+    """m[rows][:, cols] for boolean masks by masking the CSC arrays (sorted indices stay sorted); rows None = all."""
+    col_of = np.repeat(np.arange(m.shape[1]), np.diff(m.indptr))
+    keep = cols[col_of]
+    new_row = m.indices
+    n_rows = m.shape[0]
+    if rows is not None:
+        keep &= rows[m.indices]
+        new_row = (np.cumsum(rows) - 1)[m.indices]
+        n_rows = int(rows.sum())
+    new_col = (np.cumsum(cols) - 1)[col_of[keep]]
+    n_cols = int(cols.sum())
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(new_col, minlength=n_cols))])
+    out = sp.csc_matrix((m.data[keep], new_row[keep], indptr), shape=(n_rows, n_cols))
+    out.has_sorted_indices = True
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class QPProblem:
     """A convex QP in the form above. Use `QPProblem.build` to get shapes checked and defaults filled."""
@@ -98,16 +116,15 @@ class QPProblem:
         if free.all():
             return self, free, np.zeros(self.n)
         xf = np.where(free, 0.0, self.x_l)
-        p_rows = self.P.tocsr()[free]
-        p_ff = p_rows[:, free]
-        q = self.q[free] + (p_rows @ xf)
+        p_ff = _submatrix(self.P, free, free)
+        q = self.q[free] + (self.P @ xf)[free]
         kw: dict[str, object] = {}
         if self.A.shape[0]:
-            kw["A"] = self.A[:, free]
-            kw["b"] = self.b - self.A[:, ~free] @ xf[~free]
+            kw["A"] = _submatrix(self.A, None, free)
+            kw["b"] = self.b - self.A @ xf
         if self.G.shape[0]:
-            shift = self.G[:, ~free] @ xf[~free]
-            kw["G"] = self.G[:, free]
+            shift = self.G @ xf
+            kw["G"] = _submatrix(self.G, None, free)
             kw["g_l"] = self.g_l - shift
             kw["g_u"] = self.g_u - shift
         return (QPProblem.build(p_ff, q, x_l=self.x_l[free], x_u=self.x_u[free], symmetric=True,
