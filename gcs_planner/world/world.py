@@ -253,8 +253,17 @@ def _horizontal_building_distance(city: City, x: np.ndarray, y: np.ndarray, radi
     """Horizontal distance from each point to the nearest building cell, capped at radius_m."""
     cell = city.cell_m
     n = city.size_cells
-    k = int(math.ceil(radius_m / cell)) + 1
     out = np.full(np.shape(x), radius_m)
+    # only points closer than radius_m to the city square can be closer than that to a building (the pad ring
+    # usually lies farther out: then nothing is evaluated)
+    size = city.size_m
+    gap = np.hypot(np.maximum(np.maximum(-x, x - size), 0.0), np.maximum(np.maximum(-y, y - size), 0.0))
+    near = gap < radius_m
+    if not near.all():
+        if near.any():
+            out[near] = _horizontal_building_distance(city, x[near], y[near], radius_m)
+        return out
+    k = int(math.ceil(radius_m / cell)) + 1
     i0 = np.floor(x / cell).astype(np.int64)
     j0 = np.floor(y / cell).astype(np.int64)
     built = city.heights_m > 0

@@ -440,7 +440,9 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
         model_slack += w.penalty * float(np.maximum(sep_req - nrm[ok], 0.0).sum())
         n_s += k
     n_all = n_x + n_s
-    p = sp.block_diag([p_x, sp.csr_matrix((n_s, n_s))], format="csc") if n_s else sp.csc_matrix(p_x)
+    # the slacks have no quadratic term: P gains n_s empty columns (and rows)
+    p = sp.csc_matrix((p_x.data, p_x.indices, np.concatenate([p_x.indptr, np.full(n_s, p_x.indptr[-1])])),
+                      shape=(n_all, n_all)) if n_s else p_x
     qv = np.concatenate([qk.ravel(), np.full(n_s, w.penalty)])
     lbv = np.concatenate([lo.ravel(), np.zeros(n_s)])
     ubv = np.concatenate([hi.ravel(), np.full(n_s, np.inf)])
