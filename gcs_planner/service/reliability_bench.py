@@ -126,7 +126,11 @@ class _StubProcess:
             self.close()
             raise LinkError(f"the simulated fleet ({config.get('vehicles')} vehicles) did not start within "
                             f"{start_timeout_s:g} s")
-        self.addresses, self.sysids = self._conn.recv()
+        try:
+            self.addresses, self.sysids = self._conn.recv()
+        except EOFError:  # the child died while starting (it printed why on stderr)
+            self.close()
+            raise LinkError("the simulated fleet process exited while starting") from None
 
     def ask(self, cmd: str, timeout_s: float = 30.0) -> Any:
         self._conn.send(cmd)
