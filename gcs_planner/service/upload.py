@@ -6,6 +6,7 @@ down or refuses only affects its own result. With `fly=True` the fleet is flown 
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -14,9 +15,10 @@ from pathlib import Path
 
 from gcs_planner.errors import FileFormatError, PlannerError, PlanningError
 from gcs_planner.mission.checks import check_missions
-from gcs_planner.mission.encode import VehicleMissions, encode_vehicle
+from gcs_planner.mission.encode import VehicleMissions, encode_vehicle, pad_home
 from gcs_planner.mission.fleet_file import FLEET_FILE, FleetFile, read_fleet
 from gcs_planner.planning.trajectories import Plan, read_plan
+from gcs_planner.planning.verify import verify_plan
 from gcs_planner.service.backend import Backend, NativeBackend
 from gcs_planner.service.results import FleetResult, UploadOptions, VehicleResult, VehicleTarget
 
@@ -44,12 +46,70 @@ def prepare_upload(plan_dir: str | Path) -> PreparedUpload:
         if not (d / name).is_file():
             raise FileFormatError(f"{d / name} is missing (make the directory with gcs-planner plan / export)")
     plan = read_plan(d / TRAJECTORIES_FILE)
-    if plan.metrics is None or not plan.metrics.verified:
+    if plan.metrics is None or plan.metrics.verified is not True:  # a string "no" is truthy: only True counts
         raise PlanningError(f"{d / TRAJECTORIES_FILE}: metrics.verified is "
-                            f"{None if plan.metrics is None else plan.metrics.verified}; an unverified plan is never "
-                            f"uploaded (run gcs-planner verify {d}); nothing was sent")
+                            f"{None if plan.metrics is None else plan.metrics.verified!r}; an unverified plan is "
+                            f"never uploaded (run gcs-planner verify {d}); nothing was sent")
+    # The stored flag is only a claim (the file may have been edited since): verify the trajectories again.
+    report = verify_plan(plan)
+    if not report.ok:
+        first = "; ".join(f"drone {v.drone_id} segment {v.segment} {v.kind}: {v.detail}"
+                          for v in report.violations[:3])
+        raise PlanningError(f"{d / TRAJECTORIES_FILE}: the independent verifier rejects the trajectories "
+                            f"({len(report.violations)} violation(s), e.g. {first}) although metrics.verified is "
+                            f"true; nothing was sent (see gcs-planner verify {d})")
     fleet = read_fleet(d / FLEET_FILE)
+    check_fleet_matches_plan(plan, fleet, where=str(d / FLEET_FILE))
     return prepare_from(plan, fleet)
+
+
+def check_fleet_matches_plan(plan: Plan, fleet: FleetFile, where: str = FLEET_FILE) -> None:
+    """FileFormatError unless fleet.json carries the verified plan's origin, limits, area, zones and pads.
+
+    The pre-upload checks judge the missions against fleet.json; a fleet.json edited apart from
+    trajectories.json (wider limits, a zone removed, a moved pad) would make them judge the wrong world."""
+    def close(a: float | None, b: float | None, tol: float) -> bool:
+        if a is None or b is None:
+            return a is b
+        return math.isfinite(a) and math.isfinite(b) and abs(a - b) <= tol
+
+    def fail(what: str, got: object, want: object) -> None:
+        raise FileFormatError(f"{where}: {what} is {got} but trajectories.json says {want}; fleet.json must be "
+                              f"the export of the verified plan (re-run gcs-planner export); nothing was sent")
+
+    o, po = fleet.origin, plan.origin
+    if not (close(o.lat_deg, po.lat_deg, 1e-9) and close(o.lon_deg, po.lon_deg, 1e-9)
+            and close(o.alt_amsl_m, po.alt_amsl_m, 1e-6)):
+        fail("origin", o.to_json(), po.to_json())
+    fl, pl = fleet.limits.to_json(fleet.speed_mps), plan.limits.to_json(plan.speed_mps)
+    for key in sorted(set(fl) | set(pl)):
+        if not close(fl.get(key), pl.get(key), 1e-9):
+            fail(f"limits.{key}", fl.get(key), pl.get(key))
+    fa = [c for p in fleet.area_m for c in p]
+    pa = [c for p in plan.area_m for c in p]
+    if len(fa) != len(pa) or not all(close(a, b, 1e-9) for a, b in zip(fa, pa, strict=True)):
+        fail("area", fleet.area_m, plan.area_m)
+
+    def zones_equal(za: tuple, zb: tuple) -> bool:
+        return len(za) == len(zb) and all(
+            len(a) == len(b) and all(close(p[0], q[0], 1e-9) and close(p[1], q[1], 1e-9)
+                                     for p, q in zip(a, b, strict=True)) for a, b in zip(za, zb, strict=True))
+
+    if not zones_equal(fleet.no_fly_zones, plan.no_fly_zones):
+        fail("no_fly_zones", f"{len(fleet.no_fly_zones)} zone(s) {fleet.no_fly_zones}",
+             f"{len(plan.no_fly_zones)} zone(s) {plan.no_fly_zones}")
+    drones = {dr.id: dr for dr in plan.drones}
+    ids = sorted(v.id for v in fleet.vehicles)
+    if ids != sorted(drones):
+        fail("the vehicle set", ids, sorted(drones))
+    for v in fleet.vehicles:
+        dr = drones[v.id]
+        if not (close(v.pad_m[0], dr.pad_m[0], 1e-6) and close(v.pad_m[1], dr.pad_m[1], 1e-6)):
+            fail(f"vehicle {v.id} pad_m", list(v.pad_m), list(dr.pad_m))
+        home = pad_home(plan, dr)
+        if not (close(v.home[0], home[0], 1e-7) and close(v.home[1], home[1], 1e-7)
+                and close(v.home[2], home[2], 0.01)):
+            fail(f"vehicle {v.id} home", list(v.home), [round(c, 8) for c in home])
 
 
 def prepare_from(plan: Plan, fleet: FleetFile) -> PreparedUpload:
