@@ -233,7 +233,43 @@ def test_fence_must_hold_area_and_every_zone():
     moved = tuple(replace(it, x=it.x + 100) if it.command == Command.FENCE_POLYGON_VERTEX_INCLUSION else it
                   for it in vm.fence)  # ~1.1 m north
     assert find(check_missions(replace(vm, fence=moved), fleet), "no inclusion polygon matching the operating area")
-    assert check_missions(replace(vm, fence=()), fleet) == []  # mission-only vehicles get no fence at all
+    assert texts(check_missions(replace(vm, fence=()), fleet)) == [
+        "vehicle 3: no fence: an inclusion fence (the operating area) is required unless the upload is mission-only"]
+    assert check_missions(replace(vm, fence=()), fleet, mission_only=True) == []  # mission-only: no fence at all
+
+
+def _moved(item, plan, x_m, y_m):
+    from gcs_planner.geo import enu_to_geodetic
+    from gcs_planner.mission.items import deg_to_e7
+
+    lat, lon, _ = enu_to_geodetic(plan.origin, x_m, y_m, 0.0)
+    return replace(item, x=deg_to_e7(lat), y=deg_to_e7(lon))
+
+
+def test_takeoff_must_be_at_home_and_legs_start_there():
+    """A copter climbs where it stands: a NAV_TAKEOFF whose lat/lon is not home is refused, and the first leg is
+    checked from home (a zone between home and the first waypoint is caught even when the takeoff item says
+    it climbs next to that waypoint)."""
+    drone = flight([(5.0, 20.0, 30.0), (15.0, 20.0, 30.0)], pad=(5.0, 0.0))
+    zone = ((3.0, 8.0), (7.0, 8.0), (7.0, 10.0), (3.0, 10.0))  # across pad -> first waypoint
+    plan, fleet, vm = setup(drone, no_fly_zones=(zone,))
+    assert find(check_missions(vm, fleet), "crosses no-fly zone 0")
+    items = list(vm.mission)
+    items[0] = _moved(items[0], plan, 5.0, 19.0)  # takeoff "next to" the first waypoint, past the zone
+    sync = next(k for k, it in enumerate(items) if it.command == Command.NAV_WAYPOINT)
+    items[sync] = _moved(items[sync], plan, 5.0, 19.0)
+    problems = check_missions(replace(vm, mission=tuple(items)), fleet)
+    assert find(problems, "seq 1 NAV_TAKEOFF: takeoff at (5.0, 19.0) m is 19.0 m from the vehicle's home (5.0, ")
+    assert find(problems, "seq 3 NAV_WAYPOINT: leg from seq 1 crosses no-fly zone 0")  # home -> sync waypoint
+    items[0] = _moved(vm.mission[0], plan, 5.3, 0.0)  # within 0.5 m: fine
+    assert not [p for p in texts(check_missions(replace(vm, mission=tuple(items)), fleet)) if "takeoff at" in p]
+
+
+def test_mission_must_end_with_land():
+    _, fleet, vm = setup(flight([(5.0, 20.0, 30.0), (15.0, 20.0, 30.0)]))
+    assert vm.mission[-1].command == Command.NAV_LAND and check_missions(vm, fleet) == []
+    (msg,) = find(check_missions(replace(vm, mission=vm.mission[:-1]), fleet), "must be NAV_LAND")
+    assert msg.startswith(f"vehicle 3 seq {len(vm.mission) - 1} NAV_WAYPOINT: the last item must be NAV_LAND")
 
 
 def test_stale_or_missing_waypoints_file(tmp_path):

@@ -1,13 +1,16 @@
 """Pre-upload checks: refuse a mission before anything is sent, with one message per offending item.
 
-Checked for each vehicle (limits from fleet.json): takeoff first; finite values (NaN param4 only where it is
+Checked for each vehicle (limits from fleet.json): takeoff first, on the vehicle's home (within TAKEOFF_TOL_M:
+a copter climbs where it stands, so the first leg really starts at home and is checked from there); NAV_LAND
+last; finite values (NaN param4 only where it is
 allowed: WAYPOINT / TAKEOFF / LAND, and never for ArduPilot); lat/lon in range; positional items in a global
 frame; NAV_WAYPOINT and takeoff altitudes inside [altitude_min_m, altitude_max_m]; every position and every leg
 inside the inclusion fence (the area) and outside the no-fly zones (shapely, local metres via geodetic_to_enu);
 total path (takeoff climb + legs + landing) <= max_path_m; consecutive positional items >= 0.05 m apart;
 DO_CHANGE_SPEED speeds in (0, speed_mps]; item counts within max_items; fence polygons well formed (param1 = vertex
 count on every vertex) and holding the area and every no-fly zone of fleet.json; rally points inside the fence
-and the altitude band; for a plan directory, each .waypoints file holding the same mission as its .plan.
+and the altitude band; an inclusion fence present (unless the upload is mission-only); for a plan directory,
+each .waypoints file holding the same mission as its .plan.
 
 `seq` in a message is the seq the vehicle sees (ArduPilot: home is seq 0, the takeoff seq 1).
 """
@@ -34,6 +37,7 @@ FENCE_TOL_M = 0.05  # coordinates are 1e-7 deg (~1.1 cm): allow a little on the 
 ALT_TOL_M = 1e-3
 SPEED_TOL = 1e-4
 MAX_HOLD_S = 65535
+TAKEOFF_TOL_M = 0.5  # NAV_TAKEOFF lat/lon this close (horizontally) to the vehicle's home
 RELATIVE_FRAMES = frozenset({Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT})
 AMSL_FRAMES = frozenset({Frame.GLOBAL, Frame.GLOBAL_INT})
 NAV_POINTS = frozenset({Command.NAV_TAKEOFF, Command.NAV_WAYPOINT, Command.NAV_LAND})
@@ -292,8 +296,9 @@ def _check_rally(rally: Sequence[MissionItem], fleet: FleetFile, geo: _Geometry,
 
 
 def check_vehicle(missions: VehicleMissions, fleet: FleetFile, *, firmware: str | None = None,
-                  max_items: int | None = None) -> VehicleCheck:
-    """All checks of one vehicle. `firmware` defaults to fleet.firmware; `max_items` to fleet.max_items."""
+                  max_items: int | None = None, mission_only: bool = False) -> VehicleCheck:
+    """All checks of one vehicle. `firmware` defaults to fleet.firmware; `max_items` to fleet.max_items;
+    `mission_only` (an upload that sends no fence) lifts the requirement of an inclusion fence."""
     firmware = firmware or fleet.firmware
     vid = missions.vehicle_id
     limit = max_items if max_items is not None else fleet.max_items
@@ -314,6 +319,11 @@ def check_vehicle(missions: VehicleMissions, fleet: FleetFile, *, firmware: str 
         problems.append(CheckProblem(vid, None, "", "mission is empty (it must start with NAV_TAKEOFF)"))
     elif body[0].command != Command.NAV_TAKEOFF:
         add(body[0], "the first item must be NAV_TAKEOFF")
+    if body and body[-1].command != Command.NAV_LAND:
+        add(body[-1], "the last item must be NAV_LAND (on the pad); a mission that ends elsewhere leaves the "
+                      "vehicle hovering there")
+    hx, hy, _ = geodetic_to_enu(fleet.origin, entry.home[0], entry.home[1], fleet.origin.alt_amsl_m)
+    home_xy = (hx, hy)
     lim = fleet.limits
     path_m = 0.0
     path_reported = False
@@ -357,6 +367,14 @@ def check_vehicle(missions: VehicleMissions, fleet: FleetFile, *, firmware: str 
             add(it, msg)
         # Path: the takeoff climbs from the ground; the landing flies over the pad, then descends.
         if it.command == Command.NAV_TAKEOFF:
+            off = math.dist(xy, home_xy)
+            if off > TAKEOFF_TOL_M:
+                add(it, f"takeoff at ({xy[0]:.1f}, {xy[1]:.1f}) m is {off:.1f} m from the vehicle's home "
+                        f"({home_xy[0]:.1f}, {home_xy[1]:.1f}) m (more than {TAKEOFF_TOL_M} m): the vehicle climbs "
+                        "where it stands, so the first leg starts at home")
+                for msg in geo.point_problems(home_xy):
+                    add(it, f"home: {msg}")
+            xy = home_xy  # the climb happens at home: the next leg starts there, whatever lat/lon says
             seg = max(alt, 0.0)
         elif prev is not None:
             p_item, p_xy, p_alt = prev
@@ -385,6 +403,9 @@ def check_vehicle(missions: VehicleMissions, fleet: FleetFile, *, firmware: str 
                                            f"total path {path_m:.1f} m above max_path_m {lim.max_path_m:.1f} by "
                                            f"{path_m - lim.max_path_m:.1f} m (exceeded at this item)")
     problems += _count_problem(sent, limit, vid, MissionType.MISSION, "")
+    if not missions.fence and not mission_only:
+        problems.append(CheckProblem(vid, None, "", "no fence: an inclusion fence (the operating area) is required "
+                                     "unless the upload is mission-only", MissionType.FENCE))
     problems += _check_fence(missions.fence, fleet, geo, vid)
     problems += _count_problem(missions.fence, limit, vid, MissionType.FENCE, "fence ")
     problems += _check_rally(missions.rally, fleet, geo, vid)
@@ -394,9 +415,10 @@ def check_vehicle(missions: VehicleMissions, fleet: FleetFile, *, firmware: str 
 
 
 def check_missions(missions: VehicleMissions, fleet: FleetFile, *, firmware: str | None = None,
-                   max_items: int | None = None) -> list[CheckProblem]:
+                   max_items: int | None = None, mission_only: bool = False) -> list[CheckProblem]:
     """The problems of one vehicle's missions (empty list: fit to send). For the uploader, before sending."""
-    return list(check_vehicle(missions, fleet, firmware=firmware, max_items=max_items).problems)
+    return list(check_vehicle(missions, fleet, firmware=firmware, max_items=max_items,
+                              mission_only=mission_only).problems)
 
 
 def raise_if_problems(problems: Sequence[CheckProblem]) -> None:
