@@ -421,7 +421,11 @@ class Airspace:
         The prefix is tested in chunks of growing size (most prefixes are short), the goal first.
         """
         last = len(pts) - 1
-        d_goal = float(self.deficits(pts[i:i + 1], pts[last:last + 1])[0])
+        lo, size = i + 1, 16
+        hi = min(last, lo + size)
+        # one batched raster call for the goal and the first chunk (the call's overhead dominates: few rows)
+        first = self.deficits(np.repeat(pts[i:i + 1], hi - lo + 1, axis=0), np.vstack([pts[lo:hi], pts[last:]]))
+        d_goal = float(first[-1])
         goal_ok = d_goal <= 0.0
         if not goal_ok and (exact_goal or (i == 0 and exact_start)):
             goal_ok = self.clear(pts[i], pts[last], d_goal)
@@ -429,10 +433,11 @@ class Airspace:
             return last
         if i + 1 == last:
             return None  # the only candidate is the goal
-        lo, size = i + 1, 8
+        dv = first[:-1]
         while lo < last:
-            hi = min(last, lo + size)
-            dv = self.deficits(np.repeat(pts[i:i + 1], hi - lo, axis=0), pts[lo:hi])
+            if lo > i + 1:
+                hi = min(last, lo + size)
+                dv = self.deficits(np.repeat(pts[i:i + 1], hi - lo, axis=0), pts[lo:hi])
             vis = dv <= 0.0
             if lo == i + 1 and not vis[0] and i == 0 and exact_start:
                 vis[0] = self.clear(pts[0], pts[1], float(dv[0]))
