@@ -32,6 +32,7 @@ from gcs_planner.mission.fleet_file import FLEET_FILE, FleetFile, read_fleet
 from gcs_planner.mission.items import Command, Firmware, Frame, MissionItem, MissionType, items_equal
 from gcs_planner.mission.qgc_plan import read_qgc_plan_full
 from gcs_planner.mission.wpl import read_wpl
+from gcs_planner.world.scenario import polygon_problem
 
 FENCE_TOL_M = 0.05  # coordinates are 1e-7 deg (~1.1 cm): allow a little on the fence line
 ALT_TOL_M = 1e-3
@@ -309,6 +310,11 @@ def check_vehicle(missions: VehicleMissions, fleet: FleetFile, *, firmware: str 
                             (CheckProblem(vid, None, "", str(exc)),))
     sent = mission_for_firmware(missions, firmware, entry.home)
     body = sent[1:] if firmware == Firmware.ARDUPILOT else sent
+    bad_zones = [k for k, z in enumerate(fleet.no_fly_zones) if polygon_problem(z)]
+    if bad_zones:  # a fleet built in code (read_fleet refuses these): no geometry to check against
+        return VehicleCheck(vid, firmware, len(sent), len(missions.fence), len(missions.rally), 0.0,
+                            tuple(CheckProblem(vid, None, "", f"no-fly zone {k} of {FLEET_FILE} "
+                                               f"{polygon_problem(fleet.no_fly_zones[k])}") for k in bad_zones))
     geo = _Geometry(fleet)
     problems: list[CheckProblem] = []
 

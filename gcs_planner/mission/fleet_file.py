@@ -20,7 +20,7 @@ from gcs_planner.errors import FileFormatError
 from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
 from gcs_planner.mission.items import Firmware
-from gcs_planner.world.scenario import Limits
+from gcs_planner.world.scenario import Limits, polygon_problem
 
 Point2 = tuple[float, float]
 FLEET_FILE = "fleet.json"
@@ -161,7 +161,11 @@ def fleet_from_json(data: Any) -> FleetFile:
     for k, z in enumerate(zones_raw):
         if not isinstance(z, list) or len(z) < 3:
             raise FileFormatError(f"no_fly_zones[{k}] must be a polygon of at least 3 [x, y] points")
-        zones.append(tuple(_point(p, f"no_fly_zones[{k}][{m}]") for m, p in enumerate(z)))
+        zone = tuple(_point(p, f"no_fly_zones[{k}][{m}]") for m, p in enumerate(z))
+        problem = polygon_problem(zone)
+        if problem:
+            raise FileFormatError(f"no_fly_zones[{k}] {problem}")
+        zones.append(zone)
     max_items = data.get("max_items")
     if max_items is not None and (isinstance(max_items, bool) or not isinstance(max_items, int) or max_items < 1):
         raise FileFormatError(f"max_items must be a positive integer or null, got {max_items!r}")

@@ -26,7 +26,7 @@ import numpy as np
 from gcs_planner.errors import FileFormatError
 from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
-from gcs_planner.world.scenario import Limits
+from gcs_planner.world.scenario import Limits, polygon_problem
 
 Point2 = tuple[float, float]
 Point3 = tuple[float, float, float]
@@ -209,7 +209,11 @@ def plan_from_json(data: Any) -> Plan:
     for k, z in enumerate(zones_raw):
         if not isinstance(z, list) or len(z) < 3:
             raise FileFormatError(f"no_fly_zones[{k}] must be a polygon of at least 3 [x, y] points")
-        zones.append(tuple(_pt(p, 2, f"no_fly_zones[{k}][{m}]") for m, p in enumerate(z)))
+        zone = tuple(_pt(p, 2, f"no_fly_zones[{k}][{m}]") for m, p in enumerate(z))
+        problem = polygon_problem(zone)  # type: ignore[arg-type]
+        if problem:
+            raise FileFormatError(f"no_fly_zones[{k}] {problem}")
+        zones.append(zone)
     drones_raw = _get(data, "drones", "")
     if not isinstance(drones_raw, list) or not drones_raw:
         raise FileFormatError("drones must be a non-empty list")

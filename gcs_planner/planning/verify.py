@@ -323,9 +323,12 @@ def _check_separation(plan: Plan) -> tuple[list[Violation], float]:
 def _check_no_fly(plan: Plan) -> list[Violation]:
     if not plan.no_fly_zones:
         return []
-    zones = [Polygon(z) for z in plan.no_fly_zones]
-    zones = [z if z.is_valid else shapely.make_valid(z) for z in zones]
+    zones = [Polygon(z) for z in plan.no_fly_zones]  # simple polygons: every reader refuses the others
     out: list[Violation] = []
+    bad = [k for k, z in enumerate(zones) if not z.is_valid or z.area <= 0]
+    if bad:  # a plan built in code, not read: no verdict on a zone whose inside is not defined
+        return [Violation(d.id, -1, "no_fly", math.inf, f"no-fly zone {k} is not a simple polygon with area")
+                for d in plan.drones for k in bad]
     for d in plan.drones:
         w = np.asarray(d.waypoints_m, float)[:, :2]
         a, b = w[:-1], w[1:]

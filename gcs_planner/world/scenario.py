@@ -12,6 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from shapely.geometry import Polygon as _ShapelyPolygon
+from shapely.validation import explain_validity
+
 from gcs_planner.errors import ScenarioError
 from gcs_planner.geo import Origin
 
@@ -101,6 +104,20 @@ _SECTIONS: dict[str, set[str]] = {
     "camera": {"fov_deg"},
 }
 _TOP = {"name", "no_fly_zones", *_SECTIONS}
+
+
+def polygon_problem(points: tuple[Point2, ...]) -> str | None:
+    """Why `points` is not a simple polygon with area (self-intersecting "bowtie", collinear, repeated
+    vertices only), or None. Every reader refuses such a zone: the fence, the checks and the verifier would
+    each read it differently."""
+    if len(points) < 3:
+        return f"has {len(points)} vertices; a polygon needs at least 3"
+    poly = _ShapelyPolygon(points)
+    if not poly.is_valid:
+        return f"is not a simple polygon ({explain_validity(poly)}); list its vertices in order around it"
+    if poly.area <= 0.0:
+        return "has no area"
+    return None
 
 
 def _is_finite(v: float) -> bool:
@@ -240,9 +257,9 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
         if not isinstance(zone, dict) or set(zone) != {"polygon"}:
             raise ScenarioError(f"scenario: no_fly_zones[{k}] must be a table with exactly the key 'polygon'")
         poly = _points(zone["polygon"], f"no_fly_zones[{k}].polygon")
-        if len(poly) < 3:
-            raise ScenarioError(
-                f"scenario: no_fly_zones[{k}].polygon has {len(poly)} vertices; a polygon needs at least 3")
+        problem = polygon_problem(poly)
+        if problem:
+            raise ScenarioError(f"scenario: no_fly_zones[{k}].polygon {problem}")
         zones.append(poly)
 
     cam = data.get("camera", {})
