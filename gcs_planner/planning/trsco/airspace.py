@@ -186,40 +186,42 @@ class Airspace:
         if self._padded is None:
             object.__setattr__(self, "_padded", np.pad(self.floor_m, 1, constant_values=np.inf))
         grid = self._padded
-        ox, oy = self.origin_m
         h = self.h_m
-        nu, nv = self.shape
+        o2 = np.asarray(self.origin_m, float)
+        top = np.array([self.shape[0] + 1, self.shape[1] + 1], float)  # last index of the padded raster
         d = b - a
-        parts = [np.zeros((m, 1)), np.ones((m, 1))]
-        for k, o in ((0, ox), (1, oy)):
-            g0 = (np.minimum(a[:, k], b[:, k]) - o) / h
-            g1 = (np.maximum(a[:, k], b[:, k]) - o) / h
-            first = np.ceil(g0)
-            moving = np.abs(d[:, k]) > 1e-12
-            count = np.where(moving, np.maximum(np.floor(g1) - first + 1, 0), 0).astype(np.int64)
-            width = int(count.max())
-            if width:
-                col = np.arange(width)[None, :]
-                dk = np.where(moving, d[:, k], 1.0)[:, None]
-                t = ((first[:, None] + col) * h + o - a[:, k:k + 1]) / dk
-                t = np.where(col < count[:, None], t, 1.0)
-                parts.append(np.minimum(np.maximum(t, 0.0), 1.0))
-        t = np.sort(np.concatenate(parts, axis=1), axis=1)
+        # both axes at once (m x 2 x width): the call's fixed overhead is what most callers pay
+        lo2 = (np.minimum(a[:, :2], b[:, :2]) - o2) / h
+        hi2 = (np.maximum(a[:, :2], b[:, :2]) - o2) / h
+        first = np.ceil(lo2)
+        moving = np.abs(d[:, :2]) > 1e-12
+        count = np.where(moving, np.maximum(np.floor(hi2) - first + 1, 0), 0).astype(np.int64)
+        width = int(count.max())
+        if width:
+            col = np.arange(width)
+            dk = np.where(moving, d[:, :2], 1.0)
+            tc = ((first[:, :, None] + col) * h + o2[None, :, None] - a[:, :2, None]) / dk[:, :, None]
+            tc = np.minimum(np.maximum(np.where(col < count[:, :, None], tc, 1.0), 0.0), 1.0)
+            wx, wy = count.max(axis=0)  # each axis only as wide as it needs (the sort is the big cost)
+            t = np.concatenate([np.zeros((m, 1)), np.ones((m, 1)), tc[:, 0, :wx], tc[:, 1, :wy]], axis=1)
+            t.sort(axis=1)
+        else:
+            t = np.tile(np.array([0.0, 1.0]), (m, 1))
         z = a[:, 2:3] + t * d[:, 2:3]
         zmin = np.minimum(z[:, :-1], z[:, 1:])
         tm = 0.5 * (t[:, :-1] + t[:, 1:])
         # indices into the raster padded with one ring of +inf (off the raster = not clear)
-        u = np.minimum(np.maximum(np.floor((a[:, 0:1] + tm * d[:, 0:1] - ox) / h) + 1, 0), nu + 1).astype(np.int64)
-        v = np.minimum(np.maximum(np.floor((a[:, 1:2] + tm * d[:, 1:2] - oy) / h) + 1, 0), nv + 1).astype(np.int64)
+        ox, oy = self.origin_m
+        u = np.minimum(np.maximum(np.floor((a[:, 0:1] + tm * d[:, 0:1] - ox) / h) + 1, 0), top[0]).astype(np.int64)
+        v = np.minimum(np.maximum(np.floor((a[:, 1:2] + tm * d[:, 1:2] - oy) / h) + 1, 0), top[1]).astype(np.int64)
         worst = np.max(grid[u, v] - zmin, axis=1)
         # end points: every fine cell they touch (they may sit on a grid line)
         ends = np.vstack([a, b])
-        gu = (ends[:, 0] - ox) / h
-        gv = (ends[:, 1] - oy) / h
-        us = [np.minimum(np.maximum(np.floor(gu + e) + 1, 0), nu + 1).astype(np.int64) for e in (-1e-9, 1e-9)]
-        vs = [np.minimum(np.maximum(np.floor(gv + e) + 1, 0), nv + 1).astype(np.int64) for e in (-1e-9, 1e-9)]
-        f = np.maximum(np.maximum(grid[us[0], vs[0]], grid[us[0], vs[1]]),
-                       np.maximum(grid[us[1], vs[0]], grid[us[1], vs[1]])) - ends[:, 2]
+        g = (ends[:, :2] - o2) / h
+        lo_i = np.minimum(np.maximum(np.floor(g - 1e-9) + 1, 0), top).astype(np.int64)
+        hi_i = np.minimum(np.maximum(np.floor(g + 1e-9) + 1, 0), top).astype(np.int64)
+        f = np.maximum(np.maximum(grid[lo_i[:, 0], lo_i[:, 1]], grid[lo_i[:, 0], hi_i[:, 1]]),
+                       np.maximum(grid[hi_i[:, 0], lo_i[:, 1]], grid[hi_i[:, 0], hi_i[:, 1]])) - ends[:, 2]
         return np.maximum(worst, np.maximum(f[:m], f[m:]))
 
     def clear_many(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
