@@ -20,6 +20,7 @@ from gcs_planner.protocol.transfer import TIMEOUT, Transfer, TransferResult, Upl
 
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_MISSION_START = 300
+MAV_CMD_NAV_LAND = 21
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
@@ -158,6 +159,22 @@ class VehicleSession:
             self.pump(min(deadline, next_request) - now)
         return True
 
+    def confirm_disarmed(self, timeout_s: float) -> bool:
+        """True once a heartbeat received after this call says disarmed (an older one may predate the arming);
+        asks for heartbeats every 0.5 s meanwhile. False after `timeout_s` (s)."""
+        before = self.heartbeat
+        deadline = self.clock() + timeout_s
+        next_request = self.clock()
+        while not (self.heartbeat is not before and not self.armed):
+            now = self.clock()
+            if now >= deadline:
+                return False
+            if now >= next_request:
+                next_request = now + _HEARTBEAT_REQUEST_PERIOD_S
+                self._request_heartbeat(None)
+            self.pump(min(deadline, next_request) - now)
+        return True
+
     def _request_heartbeat(self, expected_sysid: int | None) -> None:
         target = self.channel.sysid if self.channel.sysid is not None else (expected_sysid or 0)
         msg = MAV.MAVLink_command_long_message(target, self.channel.compid, MAV_CMD_REQUEST_MESSAGE, 0,
@@ -252,5 +269,5 @@ def mode_auto_params(firmware: str) -> tuple[float, float, float]:
 
 
 __all__ = ["CAP_MISSION_FENCE", "CAP_MISSION_RALLY", "MAV", "MAV_CMD_COMPONENT_ARM_DISARM", "MAV_CMD_DO_SET_MODE",
-           "MAV_CMD_MISSION_START", "MAV_RESULT_ACCEPTED", "MISSION_STATE_NO_MISSION", "VehicleSession",
-           "mode_auto_params"]
+           "MAV_CMD_MISSION_START", "MAV_CMD_NAV_LAND", "MAV_RESULT_ACCEPTED", "MISSION_STATE_NO_MISSION",
+           "VehicleSession", "mode_auto_params"]

@@ -2,7 +2,9 @@
 
 One thread per vehicle (the same sessions the upload used). Every vehicle arms first; only when all are armed
 does any start (a barrier), because the plan's separation guarantee assumes every drone flies its part. If one
-fails to arm, the armed ones are disarmed and nobody starts.
+fails to arm, the armed ones are disarmed and nobody starts. MISSION_START goes to all in one burst; a vehicle
+that has not confirmed its start within START_CONFIRM_S is never started late on its own: the whole fleet is
+stopped (started vehicles land where they are, the others are disarmed).
 """
 
 from __future__ import annotations
@@ -15,15 +17,38 @@ from dataclasses import replace
 from gcs_planner.geo import Origin, geodetic_to_enu
 from gcs_planner.link.driver import (
     MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_SET_MODE,
     MAV_CMD_MISSION_START,
+    MAV_CMD_NAV_LAND,
     MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
     VehicleSession,
     mode_auto_params,
 )
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
+from gcs_planner.mission.items import Firmware
 from gcs_planner.service.backend import NativeBackend
 from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleTarget
+
+START_CONFIRM_S = 1.0  # (s) after the burst; at a simulated 200x a second late is 200 s of someone else's flight
+
+
+class StartVerdict:
+    """Whether every vehicle confirmed the burst's MISSION_START in time: all of them fly, or none does."""
+
+    def __init__(self, vehicle_ids: Sequence[int]) -> None:
+        self.confirmed: dict[int, bool] = {}
+        self.broken = False  # a thread failed before reporting: treated as a late vehicle
+        self._lock = threading.Lock()
+        self.barrier = threading.Barrier(len(vehicle_ids))
+
+    def report(self, vehicle_id: int, confirmed: bool) -> None:
+        with self._lock:
+            self.confirmed[vehicle_id] = confirmed
+
+    @property
+    def late(self) -> list[int]:
+        with self._lock:
+            return sorted(v for v, ok in self.confirmed.items() if not ok)
 
 
 class SeparationTracker:
@@ -67,6 +92,7 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
             link.send_packed(packet)
 
     barrier = threading.Barrier(len(targets), action=start_all)
+    verdict = StartVerdict([t.vehicle_id for t in targets])
     outcomes: dict[int, FlightOutcome] = {}
     lock = threading.Lock()
 
@@ -80,9 +106,10 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
 
         sess.observers.append(on_msg)
         try:
-            out = _fly_one(sess, barrier, last_seq, timeout_s)
+            out = _fly_one(sess, t.vehicle_id, barrier, verdict, last_seq, timeout_s)
         except Exception as exc:  # keep the other vehicles' outcomes
             barrier.abort()
+            verdict.barrier.abort()
             out = FlightOutcome(False, False, False, reason=f"{type(exc).__name__}: {exc}")
         finally:
             sess.observers.remove(on_msg)
@@ -96,10 +123,17 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
         th.join()
     vehicles = tuple(replace(v, flight=outcomes.get(v.vehicle_id)) for v in uploaded.vehicles)
     sep = tracker.min_m if math.isfinite(tracker.min_m) else None
-    return replace(uploaded, vehicles=vehicles, flown=True, min_separation_m=sep)
+    note = uploaded.note
+    late = verdict.late
+    if late or verdict.broken:
+        note = (f"start aborted: vehicle(s) {', '.join(map(str, late)) or '?'} did not confirm MISSION_START within "
+                f"{START_CONFIRM_S:g} s of the burst; the fleet flies only as a whole, so every vehicle was "
+                f"stopped (started ones landed, the others disarmed)")
+    return replace(uploaded, vehicles=vehicles, flown=True, min_separation_m=sep, note=note)
 
 
-def _fly_one(sess: VehicleSession, barrier: threading.Barrier, last_seq: int, timeout_s: float) -> FlightOutcome:
+def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, verdict: StartVerdict,
+             last_seq: int, timeout_s: float) -> FlightOutcome:
     arm = sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
     armed = arm == MAV_RESULT_ACCEPTED
     if not armed:
@@ -111,16 +145,22 @@ def _fly_one(sess: VehicleSession, barrier: threading.Barrier, last_seq: int, ti
     except threading.BrokenBarrierError:
         sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
         return FlightOutcome(True, False, False, reason="another vehicle failed to arm: disarmed, not started")
-    # start_all() has sent MISSION_START; wait for its ACK, then retry on our own if it got lost.
-    sess.wait_for(lambda: MAV_CMD_MISSION_START in sess.command_acks, 1.5)
-    start = sess.command_acks.get(MAV_CMD_MISSION_START)
-    if start is None:
-        start = sess.command(MAV_CMD_MISSION_START, 0.0, 0.0)
-    if start != MAV_RESULT_ACCEPTED:
-        start = sess.command(MAV_CMD_DO_SET_MODE, *mode_auto_params(sess.firmware))
-    if start != MAV_RESULT_ACCEPTED:
-        sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
-        return FlightOutcome(True, False, False, reason=f"mission start refused (COMMAND_ACK result {start})")
+    # start_all() has sent MISSION_START to every vehicle at once. No retry on our own: a start seconds after
+    # the others' is a different (unverified) schedule. Either all confirm within START_CONFIRM_S or all stop.
+    sess.wait_for(lambda: sess.command_acks.get(MAV_CMD_MISSION_START, MAV_RESULT_IN_PROGRESS)
+                  != MAV_RESULT_IN_PROGRESS or _mission_running(sess), START_CONFIRM_S)
+    confirmed = sess.command_acks.get(MAV_CMD_MISSION_START) == MAV_RESULT_ACCEPTED or _mission_running(sess)
+    verdict.report(vehicle_id, confirmed)
+    try:
+        verdict.barrier.wait(timeout=START_CONFIRM_S + 5.0)  # every thread arrives within START_CONFIRM_S
+    except threading.BrokenBarrierError:
+        verdict.broken = True
+    late = verdict.late
+    if late or verdict.broken or not confirmed:
+        why = (f"fleet start aborted (vehicle(s) {', '.join(map(str, late or [vehicle_id]))} did not confirm "
+               f"MISSION_START within {START_CONFIRM_S:g} s, ACK result "
+               f"{sess.command_acks.get(MAV_CMD_MISSION_START)} here)")
+        return _stop(sess, confirmed, timeout_s, why)
     sess.was_armed = True
 
     def done() -> bool:
@@ -135,3 +175,30 @@ def _fly_one(sess: VehicleSession, barrier: threading.Barrier, last_seq: int, ti
     else:
         why = f"flight not finished within {timeout_s:.0f} s"
     return FlightOutcome(True, True, False, reached, reason=why)
+
+
+def _mission_running(sess: VehicleSession) -> bool:
+    """Armed in the mission (AUTO) mode per the latest heartbeat: the start took even if its ACK was lost."""
+    hb = sess.heartbeat
+    if hb is None or not sess.armed:
+        return False
+    _, main, sub = mode_auto_params(sess.firmware)
+    auto = int(main) if sess.firmware == Firmware.ARDUPILOT else (int(main) << 16) | (int(sub) << 24)
+    return int(hb.custom_mode) == auto
+
+
+def _stop(sess: VehicleSession, started: bool, timeout_s: float, why: str) -> FlightOutcome:
+    """Bring a vehicle of an aborted start back to rest: land a started one where it is (above its own pad,
+    it has only just left it), disarm one on the ground; confirmed from its heartbeat within `timeout_s` (s)."""
+    disarmed = False
+    if not started:
+        sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)  # refused by a flying vehicle: then it lands below
+        disarmed = sess.confirm_disarmed(2.0)
+    if not disarmed:
+        sess.command(MAV_CMD_NAV_LAND, 0.0)
+        disarmed = sess.confirm_disarmed(timeout_s)  # auto-disarm after touch-down
+        if not disarmed:
+            sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+            disarmed = sess.confirm_disarmed(2.0)
+    state = "STILL ARMED" if not disarmed else ("landed and disarmed" if started else "disarmed on the ground")
+    return FlightOutcome(True, started, False, tuple(sorted(set(sess.reached))), reason=f"{why}: {state}")

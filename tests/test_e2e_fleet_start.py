@@ -1,0 +1,89 @@
+"""The fleet starts as a whole or not at all (review findings 2 and 3): a vehicle whose MISSION_START is lost is
+never started late on its own; the started ones land, everybody ends disarmed."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from _e2e_plans import strip_plan
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs_planner.mission.export import export_plan_dir
+from gcs_planner.mission.fleet_file import read_fleet
+from gcs_planner.service.backend import NativeBackend
+from gcs_planner.service.flight import fly_fleet
+from gcs_planner.service.results import UploadOptions, VehicleTarget
+from gcs_planner.service.upload import prepare_from, upload_fleet
+
+FAST = UploadOptions(timeout_s=0.5, retries=3, feasibility_wait_s=0.0, heartbeat_timeout_s=2.0,
+                     capability_timeout_s=1.0, no_space_wait_s=2.0)
+
+
+def _drop_commands(be: NativeBackend, vehicle_id: int, commands: set[int]) -> list[int]:
+    """Make vehicle `vehicle_id`'s link lose every COMMAND_LONG in `commands`; returns the dropped ones."""
+    link = be.sessions[vehicle_id].channel.link
+    parser = mavlink2.MAVLink(None)
+    real = link.send_packed
+    dropped: list[int] = []
+
+    def send_packed(packet: tuple[bytes, Any]) -> None:
+        try:
+            msgs = parser.parse_buffer(packet[0]) or []
+        except Exception:
+            msgs = []
+        if any(m.get_type() == "COMMAND_LONG" and int(m.command) in commands for m in msgs):
+            dropped.append(int(msgs[0].command))
+            return
+        real(packet)
+
+    link.send_packed = send_packed  # type: ignore[method-assign]
+    return dropped
+
+
+def _fleet(tmp_path: Path, n: int):  # type: ignore[no-untyped-def]
+    from sitl_stub import FleetConfig, StubFleet
+
+    plan = strip_plan(n)
+    export_plan_dir(plan, tmp_path, "ardupilot")
+    fleet_file = read_fleet(tmp_path / "fleet.json")
+    prepared = prepare_from(plan, fleet_file)
+    stub = StubFleet(FleetConfig(vehicles=n, homes_file=str(tmp_path / "fleet.json"), speedup=10.0,
+                                 no_space_s=0.3))
+    return prepared, fleet_file, stub
+
+
+def _targets(fleet_file, stub) -> list[VehicleTarget]:  # type: ignore[no-untyped-def]
+    return [VehicleTarget(v.id, f"udpout:{h}:{p}", s, v.home)
+            for v, (h, p), s in zip(fleet_file.vehicles, stub.addresses, stub.sysids, strict=True)]
+
+
+def test_lost_mission_start_aborts_the_whole_fleet_nobody_starts_late(tmp_path: Path) -> None:
+    prepared, fleet_file, stub_fleet = _fleet(tmp_path, 3)
+    with stub_fleet as stub:
+        targets = _targets(fleet_file, stub)
+        be = NativeBackend(targets, FAST)
+        try:
+            up = upload_fleet(prepared, targets, FAST, backend=be)
+            assert up.all_accepted, [v.reason for v in up.vehicles]
+            dropped = _drop_commands(be, 1, {300})  # MISSION_START never reaches vehicle 1
+            t0 = time.monotonic()
+            res = fly_fleet(be, targets, up, prepared.missions, timeout_s=15.0)
+            took = time.monotonic() - t0
+        finally:
+            be.close()
+        assert stub.wait_until(lambda r: all(not v["flight"]["armed"] for v in r["vehicles"]), 5.0)
+        report = stub.report()
+    assert dropped  # the burst's packet to vehicle 1 was lost
+    assert "start aborted" in res.note and "1" in res.note
+    by_id = {v.vehicle_id: v for v in res.vehicles}
+    assert all(v.flight is not None and not v.flight.completed for v in res.vehicles)
+    assert by_id[1].flight is not None and not by_id[1].flight.started
+    assert "disarmed" in by_id[1].flight.reason and "STILL ARMED" not in by_id[1].flight.reason
+    assert not res.all_completed
+    svs = report["vehicles"]
+    assert not svs[1]["flight"]["started"]  # never started late, neither by MISSION_START nor by a mode change
+    assert all(not sv["flight"]["armed"] and not sv["flight"]["completed"] for sv in svs)
+    assert all(svs[k]["flight"]["rtl_reason"] == "land command" for k in (0, 2))  # stopped where they were
+    assert took < 15.0
