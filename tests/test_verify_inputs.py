@@ -4,6 +4,7 @@ when read (naming the field), and a Plan built in code with them gets a violatio
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -43,3 +44,35 @@ def test_verify_flags_a_bowtie_built_in_code() -> None:
     assert not report.ok
     assert {(v.kind, v.detail) for v in report.violations} == {
         ("no_fly", "no-fly zone 0 is not a simple polygon with area")}
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: d["limits"].update(clearance_m=-1.0), r"limits.clearance_m must be within 0..10000 m, got -1.0"),
+    (lambda d: d["limits"].update(separation_m=-5.0), r"limits.separation_m must be within 0..10000 m"),
+    (lambda d: d["limits"].update(deviation_m=-0.1), r"limits.deviation_m must be within 0..10000 m"),
+    (lambda d: d["limits"].update(clearance_m=1e5), r"limits.clearance_m must be within 0..10000 m, got 100000.0"),
+    (lambda d: d["limits"].update(altitude_min_m=-5.0), r"must satisfy 0 < min < max <= 100000 m"),
+    (lambda d: d["limits"].update(max_path_m=-1.0), r"limits.max_path_m must be within"),
+    (lambda d: d["limits"].update(speed_mps=1e9), r"limits.speed_mps must be within \(0, 1000\] m/s"),
+    (lambda d: d["city"].update(cell_m=1e-9), r"city.cell_m must be within 0.001..10000 m, got 1e-09"),
+])
+def test_reader_range_checks_limits_and_cell(mutate, message) -> None:
+    doc = _doc()
+    mutate(doc)
+    with pytest.raises(FileFormatError, match=message):
+        plan_from_json(doc)
+
+
+def test_verify_extreme_limits_built_in_code_stays_bounded() -> None:
+    """cell_m 1e-9 with clearance_m 1e5 made the candidate window 2e14 cells wide (MemoryError): the window is
+    clipped to the grid and taken in chunks, and the verdict is still exact."""
+    import numpy as np
+
+    plan = sample_plan(2)
+    heights = np.zeros((40, 40))
+    heights[10:12, 10:12] = 30.0
+    for cell, clearance in ((1e-9, 1e5), (1e-3, 1e4), (1.0, 1e4)):
+        extreme = replace(plan, cell_m=cell, heights_m=heights, limits=replace(plan.limits, clearance_m=clearance))
+        report = verify_plan(extreme)
+        assert {v.kind for v in report.violations} == {"clearance"}, (cell, report.violations[:3])
+        assert math.isfinite(report.min_clearance_m) and report.min_clearance_m < clearance

@@ -20,7 +20,7 @@ from gcs_planner.errors import FileFormatError
 from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
 from gcs_planner.mission.items import Firmware
-from gcs_planner.world.scenario import Limits, polygon_problem
+from gcs_planner.world.scenario import Limits, limits_problem, polygon_problem
 
 Point2 = tuple[float, float]
 FLEET_FILE = "fleet.json"
@@ -148,6 +148,9 @@ def fleet_from_json(data: Any) -> FleetFile:
         raise FileFormatError(f"limits.speed_mps must be > 0, got {speed}")
     if limits.altitude_min_m >= limits.altitude_max_m:
         raise FileFormatError("limits.altitude_min_m must be below limits.altitude_max_m")
+    problem = limits_problem(limits, speed)
+    if problem:
+        raise FileFormatError(problem)
     area = data.get("area")
     if not isinstance(area, list) or len(area) != 2:
         raise FileFormatError("area must be [[x_min, y_min], [x_max, y_max]]")

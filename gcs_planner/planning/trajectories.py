@@ -26,7 +26,7 @@ import numpy as np
 from gcs_planner.errors import FileFormatError
 from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
-from gcs_planner.world.scenario import Limits, polygon_problem
+from gcs_planner.world.scenario import Limits, cell_problem, limits_problem, polygon_problem
 
 Point2 = tuple[float, float]
 Point3 = tuple[float, float, float]
@@ -174,8 +174,8 @@ def plan_from_json(data: Any) -> Plan:
         raise FileFormatError(f"origin ({origin.lat_deg}, {origin.lon_deg}) is outside lat/lon range")
     city = _get(data, "city", "")
     cell_m = _f(_get(city, "cell_m", "city"), "city.cell_m")
-    if cell_m <= 0:
-        raise FileFormatError(f"city.cell_m must be > 0, got {cell_m}")
+    if cell_problem(cell_m):
+        raise FileFormatError(cell_problem(cell_m))
     rows = _get(city, "heights_m", "city")
     if not isinstance(rows, list) or not rows or not all(isinstance(r, list) and len(r) == len(rows) for r in rows):
         raise FileFormatError("city.heights_m must be a square list of lists")
@@ -196,6 +196,9 @@ def plan_from_json(data: Any) -> Plan:
     speed = _f(_get(lim, "speed_mps", "limits"), "limits.speed_mps")
     if speed <= 0:
         raise FileFormatError(f"limits.speed_mps must be > 0, got {speed}")
+    problem = limits_problem(limits, speed)
+    if problem:
+        raise FileFormatError(problem)
     area = _get(data, "area", "")
     if not isinstance(area, list) or len(area) != 2:
         raise FileFormatError("area must be [[x_min, y_min], [x_max, y_max]]")

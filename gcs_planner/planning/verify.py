@@ -40,6 +40,9 @@ from gcs_planner.planning.trajectories import Plan
 TOL_M = 1e-6
 SPEED_TOL_MPS = 1e-6
 PAD_TOL_M = 0.01
+MAX_PARTS = 256  # sub-segments per segment for the clearance prefilter
+MAX_WINDOW_CELLS = 2_000_000  # candidate cells held at once by the clearance prefilter (~16 MB per array)
+MAX_PAIRS = 50_000  # segment/box pairs per exact-distance batch (~6 MB per P x 15 x 3 array)
 
 
 @dataclass(frozen=True)
@@ -221,7 +224,8 @@ def _check_clearance(plan: Plan) -> tuple[list[Violation], float]:
         if len(a) == 0:
             continue
         length = np.linalg.norm(b - a, axis=1)
-        parts = np.maximum(1, np.ceil(length / sub_len)).astype(int)
+        # the split only narrows the prefilter's boxes (any split is exact): cap it so tiny cells stay cheap
+        parts = np.clip(np.ceil(length / sub_len), 1, MAX_PARTS).astype(int)
         rep = np.repeat(np.arange(len(a)), parts)
         k = np.concatenate([np.arange(p) for p in parts])
         tot = parts[rep]
@@ -234,29 +238,42 @@ def _check_clearance(plan: Plan) -> tuple[list[Violation], float]:
     A, B = np.concatenate(a_list), np.concatenate(b_list)
     own, seg = np.concatenate(owner), np.concatenate(segidx)
     mn, mx = np.minimum(A, B), np.maximum(A, B)
-    i0 = np.floor((mn[:, 0] - reach) / cell).astype(np.int64)
-    j0 = np.floor((mn[:, 1] - reach) / cell).astype(np.int64)
-    i1 = np.floor((mx[:, 0] + reach) / cell).astype(np.int64)
-    j1 = np.floor((mx[:, 1] + reach) / cell).astype(np.int64)
-    win = int(max((i1 - i0).max(), (j1 - j0).max())) + 1
+    # candidate cells per sub-segment: its bounding box grown by `reach`, clipped to the grid (so a window is at
+    # most n x n cells whatever clearance_m / cell_m say), taken in chunks of at most MAX_WINDOW_CELLS cells
+    i0 = np.clip(np.floor((mn[:, 0] - reach) / cell), 0, n).astype(np.int64)
+    j0 = np.clip(np.floor((mn[:, 1] - reach) / cell), 0, n).astype(np.int64)
+    i1 = np.clip(np.floor((mx[:, 0] + reach) / cell), -1, n - 1).astype(np.int64)
+    j1 = np.clip(np.floor((mx[:, 1] + reach) / cell), -1, n - 1).astype(np.int64)
+    live = np.nonzero((i1 >= i0) & (j1 >= j0))[0]
+    if len(live) == 0:
+        return [], math.inf
+    win = int(max((i1 - i0)[live].max(), (j1 - j0)[live].max())) + 1
+    chunk = max(1, MAX_WINDOW_CELLS // (win * win))
     offs = np.arange(win)
-    ii = i0[:, None, None] + offs[None, :, None]
-    jj = j0[:, None, None] + offs[None, None, :]
-    ok = (ii <= i1[:, None, None]) & (jj <= j1[:, None, None]) & (ii >= 0) & (jj >= 0) & (ii < n) & (jj < n)
-    h = np.where(ok, heights[np.clip(ii, 0, n - 1), np.clip(jj, 0, n - 1)], 0.0)
-    # keep a cell only if its box is within `reach` of the sub-segment's bounding box (3-D box-to-box distance)
-    gx = np.maximum(np.maximum(ii * cell - mx[:, 0, None, None], mn[:, 0, None, None] - (ii + 1) * cell), 0.0)
-    gy = np.maximum(np.maximum(jj * cell - mx[:, 1, None, None], mn[:, 1, None, None] - (jj + 1) * cell), 0.0)
-    gz = np.maximum(mn[:, 2, None, None] - h, 0.0)
-    ok &= (h > 0) & (gx * gx + gy * gy + gz * gz < reach * reach)
-    sub, wi, wj = np.nonzero(ok)
+    found: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    for start in range(0, len(live), chunk):
+        rows = live[start:start + chunk]
+        ii = i0[rows, None, None] + offs[None, :, None]
+        jj = j0[rows, None, None] + offs[None, None, :]
+        ok = (ii <= i1[rows, None, None]) & (jj <= j1[rows, None, None]) & (ii < n) & (jj < n)
+        h = np.where(ok, heights[np.clip(ii, 0, n - 1), np.clip(jj, 0, n - 1)], 0.0)
+        # keep a cell only if its box is within `reach` of the sub-segment's bounding box (3-D box-to-box)
+        lo_r, hi_r = mn[rows], mx[rows]
+        gx = np.maximum(np.maximum(ii * cell - hi_r[:, 0, None, None], lo_r[:, 0, None, None] - (ii + 1) * cell), 0.0)
+        gy = np.maximum(np.maximum(jj * cell - hi_r[:, 1, None, None], lo_r[:, 1, None, None] - (jj + 1) * cell), 0.0)
+        gz = np.maximum(lo_r[:, 2, None, None] - h, 0.0)
+        ok &= (h > 0) & (gx * gx + gy * gy + gz * gz < reach * reach)
+        r, wi, wj = np.nonzero(ok)
+        found.append((rows[r], ii[r, wi, 0], jj[r, 0, wj], h[r, wi, wj]))
+    sub = np.concatenate([f[0] for f in found])
     if len(sub) == 0:
         return [], math.inf
-    ci, cj = ii[sub, wi, 0], jj[sub, 0, wj]
-    hh = h[sub, wi, wj]
+    ci, cj, hh = (np.concatenate([f[k] for f in found]) for k in (1, 2, 3))
     lo = np.stack([ci * cell, cj * cell, np.zeros(len(sub))], axis=1)
     hi = np.stack([(ci + 1) * cell, (cj + 1) * cell, hh], axis=1)
-    dist = _segment_box_distance(A[sub], B[sub], lo, hi)
+    dist = np.concatenate([_segment_box_distance(A[sub[k:k + MAX_PAIRS]], B[sub[k:k + MAX_PAIRS]],
+                                                 lo[k:k + MAX_PAIRS], hi[k:k + MAX_PAIRS])
+                           for k in range(0, len(sub), MAX_PAIRS)])
     bad = dist < c - TOL_M
     out: list[Violation] = []
     if np.any(bad):

@@ -106,6 +106,38 @@ _SECTIONS: dict[str, set[str]] = {
 _TOP = {"name", "no_fly_zones", *_SECTIONS}
 
 
+# Ranges every reader enforces (scenario, fleet.json, trajectories.json): beyond them no vehicle flies, and the
+# verifier's and encoder's arithmetic (cells per clearance radius, degrees * 1e7 in int32) stops being sound.
+MAX_XY_M = 1e6  # |x|, |y| of any point, m from the origin
+MIN_Z_M, MAX_Z_M = -1e4, 1e5  # waypoint z and altitude limits, m
+MAX_DISTANCE_LIMIT_M = 1e4  # clearance_m, separation_m, deviation_m
+MAX_PATH_LIMIT_M = 1e8
+CELL_M_MIN, CELL_M_MAX = 1e-3, 1e4
+MAX_SPEED_MPS = 1e3
+
+
+def limits_problem(limits: Limits, speed_mps: float | None = None, speed_key: str = "limits.speed_mps") -> str | None:
+    """The first limit outside its range ("limits.clearance_m must be within 0..10000 m, got -1.0"), or None."""
+    if not 0.0 < limits.altitude_min_m < limits.altitude_max_m <= MAX_Z_M:
+        return (f"limits.altitude_min_m ({limits.altitude_min_m}) and limits.altitude_max_m "
+                f"({limits.altitude_max_m}) must satisfy 0 < min < max <= {MAX_Z_M:g} m")
+    for key in ("clearance_m", "separation_m", "deviation_m"):
+        v = getattr(limits, key)
+        if not 0.0 <= v <= MAX_DISTANCE_LIMIT_M:
+            return f"limits.{key} must be within 0..{MAX_DISTANCE_LIMIT_M:g} m, got {v}"
+    if limits.max_path_m is not None and not 0.0 < limits.max_path_m <= MAX_PATH_LIMIT_M:
+        return f"limits.max_path_m must be within (0, {MAX_PATH_LIMIT_M:g}] m, got {limits.max_path_m}"
+    if speed_mps is not None and not 0.0 < speed_mps <= MAX_SPEED_MPS:
+        return f"{speed_key} must be within (0, {MAX_SPEED_MPS:g}] m/s, got {speed_mps}"
+    return None
+
+
+def cell_problem(cell_m: float, key: str = "city.cell_m") -> str | None:
+    if not CELL_M_MIN <= cell_m <= CELL_M_MAX:
+        return f"{key} must be within {CELL_M_MIN:g}..{CELL_M_MAX:g} m, got {cell_m}"
+    return None
+
+
 def polygon_problem(points: tuple[Point2, ...]) -> str | None:
     """Why `points` is not a simple polygon with area (self-intersecting "bowtie", collinear, repeated
     vertices only), or None. Every reader refuses such a zone: the fence, the checks and the verifier would
@@ -221,6 +253,9 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
             raise ScenarioError(f"scenario: limits.{key} must be >= 0, got {getattr(limits, key)}")
     if limits.max_path_m is not None and limits.max_path_m <= 0:
         raise ScenarioError(f"scenario: limits.max_path_m must be > 0, got {limits.max_path_m}")
+    problem = limits_problem(limits)
+    if problem:
+        raise ScenarioError(f"scenario: {problem}")
 
     f = data["fleet"]
     drones = _int(f, "fleet", "drones")
@@ -232,6 +267,9 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
         raise ScenarioError(f"scenario: fleet.waypoints must be >= 2, got {waypoints}")
     if speed <= 0:
         raise ScenarioError(f"scenario: fleet.speed_mps must be > 0, got {speed}")
+    problem = limits_problem(limits, speed, "fleet.speed_mps")
+    if problem:
+        raise ScenarioError(f"scenario: {problem}")
     pads = _points(f["pads"], "fleet.pads") if "pads" in f else None
     (ax0, ay0), (ax1, ay1) = ((-margin_m, -margin_m), (city.size_m + margin_m, city.size_m + margin_m))
     if pads is not None:
@@ -283,8 +321,8 @@ def _parse_city(c: dict[str, Any], base_dir: Path | None) -> CitySpec:
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
         cell_m = _num(c, "city", "cell_m")
-        if cell_m <= 0:
-            raise ScenarioError(f"scenario: city.cell_m must be > 0, got {cell_m}")
+        if cell_problem(cell_m):
+            raise ScenarioError(f"scenario: {cell_problem(cell_m)}")
         from gcs_planner.world.city import read_heights_csv  # the CSV decides size_cells
 
         heights = read_heights_csv(path)
@@ -302,8 +340,8 @@ def _parse_city(c: dict[str, Any], base_dir: Path | None) -> CitySpec:
     )
     if spec.size_cells < 2:
         raise ScenarioError(f"scenario: city.size_cells must be >= 2, got {spec.size_cells}")
-    if spec.cell_m <= 0:
-        raise ScenarioError(f"scenario: city.cell_m must be > 0, got {spec.cell_m}")
+    if cell_problem(spec.cell_m):
+        raise ScenarioError(f"scenario: {cell_problem(spec.cell_m)}")
     if not 0.0 <= spec.density <= 1.0:
         raise ScenarioError(f"scenario: city.density must be within 0..1, got {spec.density}")
     if spec.height_min_m < 0 or spec.height_min_m > spec.height_max_m:
