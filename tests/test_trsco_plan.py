@@ -143,3 +143,21 @@ def test_floor_dilation_on_the_city_grid_equals_the_fine_grid_form(factor: int, 
     fast = _dilated_floor(heights, factor, h, 5.0, pads)
     assert fast.shape == direct.shape and np.array_equal(fast, direct)
     assert np.isfinite(direct).sum() > fine.size // 4  # buildings do reach their surroundings
+
+
+def test_difference_operators_are_kron_of_per_drone_differences(tmp_path: Path) -> None:
+    import scipy.sparse as sp
+
+    from gcs_planner.planning.trsco.scp import _diff_matrix
+
+    world = _world(tmp_path, np.zeros((N, N)), 3, [[-5.0, 15.0], [15.0, -5.0], [-5.0, -5.0]])
+    air = build_airspace(world)
+    sizes = (6, 2, 9)
+    times = [np.arange(float(n)) for n in sizes]
+    fleet = make_fleet(times, [np.full((n, 2), np.nan) for n in sizes], [np.zeros(n, bool) for n in sizes], air,
+                       5.0, 5.0, 3.0)
+    eye3 = sp.eye(3)
+    d1 = sp.kron(sp.block_diag([_diff_matrix(n, 1) for n in sizes]), eye3)
+    d2 = sp.kron(sp.block_diag([_diff_matrix(n, 2) if n > 2 else sp.csr_matrix((0, n)) for n in sizes]), eye3)
+    assert fleet.d1.shape == d1.shape and abs(fleet.d1 - d1).max() == 0.0
+    assert fleet.d2.shape == d2.shape and abs(fleet.d2 - d2).max() == 0.0

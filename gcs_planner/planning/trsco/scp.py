@@ -80,24 +80,32 @@ def make_fleet(times: list[np.ndarray], presets: list[np.ndarray], fixed: list[n
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
     offsets = tuple(int(3 * v) for v in starts)
     total = int(sum(sizes))
-    d1_blocks, d2_blocks = [], []
-    seg_a, seg_dt = [], []
+    seg_a, seg_dt, acc_a = [], [], []
     for st, n, t in zip(starts, sizes, times, strict=True):
-        d1_blocks.append(_diff_matrix(n, 1))
-        d2_blocks.append(_diff_matrix(n, 2) if n > 2 else sp.csr_matrix((0, n)))
         seg_a.append(st + np.arange(n - 1))
+        acc_a.append(st + np.arange(max(n - 2, 0)))
         seg_dt.append(np.diff(t))
     if not total:
         return None  # type: ignore[return-value]
-    d1 = sp.block_diag(d1_blocks, format="csr")
-    d2 = sp.block_diag(d2_blocks, format="csr")
-    eye3 = sp.eye(3, format="csr")
-    d1, d2 = sp.kron(d1, eye3, format="csr"), sp.kron(d2, eye3, format="csr")
+    # first and second differences within each drone, per coordinate: the same matrices as
+    # kron(block_diag(diff_k), eye(3)), built from index arrays (sparse slicing per drone cost ~5 ms a plan)
+    d1 = _stencil(np.concatenate(seg_a).astype(np.int64), (-1.0, 1.0), 3 * total)
+    d2 = _stencil(np.concatenate(acc_a).astype(np.int64), (1.0, -2.0, 1.0), 3 * total)
     all_presets = np.vstack(presets)
     pattern, of_d1, of_d2, track = _objective_pattern(d1, d2, all_presets, weights)
     return Fleet(tuple(times), tuple(presets), tuple(fixed), offsets, sizes, air, speed_mps, separation_m,
                  deviation_m, weights, d1, d2, np.concatenate(seg_a).astype(int), np.concatenate(seg_dt),
                  all_presets, np.concatenate(fixed), pattern, of_d1, of_d2, track)
+
+
+def _stencil(first: np.ndarray, coefs: tuple[float, ...], n: int) -> sp.csr_matrix:
+    """Rows 3g + c (c = x, y, z) holding coefs[k] at column 3 (first[g] + k) + c: a difference operator on x."""
+    rows = (3 * np.arange(len(first))[:, None] + np.arange(3)[None, :]).ravel()  # g-major, then c
+    base = (3 * first[:, None] + np.arange(3)[None, :]).ravel()
+    r = np.repeat(rows, len(coefs))
+    c = (base[:, None] + 3 * np.arange(len(coefs))[None, :]).ravel()
+    v = np.tile(np.asarray(coefs, float), len(rows))
+    return sp.csr_matrix((v, (r, c)), shape=(len(rows), n))
 
 
 def _objective_pattern(d1: sp.csr_matrix, d2: sp.csr_matrix, presets: np.ndarray,
