@@ -87,3 +87,29 @@ def test_lost_mission_start_aborts_the_whole_fleet_nobody_starts_late(tmp_path: 
     assert all(not sv["flight"]["armed"] and not sv["flight"]["completed"] for sv in svs)
     assert all(svs[k]["flight"]["rtl_reason"] == "land command" for k in (0, 2))  # stopped where they were
     assert took < 15.0
+
+
+def test_lost_arm_ack_still_disarms_that_vehicle_and_the_others(tmp_path: Path) -> None:
+    prepared, fleet_file, stub_fleet = _fleet(tmp_path, 2)
+    with stub_fleet as stub:
+        targets = _targets(fleet_file, stub)
+        be = NativeBackend(targets, FAST)
+        try:
+            up = upload_fleet(prepared, targets, FAST, backend=be)
+            assert up.all_accepted, [v.reason for v in up.vehicles]
+            sess = be.sessions[1]
+            real = sess.command
+
+            def command(cmd: int, *params: float, **kw: Any) -> int | None:
+                result = real(cmd, *params, **kw)
+                return None if cmd == 400 and params[:1] == (1.0,) else result  # arm ACK "lost"
+
+            sess.command = command  # type: ignore[method-assign]
+            res = fly_fleet(be, targets, up, prepared.missions, timeout_s=10.0)
+            report = stub.report()
+        finally:
+            be.close()
+    by_id = {v.vehicle_id: v for v in res.vehicles}
+    assert by_id[1].flight is not None and "not acknowledged" in by_id[1].flight.reason
+    assert "disarmed" in by_id[1].flight.reason and "STILL ARMED" not in by_id[1].flight.reason
+    assert all(not sv["flight"]["armed"] and not sv["flight"]["started"] for sv in report["vehicles"])

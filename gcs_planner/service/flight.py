@@ -138,13 +138,17 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
     armed = arm == MAV_RESULT_ACCEPTED
     if not armed:
         barrier.abort()
-        return FlightOutcome(False, False, False, reason=f"arming refused (COMMAND_ACK result {arm})"
-                             if arm is not None else "arming not acknowledged")
+        # A lost ACK (None) may hide an armed vehicle, and a refusal may be stale: disarm either way, and
+        # believe only a heartbeat received afterwards.
+        state = "disarmed" if _disarm(sess) else "STILL ARMED (disarm not confirmed)"
+        return FlightOutcome(False, False, False, reason=(f"arming refused (COMMAND_ACK result {arm})"
+                                                          if arm is not None else "arming not acknowledged")
+                             + f": disarm sent, {state}")
     try:
         barrier.wait(timeout=max(8.0, timeout_s / 4))  # longer than one vehicle's worst-case arming (4 x 1.5 s)
     except threading.BrokenBarrierError:
-        sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
-        return FlightOutcome(True, False, False, reason="another vehicle failed to arm: disarmed, not started")
+        state = "disarmed" if _disarm(sess) else "STILL ARMED (disarm not confirmed)"
+        return FlightOutcome(True, False, False, reason=f"another vehicle failed to arm: {state}, not started")
     # start_all() has sent MISSION_START to every vehicle at once. No retry on our own: a start seconds after
     # the others' is a different (unverified) schedule. Either all confirm within START_CONFIRM_S or all stop.
     sess.wait_for(lambda: sess.command_acks.get(MAV_CMD_MISSION_START, MAV_RESULT_IN_PROGRESS)
@@ -185,6 +189,15 @@ def _mission_running(sess: VehicleSession) -> bool:
     _, main, sub = mode_auto_params(sess.firmware)
     auto = int(main) if sess.firmware == Firmware.ARDUPILOT else (int(main) << 16) | (int(sub) << 24)
     return int(hb.custom_mode) == auto
+
+
+def _disarm(sess: VehicleSession, attempts: int = 2) -> bool:
+    """Disarm a vehicle on the ground; True once a fresh heartbeat shows it disarmed."""
+    for _ in range(attempts):
+        sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+        if sess.confirm_disarmed(2.0):
+            return True
+    return False
 
 
 def _stop(sess: VehicleSession, started: bool, timeout_s: float, why: str) -> FlightOutcome:
