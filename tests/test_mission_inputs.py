@@ -4,6 +4,7 @@ reported as a problem (a fleet built in code), never an exception."""
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -48,6 +49,47 @@ def test_fleet_reader_range_checks_limits(tmp_path: Path, key: str, value: float
     path = tmp_path / "fleet.json"
     doc = json.loads(path.read_text())
     doc["limits"][key] = value
+    path.write_text(json.dumps(doc))
+    with pytest.raises(FileFormatError, match=message):
+        read_fleet(path)
+
+
+def test_deg_to_e7_refuses_what_int32_cannot_hold() -> None:
+    from gcs_planner.errors import EncodingError
+    from gcs_planner.mission.items import deg_to_e7
+
+    assert deg_to_e7(52.5200001) == 525200001 and deg_to_e7(-180.0) == -1_800_000_000
+    assert deg_to_e7(214.7483647) == 2**31 - 1
+    for bad in (math.nan, math.inf, 1e300, 214.75, -214.75):
+        with pytest.raises(EncodingError, match="must be a finite int32"):
+            deg_to_e7(bad)
+
+
+def test_encode_refuses_far_off_points_built_in_code() -> None:
+    from gcs_planner.errors import EncodingError
+    from gcs_planner.geo import Origin
+
+    plan = sample_plan(1)
+    d = plan.drones[0]
+    far = replace(d, waypoints_m=(d.waypoints_m[0], (1e300, 1e300, 30.0), *d.waypoints_m[2:]))
+    with pytest.raises(EncodingError, match=r"drone 0: waypoint 1 \(1e\+300, 1e\+300\) is more than 1e\+06 m"):
+        encode_vehicle(replace(plan, drones=(far,)), far)
+    high = replace(plan, origin=Origin(plan.origin.lat_deg, plan.origin.lon_deg, 1e300))
+    with pytest.raises(EncodingError, match="origin.alt_amsl_m 1e\\+300 m is outside"):
+        encode_vehicle(high, d)
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: d["vehicles"][0]["home"].update(alt_amsl_m=1e300), r"vehicles\[0\].home.alt_amsl_m 1e\+300 m"),
+    (lambda d: d["origin"].update(alt_amsl_m=-1e5), r"origin.alt_amsl_m -100000 m is outside"),
+    (lambda d: d["vehicles"][0].update(pad_m=[1e7, 0.0]), r"vehicles\[0\].pad_m \(1e\+07, 0\) is more than"),
+    (lambda d: d.update(area=[[-1e9, 0.0], [10.0, 10.0]]), r"area\[0\] \(-1e\+09, 0\) is more than"),
+])
+def test_fleet_reader_bounds_coordinates(tmp_path: Path, mutate, message) -> None:
+    export_plan_dir(sample_plan(2), tmp_path)
+    path = tmp_path / "fleet.json"
+    doc = json.loads(path.read_text())
+    mutate(doc)
     path.write_text(json.dumps(doc))
     with pytest.raises(FileFormatError, match=message):
         read_fleet(path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 
@@ -42,6 +43,10 @@ def test_shipped_scenarios_load(name: str) -> None:
         (lambda d: d["limits"].update(altitude_max_m=1e9), "limits.altitude_max_m"),
         (lambda d: d["city"].update(cell_m=1e-9), "city.cell_m must be within 0.001..10000 m"),
         (lambda d: d["fleet"].update(speed_mps=1e4), "fleet.speed_mps must be within"),
+        (lambda d: d["origin"].update(alt_amsl_m=1e300), "origin.alt_amsl_m 1e+300 m is outside"),
+        (lambda d: d.update(no_fly_zones=[{"polygon": [[0, 0], [1e7, 0], [0, 1]]}]),
+         "no_fly_zones[0].polygon[1] (1e+07, 0) is more than 1e+06 m"),
+        (lambda d: d["area"].update(margin_m=2e6), "reaches more than 1e+06 m from the origin"),
         (lambda d: d["fleet"].update(drones="five"), "fleet.drones"),
         (lambda d: d["limits"].update(clearance_m=float("nan")), "limits.clearance_m"),
         (lambda d: d["origin"].update(lat=123.0), "origin.lat"),
@@ -51,7 +56,7 @@ def test_shipped_scenarios_load(name: str) -> None:
 def test_malformed_scenarios_name_the_key(mutate, key: str) -> None:
     data = _base()
     mutate(data)
-    with pytest.raises(ScenarioError, match=key.replace("[", r"\[").replace("]", r"\]").replace(".", r"\.")):
+    with pytest.raises(ScenarioError, match=re.escape(key)):
         parse_scenario(data)
 
 

@@ -76,3 +76,19 @@ def test_verify_extreme_limits_built_in_code_stays_bounded() -> None:
         report = verify_plan(extreme)
         assert {v.kind for v in report.violations} == {"clearance"}, (cell, report.violations[:3])
         assert math.isfinite(report.min_clearance_m) and report.min_clearance_m < clearance
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: d["drones"][0]["waypoints_m"].__setitem__(1, [1e300, 1e300, 30.0]),
+     r"drones\[0\].waypoints_m\[1\] \(1e\+300, 1e\+300\) is more than 1e\+06 m from the origin"),
+    (lambda d: d["drones"][0]["waypoints_m"].__setitem__(1, [1.0, 1.0, 1e6]),
+     r"drones\[0\].waypoints_m\[1\] z 1e\+06 m is outside -10000..100000 m"),
+    (lambda d: d["origin"].update(alt_amsl_m=1e300), r"origin.alt_amsl_m 1e\+300 m is outside"),
+    (lambda d: d["drones"][0].update(pad_m=[-2e6, 0.0]), r"drones\[0\].pad_m \(-2e\+06, 0\) is more than"),
+    (lambda d: d["city"]["heights_m"][0].__setitem__(0, 1e200), r"city.heights_m must be within 0..100000 m"),
+])
+def test_reader_bounds_coordinates(mutate, message) -> None:
+    doc = _doc()
+    mutate(doc)
+    with pytest.raises(FileFormatError, match=message):
+        plan_from_json(doc)

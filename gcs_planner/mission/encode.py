@@ -49,6 +49,7 @@ from gcs_planner.errors import EncodingError
 from gcs_planner.geo import Origin, enu_to_geodetic
 from gcs_planner.mission.items import Command, Firmware, Frame, MissionItem, MissionType, deg_to_e7
 from gcs_planner.planning.trajectories import DroneTrajectory, Plan
+from gcs_planner.world.scenario import altitude_problem, xy_problem
 
 MIN_LEG_M = 0.05  # PX4 refuses waypoints closer than this; shorter legs are encoded as holds
 PAD_TOL_M = 0.05  # a waypoint this close (horizontally) to the pad is "above the pad"
@@ -133,6 +134,8 @@ def _shape(drone: DroneTrajectory) -> _Shape:
     for t, w in enumerate(wps):
         if not all(math.isfinite(c) for c in w) or not math.isfinite(times[t]):
             raise EncodingError(f"{where}: waypoint {t} {w} at {times[t]} s is not finite")
+        if xy_problem(w):
+            raise EncodingError(f"{where}: waypoint {t} {xy_problem(w)}")
     pad = (float(drone.pad_m[0]), float(drone.pad_m[1]))
     airborne = [t for t, w in enumerate(wps) if w[2] > GROUND_Z_M]
     if not airborne:
@@ -199,6 +202,8 @@ def encode_mission(plan: Plan, drone: DroneTrajectory, *, climb_mps: float = CLI
     timed schedule of the whole fleet. Raises EncodingError when the flight cannot be flown as a mission:
     never airborne, lands in the middle, not on its pad, non-finite values, or a leg with no time."""
     _check_rates(climb_mps, accel_mps2)
+    if altitude_problem(plan.origin.alt_amsl_m):
+        raise EncodingError(f"origin.alt_amsl_m {altitude_problem(plan.origin.alt_amsl_m)}")
     sh = _shape(drone)
     wps, times, pad, where = sh.wps, sh.times, sh.pad, f"drone {drone.id}"
     if shift_s is None:
@@ -327,6 +332,8 @@ def encode_plan(plan: Plan, *, climb_mps: float = CLIMB_MPS) -> tuple[VehicleMis
 def home_item(home: Home) -> MissionItem:
     """ArduPilot's seq 0: NAV_WAYPOINT at home, frame GLOBAL, altitude AMSL."""
     lat, lon, alt = home
+    if not math.isfinite(alt) or altitude_problem(alt):
+        raise EncodingError(f"home altitude {alt!r} m AMSL cannot be sent (finite, within the altitude range)")
     return MissionItem(seq=0, frame=Frame.GLOBAL, command=Command.NAV_WAYPOINT, x=deg_to_e7(lat), y=deg_to_e7(lon),
                        z=float(alt))
 

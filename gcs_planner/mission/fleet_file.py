@@ -20,7 +20,7 @@ from gcs_planner.errors import FileFormatError
 from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
 from gcs_planner.mission.items import Firmware
-from gcs_planner.world.scenario import Limits, limits_problem, polygon_problem
+from gcs_planner.world.scenario import Limits, altitude_problem, limits_problem, polygon_problem, xy_problem
 
 Point2 = tuple[float, float]
 FLEET_FILE = "fleet.json"
@@ -111,6 +111,9 @@ def _point(v: Any, where: str) -> Point2:
     if (not isinstance(v, list) or len(v) != 2
             or any(isinstance(c, bool) or not isinstance(c, int | float) or not _is_finite(c) for c in v)):
         raise FileFormatError(f"{where} must be [x, y] with finite numbers, got {v!r}")
+    far = xy_problem((float(v[0]), float(v[1])))
+    if far:
+        raise FileFormatError(f"{where} {far}")
     return (float(v[0]), float(v[1]))
 
 
@@ -121,6 +124,8 @@ def _geo(obj: Any, where: str) -> tuple[float, float, float]:
         raise FileFormatError(f"{where}.lat {lat} is outside -90..90")
     if not (-180.0 <= lon <= 180.0):
         raise FileFormatError(f"{where}.lon {lon} is outside -180..180")
+    if altitude_problem(alt):
+        raise FileFormatError(f"{where}.alt_amsl_m {altitude_problem(alt)}")
     return lat, lon, alt
 
 

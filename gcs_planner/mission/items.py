@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, replace
 from enum import IntEnum
 
+from gcs_planner.errors import EncodingError
+
 
 class MissionType(IntEnum):
     MISSION = 0
@@ -134,9 +136,16 @@ class MissionItem:
         return replace(self, seq=seq)
 
 
+INT32_MAX = 2**31 - 1
+
+
 def deg_to_e7(deg: float) -> int:
-    """Degrees -> int32 degrees * 1e7, rounded to nearest."""
-    return int(round(deg * 1e7))
+    """Degrees -> int32 degrees * 1e7, rounded to nearest; EncodingError when that is not finite or does not fit
+    in int32 (a far-off point, or a NaN from a conversion that overflowed)."""
+    scaled = float(deg) * 1e7
+    if not math.isfinite(scaled) or abs(scaled) > INT32_MAX + 0.5:
+        raise EncodingError(f"coordinate {deg!r} deg cannot be sent: degrees * 1e7 must be a finite int32")
+    return max(-INT32_MAX - 1, min(INT32_MAX, int(round(scaled))))
 
 
 def _param_equal(a: float, b: float, tol: float) -> bool:

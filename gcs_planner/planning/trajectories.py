@@ -26,7 +26,15 @@ import numpy as np
 from gcs_planner.errors import FileFormatError
 from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
-from gcs_planner.world.scenario import Limits, cell_problem, limits_problem, polygon_problem
+from gcs_planner.world.scenario import (
+    MAX_Z_M,
+    Limits,
+    altitude_problem,
+    cell_problem,
+    limits_problem,
+    polygon_problem,
+    xy_problem,
+)
 
 Point2 = tuple[float, float]
 Point3 = tuple[float, float, float]
@@ -161,7 +169,11 @@ def _get(obj: Any, key: str, where: str) -> Any:
 def _pt(value: Any, dim: int, where: str) -> tuple[float, ...]:
     if not isinstance(value, list) or len(value) != dim:
         raise FileFormatError(f"{where} must be a list of {dim} numbers, got {value!r}")
-    return tuple(_f(v, f"{where}[{k}]") for k, v in enumerate(value))
+    point = tuple(_f(v, f"{where}[{k}]") for k, v in enumerate(value))
+    far = xy_problem(point)
+    if far:
+        raise FileFormatError(f"{where} {far}")
+    return point
 
 
 def plan_from_json(data: Any) -> Plan:
@@ -172,6 +184,8 @@ def plan_from_json(data: Any) -> Plan:
                     _f(_get(o, "alt_amsl_m", "origin"), "origin.alt_amsl_m"))
     if not (-90 <= origin.lat_deg <= 90 and -180 <= origin.lon_deg <= 180):
         raise FileFormatError(f"origin ({origin.lat_deg}, {origin.lon_deg}) is outside lat/lon range")
+    if altitude_problem(origin.alt_amsl_m):
+        raise FileFormatError(f"origin.alt_amsl_m {altitude_problem(origin.alt_amsl_m)}")
     city = _get(data, "city", "")
     cell_m = _f(_get(city, "cell_m", "city"), "city.cell_m")
     if cell_problem(cell_m):
@@ -180,8 +194,8 @@ def plan_from_json(data: Any) -> Plan:
     if not isinstance(rows, list) or not rows or not all(isinstance(r, list) and len(r) == len(rows) for r in rows):
         raise FileFormatError("city.heights_m must be a square list of lists")
     heights = np.array([[_f(v, f"city.heights_m[{i}][{j}]") for j, v in enumerate(r)] for i, r in enumerate(rows)])
-    if np.any(heights < 0):
-        raise FileFormatError("city.heights_m must be >= 0")
+    if np.any(heights < 0) or np.any(heights > MAX_Z_M):
+        raise FileFormatError(f"city.heights_m must be within 0..{MAX_Z_M:g} m")
     lim = _get(data, "limits", "")
     limits = Limits(
         altitude_min_m=_f(_get(lim, "altitude_min_m", "limits"), "limits.altitude_min_m"),

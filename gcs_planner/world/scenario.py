@@ -132,6 +132,21 @@ def limits_problem(limits: Limits, speed_mps: float | None = None, speed_key: st
     return None
 
 
+def xy_problem(point: tuple[float, ...]) -> str | None:
+    """Why a local point (x, y[, z]) is too far off to fly (|x|, |y| <= MAX_XY_M, z in MIN_Z_M..MAX_Z_M)."""
+    if max(abs(point[0]), abs(point[1])) > MAX_XY_M:
+        return f"({point[0]:g}, {point[1]:g}) is more than {MAX_XY_M:g} m from the origin"
+    if len(point) > 2 and not MIN_Z_M <= point[2] <= MAX_Z_M:
+        return f"z {point[2]:g} m is outside {MIN_Z_M:g}..{MAX_Z_M:g} m"
+    return None
+
+
+def altitude_problem(alt_amsl_m: float) -> str | None:
+    if not MIN_Z_M <= alt_amsl_m <= MAX_Z_M:
+        return f"{alt_amsl_m:g} m is outside {MIN_Z_M:g}..{MAX_Z_M:g} m"
+    return None
+
+
 def cell_problem(cell_m: float, key: str = "city.cell_m") -> str | None:
     if not CELL_M_MIN <= cell_m <= CELL_M_MAX:
         return f"{key} must be within {CELL_M_MIN:g}..{CELL_M_MAX:g} m, got {cell_m}"
@@ -195,6 +210,9 @@ def _points(value: Any, key: str) -> tuple[Point2, ...]:
         if (not isinstance(p, list) or len(p) != 2
                 or any(isinstance(c, bool) or not isinstance(c, int | float) or not _is_finite(c) for c in p)):
             raise ScenarioError(f"scenario: {key}[{k}] must be [x, y] with finite numbers, got {p!r}")
+        far = xy_problem((float(p[0]), float(p[1])))
+        if far:
+            raise ScenarioError(f"scenario: {key}[{k}] {far}")
         out.append((float(p[0]), float(p[1])))
     return tuple(out)
 
@@ -225,6 +243,8 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
         raise ScenarioError(f"scenario: origin.lat {origin.lat_deg} is outside -90..90")
     if not -180.0 <= origin.lon_deg <= 180.0:
         raise ScenarioError(f"scenario: origin.lon {origin.lon_deg} is outside -180..180")
+    if altitude_problem(origin.alt_amsl_m):
+        raise ScenarioError(f"scenario: origin.alt_amsl_m {altitude_problem(origin.alt_amsl_m)}")
 
     city = _parse_city(data["city"], base_dir)
 
@@ -232,6 +252,9 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
     margin_m = _num(area, "area", "margin_m", 10.0)
     if margin_m < 0:
         raise ScenarioError(f"scenario: area.margin_m must be >= 0, got {margin_m}")
+    if city.size_m + margin_m > MAX_XY_M:
+        raise ScenarioError(f"scenario: the operating area (city.size_cells x city.cell_m = {city.size_m:g} m, plus "
+                            f"area.margin_m {margin_m:g}) reaches more than {MAX_XY_M:g} m from the origin")
 
     lim = data["limits"]
     limits = Limits(
