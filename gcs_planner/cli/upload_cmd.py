@@ -97,10 +97,15 @@ def parse_vehicle_args(values: Sequence[str]) -> dict[int, str]:
 
 
 def options_from_args(args: argparse.Namespace) -> UploadOptions:
-    if args.retries < 0:
-        raise FileFormatError(f"--retries must be >= 0, got {args.retries}")
-    if not args.timeout_ms > 0:
-        raise FileFormatError(f"--timeout-ms must be > 0, got {args.timeout_ms}")
+    from gcs_planner.service.results import MAX_FLIGHT_S, MAX_RETRIES, check_wait_s
+
+    if not 0 <= args.retries <= MAX_RETRIES:
+        raise FileFormatError(f"--retries must be 0-{MAX_RETRIES}, got {args.retries}")
+    # finite and bounded: --timeout-ms inf would hang, NaN never expires
+    check_wait_s("--timeout-ms (in s)", args.timeout_ms / 1000.0, 60.0)
+    check_wait_s("--feasibility-wait-ms (in s)", args.feasibility_wait_ms / 1000.0, 60.0, zero_ok=True)
+    if args.flight_timeout_s is not None:
+        check_wait_s("--flight-timeout-s", args.flight_timeout_s, MAX_FLIGHT_S)
     if not (1 <= args.gcs_sysid <= 255 and 0 <= args.gcs_compid <= 255):
         raise FileFormatError(f"--gcs-sysid must be 1-255 and --gcs-compid 0-255, got {args.gcs_sysid}/"
                               f"{args.gcs_compid}")
@@ -115,7 +120,7 @@ def options_from_args(args: argparse.Namespace) -> UploadOptions:
     timeout_s = args.timeout_ms / 1000.0
     return UploadOptions(timeout_s=timeout_s, retries=args.retries, gcs_sysid=args.gcs_sysid,
                          gcs_compid=args.gcs_compid, mission_only=args.mission_only, signing_key=key,
-                         feasibility_wait_s=max(0.0, args.feasibility_wait_ms / 1000.0),
+                         feasibility_wait_s=args.feasibility_wait_ms / 1000.0,
                          # a lossy link loses heartbeats and capability answers too: wait as patiently as
                          # --retries asks the transfers to
                          heartbeat_timeout_s=max(5.0, 3 * timeout_s, 0.5 * timeout_s * (args.retries + 1)),
@@ -125,8 +130,8 @@ def options_from_args(args: argparse.Namespace) -> UploadOptions:
 def run(args: argparse.Namespace) -> int:
     from gcs_planner.service.upload import prepare_upload, targets_for, upload_fleet
 
+    options = options_from_args(args)  # bad knobs are refused before anything is read or sent
     prepared = prepare_upload(args.dir)
-    options = options_from_args(args)
     vehicles = parse_vehicle_args(args.vehicle) if args.vehicle else None
     targets = targets_for(prepared.fleet, vehicles=vehicles, base_port=args.fleet_base_port, host=args.host)
     backend = BACKENDS[args.backend](targets, options)

@@ -7,6 +7,7 @@ transfers and commands to completion within their bounds. It never sleeps unboun
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -134,7 +135,7 @@ class VehicleSession:
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Pump messages until `predicate()` holds or `timeout_s` (s) passes."""
-        deadline = self.clock() + timeout_s
+        deadline = self.clock() + _finite(timeout_s, "wait_for")
         while not predicate():
             remaining = deadline - self.clock()
             if remaining <= 0:
@@ -146,7 +147,7 @@ class VehicleSession:
         """Wait up to `timeout_s` (s) for the vehicle's heartbeat. Besides sending ours, asks for one
         (REQUEST_MESSAGE HEARTBEAT every 0.5 s, to `expected_sysid` until the vehicle is known): a vehicle
         sends its own only once a second, so waiting alone costs half a second on average."""
-        deadline = self.clock() + timeout_s
+        deadline = self.clock() + _finite(timeout_s, "wait_heartbeat")
         next_request = self.clock()
         while self.heartbeat is None:
             now = self.clock()
@@ -163,7 +164,7 @@ class VehicleSession:
         """True once a heartbeat received after this call says disarmed (an older one may predate the arming);
         asks for heartbeats every 0.5 s meanwhile. False after `timeout_s` (s)."""
         before = self.heartbeat
-        deadline = self.clock() + timeout_s
+        deadline = self.clock() + _finite(timeout_s, "confirm_disarmed")
         next_request = self.clock()
         while not (self.heartbeat is not before and not self.armed):
             now = self.clock()
@@ -188,7 +189,7 @@ class VehicleSession:
     def run(self, transfer: Transfer, max_duration_s: float | None = None) -> TransferResult:
         """Drive `transfer` to its end; `max_duration_s` (s) bounds a vehicle that keeps re-requesting forever."""
         start = self.clock()
-        limit = max_duration_s if max_duration_s is not None else _default_bound(transfer)
+        limit = _finite(max_duration_s, "run") if max_duration_s is not None else _default_bound(transfer)
         self._send_all(transfer.start(start))
         overran = False
         while not transfer.done:
@@ -236,6 +237,7 @@ class VehicleSession:
         answers alike); None when the vehicle sends neither within `timeout_s` (s)."""
         if self.capabilities is not None:
             return self.capabilities
+        _finite(timeout_s, "request_capabilities")
         interval = min(1.0, max(timeout_s / 4, 0.05))
         deadline = self.clock() + timeout_s
         requests = ((MAV_CMD_REQUEST_MESSAGE, (MSG_AUTOPILOT_VERSION,)), (MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,)))
@@ -249,6 +251,13 @@ class VehicleSession:
             self.channel.command_long(cmd, *params)
             if self.wait_for(lambda: self.capabilities is not None, min(interval, remaining)):
                 return self.capabilities
+
+
+def _finite(timeout_s: float, what: str) -> float:
+    """`timeout_s` if finite: an infinite wait hangs and a NaN deadline never expires."""
+    if not math.isfinite(timeout_s):
+        raise LinkError(f"{what}: timeout must be a finite number of seconds, got {timeout_s!r}")
+    return timeout_s
 
 
 def _default_bound(transfer: Transfer) -> float:

@@ -20,7 +20,7 @@ from gcs_planner.mission.export import export_plan_dir
 from gcs_planner.mission.fleet_file import FLEET_FILE, read_fleet
 from gcs_planner.mission.items import Firmware
 from gcs_planner.planning.trajectories import Plan, write_plan
-from gcs_planner.service.results import FleetResult, UploadOptions, VehicleTarget
+from gcs_planner.service.results import MAX_FLIGHT_S, FleetResult, UploadOptions, VehicleTarget, check_wait_s
 from gcs_planner.service.stub_process import StubProcess
 from gcs_planner.service.upload import TRAJECTORIES_FILE, ProgressFn, prepare_from, upload_fleet
 
@@ -99,8 +99,10 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     LinkError when the simulated fleet cannot start."""
     if profile not in Firmware.ALL:
         raise ScenarioError(f"--profile {profile!r} unknown (known: {', '.join(Firmware.ALL)})")
-    if not speedup > 0:
-        raise ScenarioError(f"--speedup must be > 0, got {speedup}")
+    if not (math.isfinite(speedup) and 0 < speedup <= 1e4):
+        raise ScenarioError(f"--speedup must be a finite number in (0, 10000], got {speedup}")
+    if flight_timeout_s is not None:
+        check_wait_s("flight_timeout_s", flight_timeout_s, MAX_FLIGHT_S)
     timings: dict[str, float] = {}
     t0 = time.monotonic()
     name = plan.scenario if plan is not None else ""

@@ -6,10 +6,24 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from gcs_planner.errors import FileFormatError
 from gcs_planner.protocol.identity import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID
 from gcs_planner.protocol.transfer import DEFAULT_NO_SPACE_WAIT_S, DEFAULT_RETRIES, DEFAULT_TIMEOUT_S
 
 Home = tuple[float, float, float]  # (lat_deg, lon_deg, alt_amsl_m)
+MAX_WAIT_S = 3600.0  # (s) no single wait of an upload is longer than an hour
+MAX_RETRIES = 100
+MAX_FLIGHT_S = 86400.0  # (s) bound on a whole flight
+
+
+def check_wait_s(name: str, value: object, upper_s: float = MAX_WAIT_S, *, zero_ok: bool = False) -> float:
+    """`value` as seconds if finite and in (0, upper_s] ([0, ...] with zero_ok); FileFormatError naming it."""
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and (
+        0 <= value if zero_ok else 0 < value) and value <= upper_s
+    if not ok:
+        raise FileFormatError(f"{name} must be a finite number of seconds in {'[' if zero_ok else '('}0, "
+                              f"{upper_s:g}], got {value!r}")
+    return float(value)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -39,6 +53,15 @@ class UploadOptions:
     capability_timeout_s: float = 3.0
     no_space_wait_s: float = DEFAULT_NO_SPACE_WAIT_S
     readback: bool = True
+
+    def __post_init__(self) -> None:
+        # every wait of an upload is bounded by these: inf or NaN would make one unbounded (NaN never expires)
+        for name in ("timeout_s", "heartbeat_timeout_s", "capability_timeout_s"):
+            check_wait_s(f"upload option {name}", getattr(self, name))
+        for name in ("feasibility_wait_s", "no_space_wait_s"):
+            check_wait_s(f"upload option {name}", getattr(self, name), zero_ok=True)
+        if not (isinstance(self.retries, int) and 0 <= self.retries <= MAX_RETRIES):
+            raise FileFormatError(f"upload option retries must be an integer 0-{MAX_RETRIES}, got {self.retries!r}")
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,14 @@ from gcs_planner.mission.fleet_file import FLEET_FILE, FleetFile, read_fleet
 from gcs_planner.planning.trajectories import Plan, read_plan
 from gcs_planner.planning.verify import verify_plan
 from gcs_planner.service.backend import Backend, NativeBackend
-from gcs_planner.service.results import FleetResult, UploadOptions, VehicleResult, VehicleTarget
+from gcs_planner.service.results import (
+    MAX_FLIGHT_S,
+    FleetResult,
+    UploadOptions,
+    VehicleResult,
+    VehicleTarget,
+    check_wait_s,
+)
 
 TRAJECTORIES_FILE = "trajectories.json"
 ProgressFn = Callable[[int, str], None]  # (vehicle_id, "started" | "accepted" | result name)
@@ -158,6 +165,8 @@ def upload_fleet(prepared: PreparedUpload, targets: Sequence[VehicleTarget], opt
     Vehicles failing the pre-upload checks are refused before anything is sent to any vehicle of the fleet
     (result CHECK_FAILED). Raises LinkError only for a connection that cannot be opened at all."""
     options = options or UploadOptions()
+    if flight_timeout_s is not None:
+        check_wait_s("flight_timeout_s", flight_timeout_s, MAX_FLIGHT_S)
     t0 = time.monotonic()
     own_backend = backend is None
     be: Backend = backend if backend is not None else NativeBackend(targets, options)
