@@ -41,13 +41,16 @@ class NoSafePoint(Exception):
 
 
 def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float, drone: int,
-                 index: int) -> np.ndarray:
-    """The preset at a safe altitude; if its column is unflyable, the nearest flyable spot within the deviation."""
+                 index: int, floor_m: float | None = None) -> np.ndarray:
+    """The preset at a safe altitude; if its column is unflyable, the nearest flyable spot within the deviation.
+
+    floor_m: `air.floor_at` of the preset when the caller has it (batched over all presets).
+    """
     top = air.altitude_max_m - TOP_MARGIN_M
     low = air.altitude_min_m + MARGIN_M
     x, y, z = preset
     z = min(z, top)  # the allocation's altitude is a wish; the band top with our margin wins
-    raster = air.floor_at(x, y) + MARGIN_M
+    raster = (air.floor_at(x, y) if floor_m is None else floor_m) + MARGIN_M
     # prefer the raster's floor (legs from here then pass the cheap test); the exact floor where that is too high
     need = max(z, low, raster if raster <= top else air.point_floor(x, y) + MARGIN_M)
     if need <= top:
@@ -185,9 +188,11 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     """
     sweep, kept = [], []
     problems = []
+    xy = np.array([(p[0], p[1]) for p in presets], float).reshape(-1, 2)
+    floors = air.box_floors(xy, xy)  # = floor_at of every preset, one batched query
     for k, p in enumerate(presets):
         try:
-            sweep.append(_lift_preset(air, p, dev_m, drone_id, k))
+            sweep.append(_lift_preset(air, p, dev_m, drone_id, k, float(floors[k])))
             kept.append(k)
         except NoSafePoint as exc:
             problems.append(str(exc))
