@@ -113,3 +113,25 @@ def test_lost_arm_ack_still_disarms_that_vehicle_and_the_others(tmp_path: Path) 
     assert by_id[1].flight is not None and "not acknowledged" in by_id[1].flight.reason
     assert "disarmed" in by_id[1].flight.reason and "STILL ARMED" not in by_id[1].flight.reason
     assert all(not sv["flight"]["armed"] and not sv["flight"]["started"] for sv in report["vehicles"])
+
+
+def test_swapped_connections_are_caught_before_arming(tmp_path: Path) -> None:
+    prepared, fleet_file, stub_fleet = _fleet(tmp_path, 2)
+    with stub_fleet as stub:
+        right = _targets(fleet_file, stub)
+        # the operator swapped the two connections: vehicle 0's mission would fly from pad 1 and vice versa
+        swapped = [VehicleTarget(a.vehicle_id, b.connection, b.sysid, a.home) for a, b in zip(right, right[::-1])]
+        res = upload_fleet(prepared, swapped, FAST, fly=True, flight_timeout_s=10.0)
+        report = stub.report()
+    assert res.all_accepted  # the upload itself cannot tell
+    assert not res.flown and "pads" in res.note and "nobody was armed" in res.note
+    assert all(v.flight is not None and "not on its pad" in v.flight.reason and "m from" in v.flight.reason
+               for v in res.vehicles)
+    assert all(not sv["flight"]["armed"] and not sv["flight"]["started"] for sv in report["vehicles"])
+
+
+def test_vehicles_on_their_pads_fly(tmp_path: Path) -> None:
+    prepared, fleet_file, stub_fleet = _fleet(tmp_path, 2)
+    with stub_fleet as stub:
+        res = upload_fleet(prepared, _targets(fleet_file, stub), FAST, fly=True, flight_timeout_s=20.0)
+    assert res.flown and res.all_completed, [v.flight for v in res.vehicles]

@@ -26,6 +26,7 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 MSG_AUTOPILOT_VERSION = 148
+MSG_GLOBAL_POSITION_INT = 33
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_AUTOPILOT_INVALID = 8
 MAV_RESULT_ACCEPTED = 0
@@ -175,6 +176,22 @@ class VehicleSession:
                 self._request_heartbeat(None)
             self.pump(min(deadline, next_request) - now)
         return True
+
+    def fresh_position(self, timeout_s: float) -> Any | None:
+        """A GLOBAL_POSITION_INT received after this call (asked for every 0.5 s with REQUEST_MESSAGE: the
+        stream rate may be low), or None after `timeout_s` (s). An older one may predate a move."""
+        before = self.position
+        deadline = self.clock() + _finite(timeout_s, "fresh_position")
+        next_request = self.clock()
+        while self.position is before:
+            now = self.clock()
+            if now >= deadline:
+                return None
+            if now >= next_request:
+                next_request = now + _HEARTBEAT_REQUEST_PERIOD_S
+                self.channel.command_long(MAV_CMD_REQUEST_MESSAGE, MSG_GLOBAL_POSITION_INT)
+            self.pump(min(deadline, next_request) - now)
+        return self.position
 
     def _request_heartbeat(self, expected_sysid: int | None) -> None:
         target = self.channel.sysid if self.channel.sysid is not None else (expected_sysid or 0)

@@ -29,6 +29,8 @@ from gcs_planner.mission.items import Firmware
 from gcs_planner.service.backend import NativeBackend
 from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleTarget
 
+PAD_TOLERANCE_M = 3.0  # (m) horizontal: how far from its fleet.json home a vehicle may stand and still arm
+PAD_POSITION_WAIT_S = 3.0  # (s) for a fresh GLOBAL_POSITION_INT before arming
 START_CONFIRM_S = 1.0  # (s) after the burst; at a simulated 200x a second late is 200 s of someone else's flight
 
 
@@ -71,9 +73,12 @@ class SeparationTracker:
 
 
 def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded: FleetResult,
-              missions: Mapping[int, VehicleMissions], *, timeout_s: float) -> FleetResult:
+              missions: Mapping[int, VehicleMissions], *, timeout_s: float,
+              pad_tolerance_m: float | None = None) -> FleetResult:
     """Fly every target (all must have accepted); returns `uploaded` with each vehicle's FlightOutcome and the
-    minimum separation seen. `timeout_s` (s) bounds the whole flight."""
+    minimum separation seen. `timeout_s` (s) bounds the whole flight. With `pad_tolerance_m` (m; upload_fleet
+    passes PAD_TOLERANCE_M) nobody arms unless every vehicle reports a position that close to its target's home:
+    a swapped connection would otherwise fly drone A's mission from pad B."""
     if not targets:
         return uploaded
     h = targets[0].home
@@ -91,6 +96,7 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
         for link, packet in packets:  # packed beforehand: the burst is only sendto calls
             link.send_packed(packet)
 
+    pads = threading.Barrier(len(targets))
     barrier = threading.Barrier(len(targets), action=start_all)
     verdict = StartVerdict([t.vehicle_id for t in targets])
     outcomes: dict[int, FlightOutcome] = {}
@@ -106,8 +112,13 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
 
         sess.observers.append(on_msg)
         try:
-            out = _fly_one(sess, t.vehicle_id, barrier, verdict, last_seq, timeout_s)
+            out = None
+            if pad_tolerance_m is not None:
+                out = _check_pad(sess, t, pads, pad_tolerance_m)
+            if out is None:
+                out = _fly_one(sess, t.vehicle_id, barrier, verdict, last_seq, timeout_s)
         except Exception as exc:  # keep the other vehicles' outcomes
+            pads.abort()
             barrier.abort()
             verdict.barrier.abort()
             out = FlightOutcome(False, False, False, reason=f"{type(exc).__name__}: {exc}")
@@ -124,12 +135,43 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
     vehicles = tuple(replace(v, flight=outcomes.get(v.vehicle_id)) for v in uploaded.vehicles)
     sep = tracker.min_m if math.isfinite(tracker.min_m) else None
     note = uploaded.note
+    off_pad = sorted(vid for vid, o in outcomes.items()
+                     if o.reason.startswith(("not on its pad", "no GLOBAL_POSITION_INT")))
+    if off_pad:
+        vehicles = tuple(replace(v, flight=outcomes.get(v.vehicle_id)) for v in uploaded.vehicles)
+        return replace(uploaded, vehicles=vehicles, flown=False, note=(
+            f"not flown: vehicle(s) {', '.join(map(str, off_pad))} not shown on their pads (fleet.json home within "
+            f"{pad_tolerance_m:g} m); nobody was armed"))
     late = verdict.late
     if late or verdict.broken:
         note = (f"start aborted: vehicle(s) {', '.join(map(str, late)) or '?'} did not confirm MISSION_START within "
                 f"{START_CONFIRM_S:g} s of the burst; the fleet flies only as a whole, so every vehicle was "
                 f"stopped (started ones landed, the others disarmed)")
     return replace(uploaded, vehicles=vehicles, flown=True, min_separation_m=sep, note=note)
+
+
+def _check_pad(sess: VehicleSession, t: VehicleTarget, pads: threading.Barrier,
+               tolerance_m: float) -> FlightOutcome | None:
+    """None when this vehicle and every other one stand on their pads; else why this one is not armed."""
+    pos = sess.fresh_position(PAD_POSITION_WAIT_S)
+    why = ""
+    if pos is None:
+        why = f"no GLOBAL_POSITION_INT within {PAD_POSITION_WAIT_S:g} s: cannot tell it is on its pad"
+    else:
+        x, y, _ = geodetic_to_enu(Origin(*t.home), pos.lat / 1e7, pos.lon / 1e7, t.home[2])
+        off = math.hypot(x, y)
+        if not off <= tolerance_m:
+            why = (f"not on its pad: it reports {pos.lat / 1e7:.7f}, {pos.lon / 1e7:.7f}, {off:.1f} m from "
+                   f"fleet.json's home {t.home[0]:.7f}, {t.home[1]:.7f} (limit {tolerance_m:g} m; a swapped "
+                   f"connection?)")
+    if why:
+        pads.abort()
+        return FlightOutcome(False, False, False, reason=f"{why}: nobody armed")
+    try:
+        pads.wait(timeout=PAD_POSITION_WAIT_S + 5.0)
+    except threading.BrokenBarrierError:
+        return FlightOutcome(False, False, False, reason="another vehicle is not on its pad: nobody armed")
+    return None
 
 
 def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, verdict: StartVerdict,

@@ -193,12 +193,13 @@ def upload_fleet(prepared: PreparedUpload, targets: Sequence[VehicleTarget], opt
                 refused = [str(v.vehicle_id) for v in ordered if not v.accepted]
                 return replace(fleet_result, note=f"not flown: vehicle(s) {', '.join(refused)} refused; the fleet "
                                                   f"starts only as a whole, so none was armed")
-            from gcs_planner.service.flight import fly_fleet
+            from gcs_planner.service.flight import PAD_TOLERANCE_M, fly_fleet
 
             if not isinstance(be, NativeBackend):
                 return replace(fleet_result, note=f"not flown: backend {be.name} cannot fly")
             timeout = flight_timeout_s if flight_timeout_s is not None else _flight_timeout(prepared.plan, 1.0)
-            fleet_result = fly_fleet(be, targets, fleet_result, prepared.missions, timeout_s=timeout)
+            fleet_result = fly_fleet(be, targets, fleet_result, prepared.missions, timeout_s=timeout,
+                                     pad_tolerance_m=PAD_TOLERANCE_M)
             fleet_result = replace(fleet_result, elapsed_s=time.monotonic() - t0)
         return fleet_result
     finally:
