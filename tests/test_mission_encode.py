@@ -293,16 +293,39 @@ def test_timing_property(legs, climb_z):
         assert min(abs(t - shift - c) for c in cands) < 1e-3 * max(1.0, t) + slack
 
 
-def test_too_slow_leg_flies_at_the_minimum_and_waits():
+def test_too_slow_plan_leg_is_refused_by_encoder_and_verifier():
+    """1 m in 10 s (0.1 m/s) is slower than a vehicle flies a leg: flown at 0.2 m/s and waited out, the drone
+    would be 0.5 m ahead of the verified linear schedule. Both the verifier and the encoder refuse it."""
+    from gcs_planner.planning.verify import verify_plan
+
     plan = sample_plan(1)
     d = _drone([(0, 0, 0), (0, 0, 30), (1, 0, 30), (11, 0, 30), (0, 0, 30), (0, 0, 0)], [0, 8, 18, 20, 25, 35])
-    vm = encode_vehicle(plan, d, accel_mps2=INSTANT)
-    speeds = [it.param2 for it in vm.mission if it.command == Command.DO_CHANGE_SPEED]
-    assert min(speeds) == pytest.approx(MIN_SPEED_MPS)  # 1 m in 10 s would be 0.1 m/s
-    wp = [it for it in vm.mission if it.command == Command.NAV_WAYPOINT]
-    # then waits at (1, 0) instead of crawling: about 10 s - 1 m / 0.2 m/s (+ the sync hold's fraction), whole s
-    assert 4.0 <= wp[1].param1 <= 6.0 and wp[1].param1 == int(wp[1].param1)
-    shift = sync_shift_s(replace(plan, drones=(d,)), accel_mps2=INSTANT)
-    arrivals = simulate(replace(plan, drones=(d,)), vm.mission)
-    t_next = [t for t, pos, _ in arrivals if math.dist(pos, (11, 0, 30)) < 0.03][0]
-    assert t_next - shift == pytest.approx(20.0, abs=0.05)  # back on schedule at the next waypoint
+    with pytest.raises(EncodingError, match=r"drone 7: leg to waypoint 2 .* slower than the 0.2 m/s a vehicle "
+                                            r"flies; flown at that speed it would run 0.50 m ahead"):
+        encode_vehicle(plan, d, accel_mps2=INSTANT)
+    report = verify_plan(replace(plan, drones=(d,)))
+    assert [(v.kind, v.segment, round(v.amount_m, 6)) for v in report.violations] == [("speed", 1, 0.1)]
+    assert "slower than the 0.2 m/s a vehicle flies a waypoint leg" in report.violations[0].detail
+    # the slow climb above the pad (the vehicle's own rate) and waits shorter than 5 cm are not flagged
+    ok = _drone([(0, 0, 0), (0, 0, 30), (0, 0, 30), (0.02, 0, 30), (10, 0, 30), (0, 0, 30), (0, 0, 0)],
+                [0, 200, 205, 210, 215, 220, 230])
+    assert verify_plan(replace(plan, drones=(ok,))).ok
+
+
+def test_short_leg_after_a_hold_fraction_flies_at_the_minimum_on_schedule():
+    """A wait whose sub-second fraction goes to a short next leg can make that leg slower than 0.2 m/s: flown at
+    0.2 m/s it runs ahead by at most its length (< FLOOR_AHEAD_TOL_M), and is back on schedule after it."""
+    plan = sample_plan(1)
+    floor_legs = 0
+    for wait_s in np.arange(2.05, 3.0, 0.1):
+        d = _drone([(0, 0, 0), (0, 0, 30), (5, 0, 30), (5, 0, 30), (5.06, 0, 30), (10, 0, 30), (0, 0, 30),
+                    (0, 0, 0)], [0, 8, 10, 10 + wait_s, 10.05 + wait_s, 12.05 + wait_s, 16.05 + wait_s, 24.05 + wait_s])
+        own = replace(plan, drones=(d,))
+        vm = encode_vehicle(own, d, accel_mps2=INSTANT)
+        speeds = [it.param2 for it in vm.mission if it.command == Command.DO_CHANGE_SPEED]
+        floor_legs += any(sp == pytest.approx(MIN_SPEED_MPS) for sp in speeds)
+        shift = sync_shift_s(own, accel_mps2=INSTANT)
+        arrivals = simulate(own, vm.mission)
+        t_next = [t for t, pos, _ in arrivals if math.dist(pos, (10, 0, 30)) < 0.03][0]
+        assert t_next - shift == pytest.approx(12.05 + wait_s, abs=0.05)  # on schedule at the next waypoint
+    assert floor_legs > 0

@@ -92,3 +92,10 @@ def test_reader_bounds_coordinates(mutate, message) -> None:
     mutate(doc)
     with pytest.raises(FileFormatError, match=message):
         plan_from_json(doc)
+
+
+def test_reader_requires_times_to_start_at_zero() -> None:
+    doc = _doc()
+    doc["drones"][1]["times_s"] = [t + 5.0 for t in doc["drones"][1]["times_s"]]
+    with pytest.raises(FileFormatError, match=r"drones\[1\].times_s\[0\] must be 0 \(the common mission start"):
+        plan_from_json(doc)

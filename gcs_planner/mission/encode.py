@@ -24,7 +24,9 @@ Mission, in order (profile-neutral, seq from 0, no home item):
   stores the hold as whole seconds, so holds are whole seconds and the fraction is added to the next leg's time.
   A hold makes the vehicle stop, which costs v_in / 2a braking and v_out / 2a accelerating (a = ACCEL_MPS2): that
   is taken off the hold; a wait shorter than that is flown as a slower next leg, without stopping. A leg slower
-  than MIN_SPEED_MPS (ArduPilot's floor) is flown at that speed and the rest of its time waited at its end.
+  than MIN_SPEED_MPS (ArduPilot's floor) is flown at that speed and the rest of its time waited at its end, but
+  only when that keeps the vehicle within FLOOR_AHEAD_TOL_M (0.2 m) of the plan's linear schedule (a short leg
+  given a sub-second hold fraction); a slower leg of the plan itself raises EncodingError (verify flags it too).
 * ``NAV_WAYPOINT`` lat/lon = degrees * 1e7 (pymap3d via gcs_planner.geo), alt relative to home = local z.
 * ``NAV_LAND`` on the pad (the last item). Waypoints straight above the pad at the end (a vertical descent) are
   covered by the landing. Not RTL: RTL ignores the plan's altitudes and sends every drone home at once.
@@ -49,15 +51,19 @@ from gcs_planner.errors import EncodingError
 from gcs_planner.geo import Origin, enu_to_geodetic
 from gcs_planner.mission.items import Command, Firmware, Frame, MissionItem, MissionType, deg_to_e7
 from gcs_planner.planning.trajectories import DroneTrajectory, Plan
+
+# The verifier's numbers, so the two agree: legs shorter than MIN_LEG_M (PX4 refuses closer waypoints) are
+# encoded as holds; MIN_SPEED_MPS is ArduPilot's floor for a waypoint speed (WPNAV_WP_SPEED_MIN, 20 cm/s).
+from gcs_planner.planning.verify import MIN_LEG_M, MIN_SPEED_MPS
 from gcs_planner.world.scenario import altitude_problem, xy_problem
 
-MIN_LEG_M = 0.05  # PX4 refuses waypoints closer than this; shorter legs are encoded as holds
 PAD_TOL_M = 0.05  # a waypoint this close (horizontally) to the pad is "above the pad"
 GROUND_Z_M = 0.01  # at or below this, a waypoint is on the ground
 SYNC_DZ_M = 1.0  # the sync waypoint is this far above the takeoff target
 CLIMB_MPS = 2.5  # assumed takeoff climb rate: ArduPilot WPNAV_SPEED_UP default, sitl_stub (PX4 default: 3.0)
 ACCEL_MPS2 = 3.0  # assumed horizontal acceleration: PX4 MPC_ACC_HOR, sitl_stub (ArduPilot WPNAV_ACCEL: 2.5)
-MIN_SPEED_MPS = 0.2  # ArduPilot's floor for a waypoint speed (WPNAV_WP_SPEED_MIN, 20 cm/s)
+FLOOR_AHEAD_TOL_M = 0.2  # a leg flown at the floor may run this far ahead of the plan (a sub-second hold
+# fraction added to a short leg); a plan's own slow leg would run farther: verify refuses it, the encoder too
 SYNC_MIN_HOLD_S = 1.0  # every drone holds at least this long at its sync waypoint (so every drone stops there)
 MOUNT_MODE_MAVLINK_TARGETING = 2
 NADIR_PITCH_DEG = -90.0
@@ -166,6 +172,21 @@ def _shape(drone: DroneTrajectory) -> _Shape:
     return _Shape(wps, times, pad, start_index, descent_start, top_z)
 
 
+def _floor_ahead_m(length_m: float, leave_s: float, plan_leave_s: float, arrive_s: float) -> float:
+    """How far (m, along the leg) a vehicle that leaves at leave_s at MIN_SPEED_MPS and waits at the end gets
+    from the plan's linear motion, which leaves at plan_leave_s and arrives at arrive_s. Both are piecewise linear
+    in time, so the largest gap is at one of their break points."""
+    fly_end_s = leave_s + length_m / MIN_SPEED_MPS
+    span_s = max(arrive_s - plan_leave_s, 1e-9)
+
+    def gap(t: float) -> float:
+        flown = min(max((t - leave_s) * MIN_SPEED_MPS, 0.0), length_m)
+        planned = length_m * min(max((t - plan_leave_s) / span_s, 0.0), 1.0)
+        return abs(flown - planned)
+
+    return max(gap(t) for t in (leave_s, plan_leave_s, fly_end_s, arrive_s))
+
+
 def _takeoff_geometry(plan: Plan, top_z: float) -> tuple[float, float]:
     """(takeoff altitude, sync waypoint altitude): the sync waypoint is SYNC_DZ_M above the takeoff target (a
     waypoint on the takeoff point itself is refused by PX4); below the top when the band allows it."""
@@ -262,6 +283,11 @@ def encode_mission(plan: Plan, drone: DroneTrajectory, *, climb_mps: float = CLI
         speed = length / dt  # 3-D, as the planner and the verifier bound it (and as sitl_stub flies it)
         early_s = 0.0
         if speed < MIN_SPEED_MPS:  # slower than a vehicle flies: fly at the minimum, then wait at the target
+            ahead_m = _floor_ahead_m(length, at_s + spent, times[t - 1], times[t])
+            if ahead_m > FLOOR_AHEAD_TOL_M:
+                raise EncodingError(f"{where}: leg to waypoint {t} ({length:.2f} m in {dt:.2f} s) is slower than "
+                                    f"the {MIN_SPEED_MPS} m/s a vehicle flies; flown at that speed it would run "
+                                    f"{ahead_m:.2f} m ahead of the verified schedule (verify flags such legs)")
             speed = MIN_SPEED_MPS
             early_s = dt - length / speed
         if not (math.isfinite(commanded) and abs(speed - commanded) <= 1e-4 * max(1.0, commanded)):

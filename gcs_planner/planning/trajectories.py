@@ -11,7 +11,8 @@ Format (keys exactly; more are fine)::
      "metrics": {path_length_m, smoothness, coverage_m2, coverage_fraction, paper_coverage_m2,
                  solve_time_s, iterations, verified, min_clearance_m, min_separation_m}}
 
-All drones share one mission start: waypoint t of a drone is reached at its times_s[t] (times_s[0] = 0).
+All drones share one mission start: waypoint t of a drone is reached at its times_s[t] (times_s[0] = 0, enforced
+by the reader: the encoder starts every drone's climb at the mission start).
 """
 
 from __future__ import annotations
@@ -251,6 +252,9 @@ def plan_from_json(data: Any) -> Plan:
             raise FileFormatError(f"{where}: waypoints_m, times_s and presets_m must be lists")
         wp = tuple(_pt(w, 3, f"{where}.waypoints_m[{t}]") for t, w in enumerate(wps))
         ts = tuple(_f(t, f"{where}.times_s[{m}]") for m, t in enumerate(times))
+        if ts and ts[0] != 0.0:
+            raise FileFormatError(f"{where}.times_s[0] must be 0 (the common mission start, when every drone "
+                                  f"takes off), got {ts[0]}")
         if any(b < a for a, b in zip(ts, ts[1:], strict=False)):
             raise FileFormatError(f"{where}.times_s must be non-decreasing")
         pr = tuple(None if p is None else _pt(p, 2, f"{where}.presets_m[{t}]") for t, p in enumerate(presets))

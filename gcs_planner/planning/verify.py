@@ -15,7 +15,10 @@ What is checked (each violation names drone, segment, kind and amount):
   pads before their first and after their last time; on every interval between the two drones' merged waypoint
   times the relative position is linear, so the minimum distance is the closed-form minimum of a quadratic.
 * ``deviation``: sweep waypoints (preset not null) within deviation_m, horizontally, of their preset.
-* ``speed``: segment length / duration <= speed_mps (+1e-6); ``time``: times start >= 0 and never decrease.
+* ``speed``: segment length / duration <= speed_mps (+1e-6); and >= MIN_SPEED_MPS (0.2 m/s, ArduPilot's
+  WPNAV_WP_SPEED_MIN) for a segment of at least MIN_LEG_M (shorter ones are waits, flown as holds) that is not
+  the vertical climb / descent at the pad: a vehicle flies a slower leg at the floor and waits at its end, ahead of
+  this schedule (the encoder uses the same two numbers). ``time``: times start >= 0 and never decrease.
 * ``area``: every waypoint inside the operating area (segments follow: the area is convex).
 * ``no_fly``: no segment touches a no-fly zone, border included (zones are closed sets, as PX4's feasibility
   check treats them: a waypoint on the border is inside).
@@ -40,6 +43,9 @@ from gcs_planner.planning.trajectories import Plan
 TOL_M = 1e-6
 SPEED_TOL_MPS = 1e-6
 PAD_TOL_M = 0.01
+MIN_LEG_M = 0.05  # a shorter segment is a wait (the encoder turns it into a hold; PX4 refuses closer waypoints)
+MIN_SPEED_MPS = 0.2  # the slowest a vehicle flies a waypoint leg (ArduPilot WPNAV_WP_SPEED_MIN)
+CLIMB_TOL_M = 0.05  # a segment this close (horizontally) to the pad at both ends, at the start or end, is the climb
 MAX_PARTS = 256  # sub-segments per segment for the clearance prefilter
 MAX_WINDOW_CELLS = 2_000_000  # candidate cells held at once by the clearance prefilter (~16 MB per array)
 MAX_PAIRS = 50_000  # segment/box pairs per exact-distance batch (~6 MB per P x 15 x 3 array)
@@ -136,6 +142,16 @@ def _check_waypoints(plan: Plan, did: int, pad: tuple[float, float], w: np.ndarr
         else:
             out.append(Violation(did, int(s), "speed", float(length[s]),
                                  f"segment {s} moves {length[s]:.3f} m in zero time"))
+    over_pad = np.hypot(w[:, 0] - pad[0], w[:, 1] - pad[1]) <= CLIMB_TOL_M
+    lead = int(np.argmin(over_pad)) if not over_pad.all() else n
+    trail = int(np.argmin(over_pad[::-1])) if not over_pad.all() else n
+    for s in np.nonzero((length >= MIN_LEG_M) & (dt > 0) & (speed < MIN_SPEED_MPS - SPEED_TOL_MPS))[0]:
+        if s + 1 < lead or s >= n - trail:  # the take-off climb / landing descent: the vehicle's own rate
+            continue
+        out.append(Violation(did, int(s), "speed", float(MIN_SPEED_MPS - speed[s]),
+                             f"segment {s} flies {speed[s]:.3f} m/s over {length[s]:.2f} m, slower than the "
+                             f"{MIN_SPEED_MPS} m/s a vehicle flies a waypoint leg (it would fly {MIN_SPEED_MPS} m/s "
+                             "and wait at the end, ahead of this schedule)"))
     for k, p in enumerate(presets):
         if p is None:
             continue
