@@ -491,14 +491,9 @@ def _segment_box_dist2(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndar
     m = lo.shape[0]
     with np.errstate(divide="ignore", invalid="ignore"):
         brk = np.concatenate([(lo - a) / d, (hi - a) / d], axis=1)  # m x 6
-    brk = np.where(np.isfinite(brk), np.clip(brk, 0.0, 1.0), 0.0)
-    s = np.sort(np.concatenate([np.zeros((m, 1)), brk, np.ones((m, 1))], axis=1), axis=1)  # m x 8
-
-    def dist2(t: np.ndarray) -> np.ndarray:  # t: m x K
-        p = a[None, None, :] + t[:, :, None] * d[None, None, :]
-        g = np.maximum(np.maximum(lo[:, None, :] - p, p - hi[:, None, :]), 0.0)
-        return np.einsum("ijk,ijk->ij", g, g)
-
+    brk = np.where(np.isfinite(brk), np.minimum(np.maximum(brk, 0.0), 1.0), 0.0)
+    s = np.concatenate([np.zeros((m, 1)), brk, np.ones((m, 1))], axis=1)  # m x 8
+    s.sort(axis=1)
     mid = 0.5 * (s[:, :-1] + s[:, 1:])
     pm = a[None, None, :] + mid[:, :, None] * d[None, None, :]
     below = pm < lo[:, None, :]
@@ -508,8 +503,11 @@ def _segment_box_dist2(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndar
     num = -np.sum(np.where(active, d[None, None, :] * (a[None, None, :] - bound), 0.0), axis=2)
     den = np.sum(np.where(active, d[None, None, :] ** 2, 0.0), axis=2)
     star = np.where(den > 1e-18, num / np.where(den > 1e-18, den, 1.0), mid)
-    star = np.clip(star, s[:, :-1], s[:, 1:])
-    return np.minimum(dist2(s).min(axis=1), dist2(star).min(axis=1))
+    star = np.minimum(np.maximum(star, s[:, :-1]), s[:, 1:])
+    t = np.concatenate([s, star], axis=1)  # every candidate minimiser, evaluated at once
+    p = a[None, None, :] + t[:, :, None] * d[None, None, :]
+    g = np.maximum(np.maximum(lo[:, None, :] - p, p - hi[:, None, :]), 0.0)
+    return np.einsum("ijk,ijk->ij", g, g).min(axis=1)
 
 
 def _grid_graph(free: np.ndarray, h: float) -> csr_matrix:
