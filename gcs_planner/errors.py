@@ -8,7 +8,8 @@
     ├── EncodingError      a trajectory cannot become a mission
     ├── CheckError         a mission failed its pre-upload checks (carries one message per item)
     ├── LinkError          a MAVLink connection could not be opened or used
-    └── ProtocolError      a mission transfer failed (timeout, error ACK, read-back mismatch)
+    ├── ProtocolError      a mission transfer failed (timeout, error ACK, read-back mismatch)
+    └── OutputError        an output file or directory could not be written (bad --out, disk full)
 
 Every message says what failed, the offending value, and what to do next.
 """
@@ -62,3 +63,7 @@ class LinkError(PlannerError):
 
 class ProtocolError(PlannerError):
     """A mission transfer failed: timeout, error ACK, or read-back mismatch."""
+
+
+class OutputError(PlannerError):
+    """An output file or directory could not be written; the message names the path and the OS reason."""

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from gcs_planner.files import ensure_dir
 from gcs_planner.mission.export import export_plan_dir
 from gcs_planner.mission.items import Firmware
 from gcs_planner.planning.trajectories import read_plan
@@ -22,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     plan = read_plan(args.trajectories)
+    ensure_dir(args.out)  # OutputError naming a bad --out (e.g. under /dev/null), not a traceback
     export_plan_dir(plan, args.out, firmware=args.firmware, max_items=args.max_items)
     files = ["fleet.json"] + [name for d in plan.drones
                               for name in (f"vehicle-{d.id}.plan", f"vehicle-{d.id}.waypoints")]

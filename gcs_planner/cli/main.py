@@ -60,7 +60,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"gcs-planner: error: command {args.command!r} is not available in this build", file=sys.stderr)
         return EXIT_USAGE
     try:
-        return int(modules[args.command].run(args))  # type: ignore[attr-defined]
+        code = int(modules[args.command].run(args))  # type: ignore[attr-defined]
+        sys.stdout.flush()  # a closed pipe shows up here, not at interpreter exit
+        return code
+    except BrokenPipeError:  # `gcs-planner verify DIR | head`: the reader left; not an error worth a traceback
+        _silence_stdout()
+        return EXIT_FAILED
     except PlannerError as exc:
         if getattr(args, "debug", False):
             raise
@@ -71,10 +76,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
-def _is_input_error(exc: PlannerError) -> bool:
-    from gcs_planner.errors import FileFormatError, ScenarioError
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush does not raise BrokenPipeError again."""
+    import os
 
-    return isinstance(exc, ScenarioError | FileFormatError)
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout without a file descriptor (captured by a test)
+        pass
+
+
+def _is_input_error(exc: PlannerError) -> bool:
+    from gcs_planner.errors import FileFormatError, OutputError, ScenarioError
+
+    return isinstance(exc, ScenarioError | FileFormatError | OutputError)
 
 
 def run() -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs_planner.errors import PlannerError
+from gcs_planner.files import ensure_dir
 from gcs_planner.planning.method import IterationInfo
 from gcs_planner.planning.methods import METHODS
 from gcs_planner.planning.plot import plot_plan
@@ -54,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         from gcs_planner.errors import FileFormatError
 
         raise FileFormatError(f"--out {out} exists and is not a directory")
+    ensure_dir(out)  # an unwritable --out fails now, not after the planning
     if sys.stderr.isatty() and not args.json:
         from rich.console import Console
 
