@@ -93,3 +93,16 @@ def test_fleet_reader_bounds_coordinates(tmp_path: Path, mutate, message) -> Non
     path.write_text(json.dumps(doc))
     with pytest.raises(FileFormatError, match=message):
         read_fleet(path)
+
+
+def test_plan_reader_bounds_home() -> None:
+    from gcs_planner.mission.encode import pad_home
+    from gcs_planner.mission.qgc_plan import plan_to_json, read_qgc_plan_full
+
+    plan = sample_plan(1)
+    d = plan.drones[0]
+    doc = plan_to_json(encode_vehicle(plan, d), pad_home(plan, d), "ardupilot")
+    assert read_qgc_plan_full(json.dumps(doc))[1] == pad_home(plan, d)
+    doc["mission"]["plannedHomePosition"][2] = 1e300
+    with pytest.raises(FileFormatError, match=r"plannedHomePosition\[2\] \(alt_amsl\) 1e\+300 m is outside"):
+        read_qgc_plan_full(json.dumps(doc))

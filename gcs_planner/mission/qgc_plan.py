@@ -28,6 +28,7 @@ from gcs_planner.mission.items import (
     canonical_frame,
     deg_to_e7,
 )
+from gcs_planner.world.scenario import altitude_problem
 
 GLOBAL_FRAMES = frozenset({Frame.GLOBAL, Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_INT, Frame.GLOBAL_RELATIVE_ALT_INT,
                            Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT})
@@ -271,6 +272,10 @@ def plan_from_json(data: Any, *, vehicle_id: int | None = None) -> tuple[Vehicle
     home = tuple(_num(v, f"mission.plannedHomePosition[{k}]") for k, v in enumerate(hp))
     if not all(math.isfinite(v) for v in home):
         raise FileFormatError(f"mission.plannedHomePosition {hp!r} must be finite")
+    if not (-90.0 <= home[0] <= 90.0 and -180.0 <= home[1] <= 180.0):
+        raise FileFormatError(f"mission.plannedHomePosition {hp!r}: lat/lon out of range")
+    if altitude_problem(home[2]):
+        raise FileFormatError(f"mission.plannedHomePosition[2] (alt_amsl) {altitude_problem(home[2])}")
     items = _read_items(_list(mission.get("items", []), "mission.items"))
     fence = _read_fence(_obj(doc.get("geoFence", {}), "geoFence"))
     rally = _read_rally(_obj(doc.get("rallyPoints", {}), "rallyPoints"))
