@@ -3,17 +3,24 @@ traceback; a plan directory is never left mixing new trajectories with an older 
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from _e2e_plans import strip_plan
 
+import gcs_planner.cli.plan_cmd as plan_cmd
 from gcs_planner.cli.main import main
 from gcs_planner.errors import OutputError
 from gcs_planner.files import write_text_atomic
+from gcs_planner.mission.export import export_plan_dir
 from gcs_planner.planning.trajectories import write_plan
+from gcs_planner.planning.verify import verify_plan
+from gcs_planner.service.upload import prepare_upload
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,3 +50,38 @@ def test_closed_stdout_pipe_is_not_a_traceback(tmp_path: Path) -> None:
     err = p.stderr.read().decode()
     p.wait(timeout=60)
     assert "Traceback" not in err and "BrokenPipeError" not in err, err
+
+
+def _fake_planner(monkeypatch: pytest.MonkeyPatch, plan) -> None:  # type: ignore[no-untyped-def]
+    monkeypatch.setattr(plan_cmd, "load_scenario", lambda path: SimpleNamespace(name="strips"))
+    monkeypatch.setattr(plan_cmd, "plan_scenario_full",
+                        lambda scenario, method, progress=None: SimpleNamespace(plan=plan, report=verify_plan(plan)))
+
+
+def test_plan_into_an_old_plan_dir_removes_stale_vehicle_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    old = strip_plan(3)
+    write_plan(tmp_path / "trajectories.json", old)
+    export_plan_dir(old, tmp_path, "ardupilot")
+    _fake_planner(monkeypatch, strip_plan(2))
+    assert main(["plan", "x.toml", "--out", str(tmp_path), "--json"]) == 0
+    names = sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("."))
+    assert "vehicle-2.plan" not in names and "vehicle-2.waypoints" not in names
+    assert json.loads((tmp_path / "fleet.json").read_text())["vehicles"][-1]["id"] == 1
+    assert set(prepare_upload(tmp_path).missions) == {0, 1}
+
+
+def test_failed_export_leaves_no_old_fleet_beside_new_trajectories(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    old = strip_plan(2)
+    write_plan(tmp_path / "trajectories.json", old)
+    export_plan_dir(old, tmp_path, "ardupilot")
+    new = strip_plan(2)
+    new = replace(new, drones=(new.drones[0], replace(new.drones[1], id=300)))  # no MAVLink sysid: export fails
+    _fake_planner(monkeypatch, new)
+    assert main(["plan", "x.toml", "--out", str(tmp_path), "--json"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert "mission export failed" in out["note"]
+    assert not (tmp_path / "fleet.json").exists()
+    assert not list(tmp_path.glob("vehicle-*"))
+    assert json.loads((tmp_path / "trajectories.json").read_text())["drones"][1]["id"] == 300

@@ -14,13 +14,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gcs_planner.errors import PlannerError
 from gcs_planner.files import ensure_dir
 from gcs_planner.planning.method import IterationInfo
 from gcs_planner.planning.methods import METHODS
-from gcs_planner.planning.plot import plot_plan
 from gcs_planner.planning.service import plan_scenario_full
-from gcs_planner.planning.trajectories import write_plan
+from gcs_planner.service.plan_dir import write_plan_dir
 from gcs_planner.world.scenario import load_scenario
 
 MAX_SHOWN = 15
@@ -65,25 +63,13 @@ def run(args: argparse.Namespace) -> int:
     else:
         outcome = plan_scenario_full(scenario, args.method)
     plan = outcome.plan
-    out.mkdir(parents=True, exist_ok=True)
-    write_plan(out / "trajectories.json", plan)
-    plot_plan(plan, out / "plan.png")
-    files = ["trajectories.json", "plan.png"]
-    export_note = ""
-    export_failed = False
-    try:
-        from gcs_planner.mission.export import export_plan_dir
-    except ModuleNotFoundError as exc:
-        if not (exc.name or "").startswith("gcs_planner.mission"):
-            raise
-        export_note = "mission export not available in this build: no fleet.json / .plan / .waypoints written"
-    else:
-        try:
-            export_plan_dir(plan, out, args.firmware)
-            files += ["fleet.json"] + [f"vehicle-{d.id}.{ext}" for d in plan.drones for ext in ("plan", "waypoints")]
-        except PlannerError as exc:
-            export_failed = True
-            export_note = f"mission export failed: {exc}"
+    # rendered in memory, then written with trajectories.json last; a failed export leaves no stale fleet files
+    written = write_plan_dir(plan, out, args.firmware)
+    files = list(written.files)
+    export_failed = bool(written.export_error)
+    export_note = f"mission export failed: {written.export_error}" if export_failed else ""
+    if written.removed:
+        export_note += (" " if export_note else "") + f"removed stale {', '.join(written.removed)}"
     m = plan.metrics
     assert m is not None
     if args.json:

@@ -14,19 +14,18 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from gcs_planner.errors import LinkError, PlannerError, PlanningError, ScenarioError
-from gcs_planner.files import write_json_atomic
-from gcs_planner.mission.export import export_plan_dir
+from gcs_planner.errors import EncodingError, LinkError, PlanningError, ScenarioError
+from gcs_planner.files import ensure_dir, write_json_atomic
 from gcs_planner.mission.fleet_file import FLEET_FILE, read_fleet
 from gcs_planner.mission.items import Firmware
-from gcs_planner.planning.trajectories import Plan, write_plan
+from gcs_planner.planning.trajectories import Plan
+from gcs_planner.service.plan_dir import write_plan_dir
 from gcs_planner.service.results import MAX_FLIGHT_S, FleetResult, UploadOptions, VehicleTarget, check_wait_s
 from gcs_planner.service.stub_process import StubProcess
-from gcs_planner.service.upload import TRAJECTORIES_FILE, ProgressFn, prepare_from, upload_fleet
+from gcs_planner.service.upload import ProgressFn, prepare_from, upload_fleet
 
 DEFAULT_SCENARIO = "missions/paper-5.toml"
 REPORT_FILE = "report.json"
-PLOT_FILE = "plan.png"
 
 
 def default_scenario_path() -> Path:
@@ -112,13 +111,14 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     out = Path(out_dir) if out_dir is not None else Path("out") / f"fly-{name or 'plan'}"
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out {out} exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
-    write_plan(out / TRAJECTORIES_FILE, plan)
-    _plot(plan, out / PLOT_FILE)
-    if plan.metrics is None or not plan.metrics.verified:
+    ensure_dir(out)
+    written = write_plan_dir(plan, out, profile)  # in memory first, trajectories.json last, no stale files
+    if plan.metrics is None or plan.metrics.verified is not True:
         raise PlanningError(f"the plan for {name!r} did not pass the independent verifier; written to {out} but "
                             f"never uploaded or flown (see gcs-planner verify {out})")
-    export_plan_dir(plan, out, profile)
+    if written.export_error:
+        raise EncodingError(f"the plan for {name!r} cannot become missions: {written.export_error}; nothing "
+                            f"was uploaded or flown")
     fleet_file = read_fleet(out / FLEET_FILE)
     prepared = prepare_from(plan, fleet_file)
     timings["write_s"] = time.monotonic() - t0 - timings["plan_s"]
@@ -163,19 +163,6 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
 def _all_landed(report: dict[str, Any]) -> bool:
     vs = report.get("vehicles", [])
     return bool(vs) and all(not (v.get("flight") or {}).get("armed", False) for v in vs)
-
-
-def _plot(plan: Plan, path: Path) -> None:
-    try:
-        from gcs_planner.planning.plot import plot_plan
-    except ModuleNotFoundError:  # plotting not built: the rest still works
-        return
-    try:
-        plot_plan(plan, path)
-    except PlannerError:
-        raise
-    except Exception as exc:  # a plotting failure must not stop a flight
-        raise PlanningError(f"cannot draw {path}: {exc}") from None
 
 
 def _json_safe(obj: Any) -> Any:
