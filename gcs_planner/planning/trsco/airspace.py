@@ -346,7 +346,7 @@ class Airspace:
         wn = v1 - v0
         src, dst = (su - u0) * wn + (sv - v0), (gu - u0) * wn + (gv - v0)
         dist, pred = csgraph.dijkstra(_grid_graph(free, self.h_m), indices=src, return_predecessors=True,
-                                      directed=False)
+                                      directed=True)
         if not np.isfinite(dist[dst]):
             return None
         chain = [dst]
@@ -371,7 +371,7 @@ class Airspace:
             return None
         straight = self.h_m * math.hypot(su - gu, sv - gv)
         for limit in (1.6 * straight + 12.0, 4.0 * straight + 40.0, np.inf):  # the search region grows only if
-            dist, pred, _ = csgraph.dijkstra(graph, indices=src, return_predecessors=True, directed=False,
+            dist, pred, _ = csgraph.dijkstra(graph, indices=src, return_predecessors=True, directed=True,
                                              min_only=True, limit=limit)  # the detour is long (path exists)
             if np.isfinite(dist[dst]).any():
                 break
@@ -511,7 +511,10 @@ def _segment_box_dist2(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndar
 
 
 def _grid_graph(free: np.ndarray, h: float) -> csr_matrix:
-    """8-connected graph over free cells; a diagonal step needs both cells beside it free (no corner cutting)."""
+    """8-connected graph over free cells; a diagonal step needs both cells beside it free (no corner cutting).
+
+    Symmetric (each edge stored both ways), for `csgraph.dijkstra(..., directed=True)`.
+    """
     nu, nv = free.shape
     idx = np.arange(nu * nv).reshape(nu, nv)
 
@@ -531,7 +534,9 @@ def _grid_graph(free: np.ndarray, h: float) -> csr_matrix:
         cols.append(idx[tu, tv][ok])
         w.append(np.full(int(ok.sum()), h * math.hypot(du, dv)))
     r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
-    return csr_matrix((ww, (r, c)), shape=(nu * nv, nu * nv))
+    # both directions stored: Dijkstra runs as directed on it (undirected mode would symmetrise on every call)
+    return csr_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]), np.concatenate([c, r]))),
+                      shape=(nu * nv, nu * nv))
 
 
 def _fine_dilation(fine: np.ndarray, h: float, c: float) -> np.ndarray:
