@@ -153,6 +153,10 @@ def _clearance_floor(city: City, clearance_m: float, x: np.ndarray, y: np.ndarra
     k = int(math.ceil(clearance_m / cell)) + 1
     di, dj = (a.ravel() for a in np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij"))
     c2 = clearance_m * clearance_m
+    # a cell at offset (di, dj) is at least (|di| - 1, |dj| - 1) cells away from any point of the centre cell:
+    # offsets that far can never be within the clearance (about a third of the square)
+    reach = (np.maximum(np.abs(di) - 1, 0) ** 2 + np.maximum(np.abs(dj) - 1, 0) ** 2) * cell * cell < c2
+    di, dj = di[reach], dj[reach]
     heights = city.heights_m
     if len(xf) * len(di) > 200_000:  # many points: loop over the offsets, vectorised over points
         return _clearance_floor_by_offset(city, clearance_m, xf, yf, k).reshape(shape)
