@@ -312,6 +312,15 @@ def test_too_slow_plan_leg_is_refused_by_encoder_and_verifier():
     assert verify_plan(replace(plan, drones=(ok,))).ok
 
 
+def test_late_start_is_refused():
+    """The encoder starts every climb at the mission start; a trajectory built to start later is refused (the
+    trajectories.json reader refuses it too)."""
+    plan = sample_plan(1)
+    d = _drone([(0, 0, 0), (0, 0, 30), (10, 0, 30), (0, 0, 30), (0, 0, 0)], [5, 13, 17, 21, 29])
+    with pytest.raises(EncodingError, match=r"drone 7: times_s\[0\] is 5.0 s; a flight starts at the mission start"):
+        encode_vehicle(replace(plan, drones=(d,)), d)
+
+
 def test_short_leg_after_a_hold_fraction_flies_at_the_minimum_on_schedule():
     """A wait whose sub-second fraction goes to a short next leg can make that leg slower than 0.2 m/s: flown at
     0.2 m/s it runs ahead by at most its length (< FLOOR_AHEAD_TOL_M), and is back on schedule after it."""

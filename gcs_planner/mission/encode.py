@@ -142,6 +142,8 @@ def _shape(drone: DroneTrajectory) -> _Shape:
             raise EncodingError(f"{where}: waypoint {t} {w} at {times[t]} s is not finite")
         if xy_problem(w):
             raise EncodingError(f"{where}: waypoint {t} {xy_problem(w)}")
+    if times and times[0] != 0.0:  # every drone's climb starts at the mission start (read_plan enforces it too)
+        raise EncodingError(f"{where}: times_s[0] is {times[0]} s; a flight starts at the mission start, 0 s")
     pad = (float(drone.pad_m[0]), float(drone.pad_m[1]))
     airborne = [t for t, w in enumerate(wps) if w[2] > GROUND_Z_M]
     if not airborne:
