@@ -227,17 +227,29 @@ def _give_flyable_screening(world: World, groups: list[np.ndarray], weights: np.
     return groups
 
 
+def _samples(poly: np.ndarray, step: float) -> np.ndarray:
+    """The polyline's first point, then per leg n = ceil(length / step) evenly spaced points up to its end.
+
+    All legs at once; the fractions are those of np.linspace(0, 1, n + 1)[1:] (i * (1 / n), the last exactly 1).
+    """
+    if len(poly) < 2:
+        return poly[:1].copy()
+    a, b = poly[:-1], poly[1:]
+    n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / step).astype(np.int64))
+    leg = np.repeat(np.arange(len(n)), n)
+    first = np.concatenate([[0], np.cumsum(n)[:-1]])
+    i = np.arange(int(n.sum())) - first[leg] + 1  # 1..n within each leg
+    frac = i * (1.0 / n[leg])
+    frac[i == n[leg]] = 1.0
+    return np.vstack([poly[:1], a[leg] + frac[:, None] * (b[leg] - a[leg])])
+
+
 def _presets(world: World, cells: np.ndarray, layer_z: float, count: int) -> tuple[tuple[Point3, ...], float]:
     tan_half = math.tan(math.radians(world.scenario.fov_deg) / 2)
     lane = max(2.0 * layer_z * tan_half, world.city.cell_m)
     poly = _sweep_polyline(world, cells, lane)
     step = world.city.cell_m / 2
-    samples: list[np.ndarray] = [poly[:1]]
-    for a, b in zip(poly[:-1], poly[1:], strict=True):
-        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / step))
-        s = np.linspace(0, 1, n + 1)[1:, None]
-        samples.append(a + s * (b - a))
-    pts = np.concatenate(samples)
+    pts = _samples(poly, step)
     z, ok = _candidates(world, pts, layer_z)
     if not ok.any():
         # the lane centre lines miss every flyable spot of the share (they can all run through keep-out):
