@@ -247,6 +247,7 @@ class Upload(_Transfer):
         self._restarts_left = self.config.restarts
         self.restarts = 0
         self.ignored_requests = 0
+        self.early_acks = 0  # ACCEPTED before the last item was requested: never taken as success
 
     @property
     def items_sent(self) -> int:
@@ -290,8 +291,10 @@ class Upload(_Transfer):
             what = f"no MISSION_ACK after the last item (seq {self._last_sent})"
         else:
             what = f"no request for the item after seq {self._last_sent}"
+        early = (f"; the vehicle sent MISSION_ACK ACCEPTED {self.early_acks} time(s) before the last item was "
+                 f"requested (not taken as success)" if self.early_acks else "")
         return (f"{what} within {self.config.timeout_s:g} s after {self.config.retries} retries "
-                f"(upload of {mission_type_name(self.mission_type)})")
+                f"(upload of {mission_type_name(self.mission_type)}){early}")
 
     def _on(self, msg: ProtocolMessage, now_s: float) -> tuple[ProtocolMessage, ...] | None:
         if isinstance(msg, MissionRequest):
@@ -314,11 +317,12 @@ class Upload(_Transfer):
         self._opaque_id = msg.opaque_id
         if msg.result == MissionResult.ACCEPTED:
             if self._highest_requested < len(self.items) - 1:
-                # An early ACCEPTED is the vehicle's word; read-back decides whether it holds the plan.
-                self._finish(now_s, True, "ACCEPTED",
-                             reason=f"accepted after {self.items_sent} of {len(self.items)} items")
-            else:
-                self._finish(now_s, True, "ACCEPTED")
+                # An ACCEPTED before the last item was asked for is never success, read-back or not: the vehicle
+                # cannot hold items it never received (or the ACK is a stale one). Keep waiting: the retries
+                # and the restart from MISSION_COUNT either complete the transfer or end it in TIMEOUT.
+                self.early_acks += 1
+                return None
+            self._finish(now_s, True, "ACCEPTED")
             return None
         if msg.result == MissionResult.NO_SPACE and self._last_sent is None:
             since = self._no_space_since if self._no_space_since is not None else now_s
