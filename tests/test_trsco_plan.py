@@ -161,3 +161,25 @@ def test_difference_operators_are_kron_of_per_drone_differences(tmp_path: Path) 
     d2 = sp.kron(sp.block_diag([_diff_matrix(n, 2) if n > 2 else sp.csr_matrix((0, n)) for n in sizes]), eye3)
     assert fleet.d1.shape == d1.shape and abs(fleet.d1 - d1).max() == 0.0
     assert fleet.d2.shape == d2.shape and abs(fleet.d2 - d2).max() == 0.0
+
+
+def test_slow_legs_count_as_violations_and_the_subproblem_keeps_legs_fast(tmp_path: Path) -> None:
+    # the verifier refuses a leg of >= 0.05 m flown below 0.2 m/s (vehicles fly it at their floor, early);
+    # the SCP used to produce such legs by pulling two waypoints together without changing their times
+    from gcs_planner.planning.verify import MIN_SPEED_MPS
+
+    fleet, x0 = _crossing_fleet(tmp_path)  # 6 waypoints per drone, 2 s apart, 4 m legs
+    pts = x0.reshape(-1, 3).copy()
+    assert violation(fleet, x0) > 4.0  # (the two drones collide in the middle: the baseline violation)
+    base = violation(fleet, x0)
+    pts[1] = pts[0] + np.array([0.3, 0.0, 0.0])  # drone 0's first leg: 0.3 m in 2 s = 0.15 m/s
+    slowed = pts.ravel()
+    assert violation(fleet, slowed) == pytest.approx(base + (MIN_SPEED_MPS * 2.0 - 0.3), abs=0.05)
+    # a leg the trust box could shrink into the slow regime gets the lower bound on its along row
+    pts = x0.reshape(-1, 3).copy()
+    pts[1] = pts[0] + np.array([1.0, 0.0, 0.0])  # 1 m in 2 s: fast enough, but r = 1 could shrink it to ~0
+    sub = build_subproblem(fleet, pts.ravel(), 1.0)
+    assert np.any(np.isclose(sub.qp.g_l, 1.05 * MIN_SPEED_MPS * 2.0))
+    x_new, _ = solve_step(fleet, pts.ravel(), 1.0)
+    leg = np.linalg.norm(x_new.reshape(-1, 3)[1] - x_new.reshape(-1, 3)[0])
+    assert leg >= MIN_SPEED_MPS * 2.0 - 1e-6

@@ -25,8 +25,10 @@ from gcs_planner.planning.qp import QPProblem
 from gcs_planner.planning.qp import solve as qp_solve
 from gcs_planner.planning.trsco.airspace import Airspace
 from gcs_planner.planning.trsco.schedule import interval_distances
+from gcs_planner.planning.verify import MIN_LEG_M, MIN_SPEED_MPS
 
 CORRIDOR_MARGIN_M = 0.05
+MIN_SPEED_FACTOR = 1.05  # legs are kept this much above the verifier's slowest leg speed
 SEP_MARGIN_M = 0.05
 _SQRT3 = math.sqrt(3.0)
 
@@ -202,14 +204,19 @@ def _close_pairs(fleet: Fleet, x: np.ndarray, reach_m: float) -> list[tuple[int,
 
 
 def violation(fleet: Fleet, x: np.ndarray) -> float:
-    """Sum of true violations (m) that corridors do not already exclude: separation, speed, deviation, band."""
+    """Sum of true violations (m) that corridors do not already exclude: separation, speed, slow legs, deviation."""
     v = 0.0
     for _, _, _, dist in close_pairs(fleet, x, fleet.separation_m):
         v += float(np.maximum(fleet.separation_m - dist, 0.0).sum())
     air = fleet.air
-    for pts, t, pre in zip(fleet.split(x), fleet.times, fleet.presets, strict=True):
+    for pts, t, pre, fx in zip(fleet.split(x), fleet.times, fleet.presets, fleet.fixed, strict=True):
         length = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        v += float(np.maximum(length - fleet.speed_mps * np.diff(t), 0.0).sum())
+        dt = np.diff(t)
+        v += float(np.maximum(length - fleet.speed_mps * dt, 0.0).sum())
+        # too slow: a leg of at least MIN_LEG_M below MIN_SPEED_MPS (legs between two pinned points are the
+        # constructed pad climb / descent and hover, as built)
+        slow = (length >= MIN_LEG_M) & ~(fx[:-1] & fx[1:])
+        v += float(np.maximum(MIN_SPEED_MPS * dt[slow] - length[slow], 0.0).sum())
         m = ~np.isnan(pre[:, 0])
         dev = np.linalg.norm(pts[m, :2] - pre[m], axis=1)
         v += float(np.maximum(dev - fleet.deviation_m, 0.0).sum())
@@ -366,11 +373,17 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
     d0 = pts[a_idx + 1] - pts[a_idx]
     cur = np.linalg.norm(d0, axis=1)
     big_r = fleet.speed_mps * fleet.seg_dt * (1.0 - 1e-6)
-    need = ~(fleet.all_fixed[a_idx] & fleet.all_fixed[a_idx + 1]) & (cur + 2.0 * _SQRT3 * r > big_r)
+    free_seg = ~(fleet.all_fixed[a_idx] & fleet.all_fixed[a_idx + 1])
+    need = free_seg & (cur + 2.0 * _SQRT3 * r > big_r)
+    # the slowest a leg may be flown (vehicles fly a slower one at their floor and arrive early): e1 . d >= L on
+    # the along row (an inner approximation of |d| >= L), wherever the current segment satisfies it and the trust
+    # box could shrink it below (a shorter leg than MIN_LEG_M is a wait and may be as slow as it likes)
+    slow_lo = MIN_SPEED_FACTOR * MIN_SPEED_MPS * fleet.seg_dt
+    keep_fast = free_seg & (cur >= MIN_LEG_M) & (cur >= slow_lo) & (cur - 2.0 * _SQRT3 * r < slow_lo)
     # where the trust box alone bounds the sideways part (|lateral| <= 2 sqrt(3) r), one row along the segment
     # suffices: e1 . d <= sqrt(R^2 - 12 r^2) (it must still hold the current segment)
     along = np.sqrt(np.maximum(big_r * big_r - 12.0 * r * r, 0.0))
-    one = need & (along >= cur)
+    one = (need & (along >= cur)) | (keep_fast & ~need)
     need &= ~one
     if one.any():
         sa, k = a_idx[one], int(one.sum())
@@ -379,7 +392,7 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
         rows.append(np.repeat(n_rows + np.arange(k), 6))
         cols.append(np.concatenate([col_a, col_a + 3], axis=1).ravel())
         vals.append(np.concatenate([-e1, e1], axis=1).ravel())
-        g_lo.append(-along[one])
+        g_lo.append(np.where(keep_fast[one], slow_lo[one], -along[one]))
         g_hi.append(along[one])
         n_rows += k
     if need.any():
@@ -395,8 +408,10 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
             cols.append(np.concatenate([col_a, col_a + 3], axis=1).ravel())
             vals.append(np.concatenate([-fr[:, e, :], fr[:, e, :]], axis=1).ravel())
         half = np.stack([a_half, b_half, b_half], axis=1)
+        low = -half
+        low[:, 0] = np.where(keep_fast[need], slow_lo[need], low[:, 0])  # the along row (e1) keeps it fast
         order = np.argsort(np.concatenate([row_id[:, e] for e in range(3)]))
-        g_lo.append((-half.T.ravel())[order])
+        g_lo.append(low.T.ravel()[order])
         g_hi.append(half.T.ravel()[order])
         n_rows += 3 * k
     speed_rows = n_rows
