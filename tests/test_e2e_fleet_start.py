@@ -135,3 +135,28 @@ def test_vehicles_on_their_pads_fly(tmp_path: Path) -> None:
     with stub_fleet as stub:
         res = upload_fleet(prepared, _targets(fleet_file, stub), FAST, fly=True, flight_timeout_s=20.0)
     assert res.flown and res.all_completed, [v.flight for v in res.vehicles]
+
+
+def test_lost_start_ack_of_a_started_vehicle_is_made_up_by_its_heartbeat(tmp_path: Path) -> None:
+    prepared, fleet_file, stub_fleet = _fleet(tmp_path, 2)
+    with stub_fleet as stub:
+        targets = _targets(fleet_file, stub)
+        be = NativeBackend(targets, FAST)
+        try:
+            up = upload_fleet(prepared, targets, FAST, backend=be)
+            sess = be.sessions[1]
+            real = sess._observe  # noqa: SLF001
+            lost: list[int] = []
+
+            def observe(msg: Any) -> None:
+                if msg.get_type() == "COMMAND_ACK" and int(msg.command) == 300:
+                    lost.append(int(msg.result))
+                    return  # the vehicle started, but its ACK never reached us
+                real(msg)
+
+            sess._observe = observe  # type: ignore[method-assign]  # noqa: SLF001
+            res = fly_fleet(be, targets, up, prepared.missions, timeout_s=20.0)
+        finally:
+            be.close()
+    assert lost == [0]
+    assert "start aborted" not in res.note and res.all_completed, [v.flight for v in res.vehicles]

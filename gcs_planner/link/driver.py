@@ -193,6 +193,10 @@ class VehicleSession:
             self.pump(min(deadline, next_request) - now)
         return self.position
 
+    def request_heartbeat(self) -> None:
+        """Ask for a heartbeat now (REQUEST_MESSAGE HEARTBEAT): the vehicle's own come only once a second."""
+        self._request_heartbeat(None)
+
     def _request_heartbeat(self, expected_sysid: int | None) -> None:
         target = self.channel.sysid if self.channel.sysid is not None else (expected_sysid or 0)
         msg = MAV.MAVLink_command_long_message(target, self.channel.compid, MAV_CMD_REQUEST_MESSAGE, 0,

@@ -32,6 +32,7 @@ from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleTarge
 PAD_TOLERANCE_M = 3.0  # (m) horizontal: how far from its fleet.json home a vehicle may stand and still arm
 PAD_POSITION_WAIT_S = 3.0  # (s) for a fresh GLOBAL_POSITION_INT before arming
 START_CONFIRM_S = 1.0  # (s) after the burst; at a simulated 200x a second late is 200 s of someone else's flight
+START_HEARTBEAT_PERIOD_S = 0.25  # (s) heartbeat requests while waiting for the start's confirmation
 
 
 class StartVerdict:
@@ -193,8 +194,14 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
         return FlightOutcome(True, False, False, reason=f"another vehicle failed to arm: {state}, not started")
     # start_all() has sent MISSION_START to every vehicle at once. No retry on our own: a start seconds after
     # the others' is a different (unverified) schedule. Either all confirm within START_CONFIRM_S or all stop.
-    sess.wait_for(lambda: sess.command_acks.get(MAV_CMD_MISSION_START, MAV_RESULT_IN_PROGRESS)
-                  != MAV_RESULT_IN_PROGRESS or _mission_running(sess), START_CONFIRM_S)
+    def answered() -> bool:
+        return (sess.command_acks.get(MAV_CMD_MISSION_START, MAV_RESULT_IN_PROGRESS) != MAV_RESULT_IN_PROGRESS
+                or _mission_running(sess))
+
+    deadline = sess.clock() + START_CONFIRM_S
+    while not answered() and sess.clock() < deadline:
+        sess.request_heartbeat()  # a lost ACK is then made up for by a heartbeat showing the mission mode
+        sess.wait_for(answered, min(START_HEARTBEAT_PERIOD_S, max(0.0, deadline - sess.clock())))
     confirmed = sess.command_acks.get(MAV_CMD_MISSION_START) == MAV_RESULT_ACCEPTED or _mission_running(sess)
     verdict.report(vehicle_id, confirmed)
     try:
