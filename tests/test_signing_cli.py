@@ -102,6 +102,8 @@ def test_replayed_signed_traffic_and_forged_commands_change_nothing(tmp_path: Pa
         code, res, _ = _upload(d, [relay.address], "--signing-key-file", str(good))
         assert code == 0 and res is not None and res["all_accepted"], res
         recorded = list(relay.recorded)
+        # the client returns once it has sent its last download ACK: let the vehicle take it before the snapshot
+        assert stub.wait_until(lambda r: all(t["result"] != "PENDING" for t in r["vehicles"][0]["transfers"]), 3.0)
         after_upload = stub.report()["vehicles"][0]
         c0 = after_upload["counters"]
         attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
