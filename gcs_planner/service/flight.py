@@ -32,7 +32,8 @@ from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleTarge
 PAD_TOLERANCE_M = 3.0  # (m) horizontal: how far from its fleet.json home a vehicle may stand and still arm
 PAD_POSITION_WAIT_S = 3.0  # (s) for a fresh GLOBAL_POSITION_INT before arming
 START_CONFIRM_S = 1.0  # (s) after the burst; at a simulated 200x a second late is 200 s of someone else's flight
-START_HEARTBEAT_PERIOD_S = 0.25  # (s) heartbeat requests while waiting for the start's confirmation
+START_QUIET_S = 0.5  # (s) after the burst with nothing sent: an ACK normally takes milliseconds
+START_HEARTBEAT_PERIOD_S = 0.15  # (s) then heartbeat requests until START_CONFIRM_S
 
 
 class StartVerdict:
@@ -199,9 +200,15 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
                 or _mission_running(sess))
 
     deadline = sess.clock() + START_CONFIRM_S
-    while not answered() and sess.clock() < deadline:
-        sess.request_heartbeat()  # a lost ACK is then made up for by a heartbeat showing the mission mode
-        sess.wait_for(answered, min(START_HEARTBEAT_PERIOD_S, max(0.0, deadline - sess.clock())))
+    # Normally the ACK is back within milliseconds and nothing else is sent: extra traffic right at the start
+    # costs the simulated fleet its timing. Only a missing ACK makes us ask for heartbeats (a started vehicle
+    # shows the mission mode in them).
+    wait_s = START_QUIET_S
+    while not sess.wait_for(answered, min(wait_s, max(0.0, deadline - sess.clock()))):
+        if sess.clock() >= deadline:
+            break
+        sess.request_heartbeat()
+        wait_s = START_HEARTBEAT_PERIOD_S
     confirmed = sess.command_acks.get(MAV_CMD_MISSION_START) == MAV_RESULT_ACCEPTED or _mission_running(sess)
     verdict.report(vehicle_id, confirmed)
     try:
