@@ -120,7 +120,8 @@ def test_swapped_connections_are_caught_before_arming(tmp_path: Path) -> None:
     with stub_fleet as stub:
         right = _targets(fleet_file, stub)
         # the operator swapped the two connections: vehicle 0's mission would fly from pad 1 and vice versa
-        swapped = [VehicleTarget(a.vehicle_id, b.connection, b.sysid, a.home) for a, b in zip(right, right[::-1])]
+        swapped = [VehicleTarget(a.vehicle_id, b.connection, b.sysid, a.home) for a, b in
+                   zip(right, right[::-1], strict=True)]
         res = upload_fleet(prepared, swapped, FAST, fly=True, flight_timeout_s=10.0)
         report = stub.report()
     assert res.all_accepted  # the upload itself cannot tell
