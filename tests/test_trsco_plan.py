@@ -183,3 +183,23 @@ def test_slow_legs_count_as_violations_and_the_subproblem_keeps_legs_fast(tmp_pa
     x_new, _ = solve_step(fleet, pts.ravel(), 1.0)
     leg = np.linalg.norm(x_new.reshape(-1, 3)[1] - x_new.reshape(-1, 3)[0])
     assert leg >= MIN_SPEED_MPS * 2.0 - 1e-6
+
+
+def test_separation_is_planned_with_a_tracking_margin() -> None:
+    """Vehicles trail a timed plan a little (acceleration, climb rate, acceptance radius): trsco keeps
+    separation_m + tracking_margin_m between drones, while the verifier checks separation_m itself."""
+    from dataclasses import replace
+
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.planning.trsco import TrscoSettings
+    from gcs_planner.world.scenario import load_scenario
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "missions" / "paper-10.toml")
+    margin = TrscoSettings().tracking_margin_m
+    assert margin >= 0.5
+    tight = replace(scenario, limits=replace(scenario.limits, separation_m=scenario.limits.separation_m + margin))
+    wide = plan_scenario(scenario)
+    assert wide.metrics is not None and wide.metrics.verified
+    assert wide.metrics.min_separation_m >= scenario.limits.separation_m + margin
+    # the margin is planned, not demanded: the same fleet with the margin inside separation_m still plans
+    assert plan_scenario(tight).metrics.min_separation_m >= tight.limits.separation_m

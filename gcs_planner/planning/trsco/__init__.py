@@ -31,9 +31,12 @@ from gcs_planner.world.world import World
 
 @dataclass(frozen=True)
 class TrscoSettings:
-    """speed_factor: planned speed as a share of speed_mps (slack for the optimiser); solver: QP backend."""
+    """speed_factor: planned speed as a share of speed_mps (slack for the optimiser); solver: QP backend;
+    tracking_margin_m: separation planned beyond separation_m, for vehicles that trail or lead the timed plan a little
+    (acceleration, climb rate, waypoint acceptance radius); the verifier still checks separation_m itself."""
 
     speed_factor: float = 0.9
+    tracking_margin_m: float = 1.0
     region: RegionSettings = RegionSettings(gain_tol=0.02)
     weights: Weights = Weights()
     solver: str = "piqp"
@@ -93,7 +96,8 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
             return MethodResult((), "no_safe_plan", 0, reason=str(exc),
                                 extra={"setup_time_s": time.perf_counter() - started})
     marks["build_s"] = time.perf_counter() - started
-    timed_paths, delays, unscheduled = schedule(paths, speed * settings.speed_factor, lim.separation_m)
+    sep_m = lim.separation_m + settings.tracking_margin_m
+    timed_paths, delays, unscheduled = schedule(paths, speed * settings.speed_factor, sep_m)
     times, presets, fixed = [], [], []
     for path, (pts, ts) in zip(paths, timed_paths, strict=True):
         pre = list(path.presets_m)
@@ -104,7 +108,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
         times.append(ts)
         presets.append(np.array([[np.nan, np.nan] if p is None else p for p in pre], dtype=float))
         fixed.append(np.array(fx, dtype=bool))
-    fleet: Fleet = make_fleet(times, presets, fixed, air, speed, lim.separation_m, lim.deviation_m, settings.weights)
+    fleet: Fleet = make_fleet(times, presets, fixed, air, speed, sep_m, lim.deviation_m, settings.weights)
     x0 = np.concatenate([pts.ravel() for pts, _ in timed_paths])
     setup_s = time.perf_counter() - started
     marks["schedule_s"] = setup_s
