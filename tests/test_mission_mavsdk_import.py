@@ -10,63 +10,23 @@ import os
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported
 
-import time  # noqa: E402
-from collections.abc import Iterator  # noqa: E402
-from contextlib import contextmanager  # noqa: E402
-
 import pytest  # noqa: E402
+from interop_helpers import offline_mission_raw  # noqa: E402
 
 from gcs_planner.mission.encode import encode_vehicle, mission_for_firmware, pad_home  # noqa: E402
 from gcs_planner.mission.export import export_plan_dir  # noqa: E402
-from gcs_planner.mission.items import MissionItem, items_equal  # noqa: E402
+from gcs_planner.mission.items import items_equal  # noqa: E402
 from gcs_planner.mission.qgc_plan import plan_to_text  # noqa: E402
 from gcs_planner.mission.samples import sample_plan  # noqa: E402
+from gcs_planner.service.mavsdk_backend import from_mavsdk_item  # noqa: E402
 
 mavsdk = pytest.importorskip("mavsdk")
 
 AUTOPILOT = {"ardupilot": 3, "px4": 12}
 
 
-@contextmanager
-def mission_raw(autopilot: int) -> Iterator[object]:
-    from mavsdk import ComponentType, Configuration, Mavsdk
-    from mavsdk.plugins.mission_raw import MissionRaw
-    from pymavlink.dialects.v20 import common as mavlink2
-
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    try:
-        sdk.add_any_connection("raw://")
-
-        class _Sink:
-            def write(self, data: bytes) -> None:
-                pass
-
-        mav = mavlink2.MAVLink(_Sink(), srcSystem=1, srcComponent=1)
-        heartbeat = mav.heartbeat_encode(2, autopilot, 0, 0, 0).pack(mav)
-        system = None
-        deadline = time.monotonic() + 5.0
-        while system is None and time.monotonic() < deadline:
-            sdk.pass_received_raw_bytes(heartbeat)
-            system = sdk.first_autopilot(0.5)
-        assert system is not None, "MAVSDK did not make a System from the injected HEARTBEAT"
-        plugin = MissionRaw(system)
-        try:
-            yield plugin
-        finally:
-            if hasattr(plugin, "destroy"):
-                plugin.destroy()
-    finally:
-        sdk.destroy()
-
-
-def ours(item) -> MissionItem:
-    return MissionItem(seq=item.seq, frame=item.frame, command=item.command, param1=item.param1,
-                       param2=item.param2, param3=item.param3, param4=item.param4, x=item.x, y=item.y, z=item.z,
-                       autocontinue=item.autocontinue, current=item.current, mission_type=item.mission_type)
-
-
 def assert_same(imported, expected, what: str) -> None:
-    got = [ours(i) for i in imported]
+    got = [from_mavsdk_item(i) for i in imported]
     assert len(got) == len(expected), f"{what}: MAVSDK imported {len(got)} items, we wrote {len(expected)}"
     for a, b in zip(got, expected, strict=True):
         assert items_equal(a, b, xy_tol=1), f"{what} seq {b.seq}: MAVSDK {a} != ours {b}"  # 1e-7 deg
@@ -78,7 +38,7 @@ def test_mavsdk_imports_our_plan_files(firmware, tmp_path):
     zone = ((30.0, 30.0), (40.0, 30.0), (40.0, 42.0), (30.0, 38.0))
     plan = sample_plan(3, no_fly_zones=(zone,))
     export_plan_dir(plan, tmp_path, firmware=firmware)
-    with mission_raw(AUTOPILOT[firmware]) as raw:
+    with offline_mission_raw(AUTOPILOT[firmware]) as raw:
         for d in plan.drones:
             vm = encode_vehicle(plan, d)
             home = pad_home(plan, d)
@@ -97,5 +57,5 @@ def test_mavsdk_imports_our_plan_files(firmware, tmp_path):
 def test_mavsdk_refuses_a_broken_plan():
     from mavsdk.plugins.mission_raw import MissionRawError
 
-    with mission_raw(AUTOPILOT["px4"]) as raw, pytest.raises(MissionRawError):
+    with offline_mission_raw(AUTOPILOT["px4"]) as raw, pytest.raises(MissionRawError):
         raw.import_qgroundcontrol_mission_from_string("{not a plan")
