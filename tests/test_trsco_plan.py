@@ -74,6 +74,19 @@ def test_segment_clipping_a_corner_is_caught_and_repaired(tmp_path: Path) -> Non
     assert report.min_clearance_m >= 5.0 - 1e-6
 
 
+def test_batched_clearance_tests_agree_with_the_single_ones(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    h = np.where(rng.random((N, N)) < 0.2, rng.uniform(10.0, 50.0, (N, N)), 0.0)
+    air = build_airspace(_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    a = np.column_stack([rng.uniform(-5.0, 35.0, (200, 2)), rng.uniform(20.0, 50.0, 200)])
+    b = np.column_stack([a[:, :2] + rng.uniform(-12.0, 12.0, (200, 2)), rng.uniform(20.0, 50.0, 200)])
+    single = np.array([air.exact_distance(p, q) for p, q in zip(a, b, strict=True)])
+    np.testing.assert_allclose(air.exact_distances(a, b), single, rtol=0, atol=1e-9)
+    clear = air.clear_many(a, b)
+    assert clear.tolist() == [air.clear(p, q) for p, q in zip(a, b, strict=True)]
+    assert 0 < clear.sum() < len(clear)  # both answers occur, so the comparison means something
+
+
 def test_crossing_drones_are_separated(tmp_path: Path) -> None:
     world = _world(tmp_path, np.zeros((N, N)), 2, [[-5.0, 15.0], [15.0, -5.0]])
     east = tuple((x, 15.0, 30.0) for x in (5.0, 10.0, 15.0, 20.0, 25.0))

@@ -51,18 +51,23 @@ def _result(solver: piqp.SparseSolver, n: int, started: float) -> QPSolution:
                       iterations=int(res.info.iter), solve_time_s=time.perf_counter() - started)
 
 
-def _new_solver(eps: float) -> piqp.SparseSolver:
+def _new_solver(eps: float, preconditioner_iter: int = 10) -> piqp.SparseSolver:
+    """eps bounds the residuals AND the duality gap (PIQP's own gap tolerance, 1e-9, would keep it iterating for
+    digits nobody asked for); preconditioner_iter: Ruiz scaling passes (PIQP's default 10)."""
     s = piqp.SparseSolver()
     s.settings.verbose = False
     s.settings.eps_abs = eps
     s.settings.eps_rel = eps
+    s.settings.eps_duality_gap_abs = eps
+    s.settings.eps_duality_gap_rel = eps
+    s.settings.preconditioner_iter = preconditioner_iter
     return s
 
 
-def solve(prob: QPProblem, *, eps: float = 1e-7) -> QPSolution:
+def solve(prob: QPProblem, *, eps: float = 1e-7, preconditioner_iter: int = 10) -> QPSolution:
     """Set up and solve once; raises SolverError carrying PIQP's status when not SOLVED."""
     started = time.perf_counter()
-    s = _new_solver(eps)
+    s = _new_solver(eps, preconditioner_iter)
     s.setup(**_args(prob))
     return _result(s, prob.n, started)
 

@@ -151,6 +151,22 @@ class Airspace:
             return math.inf
         return float(np.sqrt(_segment_box_dist2(a, b, lo[near], hi[near]).min()))
 
+    def exact_distances(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Batched `exact_distance` for segments a[i] -> b[i]: every (segment, nearby box) pair in one evaluation."""
+        lo, hi = self._boxes()
+        m = len(a)
+        out = np.full(m, math.inf)
+        if lo.shape[0] == 0 or m == 0:
+            return out
+        reach = self.clearance_m + 1e-6
+        s_lo = np.minimum(a, b) - reach
+        s_hi = np.maximum(a, b) + reach
+        seg, box = np.nonzero(np.all((lo[None, :, :] <= s_hi[:, None, :]) & (hi[None, :, :] >= s_lo[:, None, :]),
+                                     axis=2))
+        if seg.size:
+            np.minimum.at(out, seg, np.sqrt(_segment_box_dist2(a[seg], b[seg], lo[box], hi[box])))
+        return out
+
     def point_floors(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """Exact lowest clear z at points (inf where the area or a no-fly zone forbids it)."""
         x = np.asarray(x_m, float)
@@ -224,11 +240,15 @@ class Airspace:
                        np.maximum(grid[hi_i[:, 0], lo_i[:, 1]], grid[hi_i[:, 0], hi_i[:, 1]])) - ends[:, 2]
         return np.maximum(worst, np.maximum(f[:m], f[m:]))
 
-    def clear_many(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Batched `clear`: the raster for all segments at once, the exact test only where the raster says no."""
-        ok = self.deficits(a, b) <= 0.0
-        for i in np.flatnonzero(~ok):
-            ok[i] = self.clear(a[i], b[i])
+    def clear_many(self, a: np.ndarray, b: np.ndarray, deficits: np.ndarray | None = None) -> np.ndarray:
+        """Batched `clear`: the raster for all segments at once, one batched exact test where it says no."""
+        a = np.asarray(a, float)
+        b = np.asarray(b, float)
+        dfc = self.deficits(a, b) if deficits is None else deficits
+        ok = dfc <= 0.0
+        rest = np.flatnonzero(~ok & np.isfinite(dfc))  # infinite: the area edge or a no-fly zone
+        if rest.size:
+            ok[rest] = self.exact_distances(a[rest], b[rest]) >= self.clearance_m
         return ok
 
     def point_floor(self, x_m: float, y_m: float) -> float:
@@ -389,62 +409,59 @@ class Airspace:
               z_m: float) -> list[tuple[float, float]] | None:
         ox, oy = self.origin_m
         # keep the cells where the grid path turns (a straight run between turns is one visible leg anyway)
-        inner = cells[1:-1]
+        inner = np.array(cells[1:-1], dtype=float).reshape(-1, 2)
         if len(inner) > 2:
-            c = np.array(inner)
-            step = np.diff(c, axis=0)
+            step = np.diff(inner, axis=0)
             turn = np.any(step[1:] != step[:-1], axis=1)
-            keep = np.concatenate([[True], turn, [True]])
-            inner = [inner[k] for k in np.flatnonzero(keep)]
-        pts = [np.array([start_xy[0], start_xy[1], z_m])]
-        pts += [np.array([ox + (cu + 0.5) * self.h_m, oy + (cv + 0.5) * self.h_m, z_m]) for cu, cv in inner]
-        pts.append(np.array([goal_xy[0], goal_xy[1], z_m]))
+            inner = inner[np.concatenate([[True], turn, [True]])]
+        mids = np.column_stack([ox + (inner[:, 0] + 0.5) * self.h_m, oy + (inner[:, 1] + 0.5) * self.h_m])
+        xy = np.vstack([np.array([start_xy]), mids, np.array([goal_xy])])
+        arr = np.column_stack([xy, np.full(len(xy), z_m)])
         # string pulling: from each kept point, jump to the farthest point still visible (the raster decides
-        # between cell centres; the exact test is needed only for legs that touch the start or the goal)
-        out: list[tuple[float, float]] = []
-        last = len(pts) - 1
-
+        # between cell centres; the exact test is needed only for legs that touch the start or the goal, which
+        # may sit in cells the conservative raster calls blocked)
         exact_start = self.box_floor(start_xy[0], start_xy[1], start_xy[0], start_xy[1]) > z_m
         exact_goal = self.box_floor(goal_xy[0], goal_xy[1], goal_xy[0], goal_xy[1]) > z_m
-        arr = np.array(pts)
+        out: list[tuple[float, float]] = []
+        last = len(arr) - 1
         i = 0
         while i < last:
-            j = self._farthest_visible(arr, i, exact_start, exact_goal)
+            j = self._farthest_visible(arr, i, exact_start and i == 0, exact_goal)
             if j is None:
                 return None
             if j != last:
-                out.append((float(pts[j][0]), float(pts[j][1])))
+                out.append((float(arr[j, 0]), float(arr[j, 1])))
             i = j
         return out
 
-    def _farthest_visible(self, pts: np.ndarray, i: int, exact_start: bool, exact_goal: bool) -> int | None:
+    def _farthest_visible(self, pts: np.ndarray, i: int, exact_from: bool, exact_goal: bool) -> int | None:
         """The goal if visible from pts[i], else the end of the visible prefix pts[i+1..]; None if pts[i+1] is not.
 
-        The prefix is tested in chunks of growing size (most prefixes are short), the goal first.
+        The prefix is tested in chunks of growing size (most prefixes are short), the goal with the first chunk:
+        one batched raster call each, and one batched exact test for the legs the raster cannot decide.
         """
         last = len(pts) - 1
         lo, size = i + 1, 16
-        hi = min(last, lo + size)
-        # one batched raster call for the goal and the first chunk (the call's overhead dominates: few rows)
-        first = self.deficits(np.repeat(pts[i:i + 1], hi - lo + 1, axis=0), np.vstack([pts[lo:hi], pts[last:]]))
-        d_goal = float(first[-1])
-        goal_ok = d_goal <= 0.0
-        if not goal_ok and (exact_goal or (i == 0 and exact_start)):
-            goal_ok = self.clear(pts[i], pts[last], d_goal)
-        if goal_ok:
-            return last
-        if i + 1 == last:
-            return None  # the only candidate is the goal
-        dv = first[:-1]
-        while lo < last:
-            if lo > i + 1:
-                hi = min(last, lo + size)
-                dv = self.deficits(np.repeat(pts[i:i + 1], hi - lo, axis=0), pts[lo:hi])
-            vis = dv <= 0.0
-            if lo == i + 1 and not vis[0] and i == 0 and exact_start:
-                vis[0] = self.clear(pts[0], pts[1], float(dv[0]))
-            if lo == i + 1 and not vis[0]:
-                return None
+        while lo < last or lo == i + 1:
+            hi = min(last, lo + size)
+            first = lo == i + 1
+            ends = np.vstack([pts[lo:hi], pts[last:]]) if first else pts[lo:hi]
+            starts = np.repeat(pts[i:i + 1], len(ends), axis=0)
+            dfc = self.deficits(starts, ends)
+            vis = dfc <= 0.0
+            unsure = ~vis & np.isfinite(dfc)
+            if not exact_from:
+                unsure[:] = False
+                if first and exact_goal:
+                    unsure[-1] = not vis[-1] and bool(np.isfinite(dfc[-1]))
+            if unsure.any():
+                vis[unsure] = self.exact_distances(starts[unsure], ends[unsure]) >= self.clearance_m
+            if first:
+                if vis[-1]:
+                    return last
+                vis = vis[:-1]
+                if not vis.size or not vis[0]:
+                    return None
             if not vis.all():
                 return lo + int(np.argmin(vis)) - 1
             lo, size = hi, 2 * size
@@ -482,30 +499,33 @@ def _touch(lab: np.ndarray, u: int, v: int) -> set[int]:
 
 
 def _segment_box_dist2(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Exact squared distance from the segment a->b to each box [lo_i, hi_i] (rows).
+    """Exact squared distance from segment a[i]->b[i] to box [lo_i, hi_i], per row (a, b: rows or one 3-vector).
 
     Along the segment the squared distance is a convex piecewise quadratic whose pieces change where the point
     crosses a face plane; its minimum is at an end, a break point, or a piece's own stationary point.
     """
-    d = b - a
     m = lo.shape[0]
+    a = np.broadcast_to(np.asarray(a, float), (m, 3))
+    b = np.broadcast_to(np.asarray(b, float), (m, 3))
+    d = b - a
     with np.errstate(divide="ignore", invalid="ignore"):
         brk = np.concatenate([(lo - a) / d, (hi - a) / d], axis=1)  # m x 6
     brk = np.where(np.isfinite(brk), np.minimum(np.maximum(brk, 0.0), 1.0), 0.0)
     s = np.concatenate([np.zeros((m, 1)), brk, np.ones((m, 1))], axis=1)  # m x 8
     s.sort(axis=1)
+    a3, d3 = a[:, None, :], d[:, None, :]
     mid = 0.5 * (s[:, :-1] + s[:, 1:])
-    pm = a[None, None, :] + mid[:, :, None] * d[None, None, :]
+    pm = a3 + mid[:, :, None] * d3
     below = pm < lo[:, None, :]
     above = pm > hi[:, None, :]
     bound = np.where(below, lo[:, None, :], np.where(above, hi[:, None, :], 0.0))
     active = below | above
-    num = -np.sum(np.where(active, d[None, None, :] * (a[None, None, :] - bound), 0.0), axis=2)
-    den = np.sum(np.where(active, d[None, None, :] ** 2, 0.0), axis=2)
+    num = -np.sum(np.where(active, d3 * (a3 - bound), 0.0), axis=2)
+    den = np.sum(np.where(active, d3 ** 2, 0.0), axis=2)
     star = np.where(den > 1e-18, num / np.where(den > 1e-18, den, 1.0), mid)
     star = np.minimum(np.maximum(star, s[:, :-1]), s[:, 1:])
     t = np.concatenate([s, star], axis=1)  # every candidate minimiser, evaluated at once
-    p = a[None, None, :] + t[:, :, None] * d[None, None, :]
+    p = a3 + t[:, :, None] * d3
     g = np.maximum(np.maximum(lo[:, None, :] - p, p - hi[:, None, :]), 0.0)
     return np.einsum("ijk,ijk->ij", g, g).min(axis=1)
 

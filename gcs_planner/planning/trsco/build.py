@@ -86,17 +86,18 @@ def _horizontal_need(air: Airspace, a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
-             known_clear: bool = False) -> list[np.ndarray]:
+             known_clear: bool = False, need_m: float | None = None) -> list[np.ndarray]:
     """Intermediate points that make a -> b safe (a and b flyable, in the band), possibly none.
 
     May raise a and/or b IN PLACE (a is the last point already placed): raising an end point never breaks the
     clearance of the legs before it, and costs less length than vertical detours. Order of attempts: direct;
     raise b; raise both to the level the horizontal leg needs (then to the band top); route around keep-out.
+    need_m: `_horizontal_need(a, b)` when the caller has it (batched).
     """
     if known_clear:
         return []
     top = air.altitude_max_m - TOP_MARGIN_M
-    need = min(_horizontal_need(air, a, b), top)
+    need = min(_horizontal_need(air, a, b) if need_m is None else need_m, top)
     # candidates, cheapest in length first: direct; b raised; both raised to the needed level; both to the top
     cands = [(a[2], b[2])]
     cands += [(a[2], float(z)) for z in np.unique(np.linspace(b[2], max(need, b[2]), 4)[1:])]
@@ -105,16 +106,15 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     ends = np.array([[b[0], b[1], zb] for _, zb in cands])
     dfc = air.deficits(starts, ends)
     raster_ok = dfc <= 0.0
-    order = [0] if raster_ok[0] else []
-    if not raster_ok[0] and air.clear(starts[0], ends[0], float(dfc[0])):  # the raster is conservative: exact
-        order = [0]
-    if not order:
-        order = [k for k in range(len(cands)) if raster_ok[k]]
-    if not order:
-        order = [next((k for k in range(1, len(cands)) if air.clear(starts[k], ends[k], float(dfc[k]))), -1)]
-        order = [k for k in order if k >= 0]
-    if order:
-        a[2], b[2] = cands[order[0]]
+    if raster_ok[0]:
+        ok = raster_ok
+    elif raster_ok.any():  # the raster is conservative: the exact test for the direct leg only
+        ok = raster_ok.copy()
+        ok[0] = air.clear(starts[0], ends[0], float(dfc[0]))
+    else:  # exact tests of every candidate, batched
+        ok = air.clear_many(starts, ends, dfc)
+    if ok.any():
+        a[2], b[2] = cands[int(np.argmax(ok))]
         return []
     low = max(a[2], b[2])
     best: tuple[float, list[np.ndarray]] | None = _one_corner(air, a, b, sorted({low, top}))
@@ -155,27 +155,22 @@ def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
     offsets = np.array([1, 2, 3, 5, 8, 12, 16, 24], float) * max(air.h_m, 1.0)
     offsets = np.concatenate([offsets, -offsets])
     fracs = np.array([0.25, 0.5, 0.75])
-    corners = (a[:2] + fracs[:, None, None] * d)[:, :, :] + offsets[None, :, None] * normal[None, None, :]
-    corners = corners.reshape(-1, 2)
-    best: tuple[float, list[np.ndarray]] | None = None
-    for level in levels:
-        k = len(corners)
-        c3 = np.column_stack([corners, np.full(k, level)])
-        a3 = np.array([a[0], a[1], level])
-        b3 = np.array([b[0], b[1], level])
-        # the vertical legs a -> a3 and b3 -> b need no test: above a clear point the column stays clear
-        ok = air.deficits(np.vstack([np.repeat(a3[None], k, 0), c3]), np.vstack([c3, np.repeat(b3[None], k, 0)]))
-        good = np.flatnonzero((ok[:k] <= 0.0) & (ok[k:] <= 0.0))
-        if good.size == 0:
-            continue
-        horiz = np.hypot(*(corners[good] - a[:2]).T) + np.hypot(*(corners[good] - b[:2]).T)
-        total = horiz + (level - a[2]) + (level - b[2])
-        i = int(np.argmin(total))
-        if best is None or total[i] < best[0]:
-            pts = [p for p in (a3, c3[good[i]], b3)
-                   if min(float(np.max(np.abs(p - a))), float(np.max(np.abs(p - b)))) > 1e-9]
-            best = (float(total[i]), pts)
-    return best
+    corners = ((a[:2] + fracs[:, None, None] * d) + offsets[None, :, None] * normal[None, None, :]).reshape(-1, 2)
+    k, n_lv = len(corners), len(levels)
+    lv = np.repeat(np.asarray(levels, float), k)  # every level's corners in one call: (level, corner) rows
+    c3 = np.column_stack([np.tile(corners, (n_lv, 1)), lv])
+    a3 = np.column_stack([np.full((len(lv), 2), a[:2]), lv])
+    b3 = np.column_stack([np.full((len(lv), 2), b[:2]), lv])
+    # the vertical legs a -> a3 and b3 -> b need no test: above a clear point the column stays clear
+    ok = air.deficits(np.vstack([a3, c3]), np.vstack([c3, b3])) <= 0.0
+    good = np.flatnonzero(ok[:len(lv)] & ok[len(lv):])
+    if good.size == 0:
+        return None
+    horiz = np.hypot(*(c3[good, :2] - a[:2]).T) + np.hypot(*(c3[good, :2] - b[:2]).T)
+    total = horiz + (lv[good] - a[2]) + (lv[good] - b[2])
+    g = int(good[int(np.argmin(total))])
+    pts = [p for p in (a3[g], c3[g], b3[g]) if min(float(np.max(np.abs(p - a))), float(np.max(np.abs(p - b)))) > 1e-9]
+    return float(total.min()), pts
 
 
 def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
@@ -220,17 +215,28 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     add(climb, None, True)
     prev = climb
     kept_sweep = 0
-    # one batched raster test of every direct leg at its lifted altitude; a leg that passes stays clear when
-    # its end points are raised later (monotonicity), so only the failures take the slow path
+    # one batched test (raster, then exact where the raster says no) of every direct leg at its lifted altitude;
+    # a leg that passes stays clear when its end points are raised later (monotonicity: buildings stand on the
+    # ground, so raising a point never brings it nearer one), so only the failures take the slow path
     sw = np.array(sweep)
-    direct_ok = air.deficits(np.vstack([climb[None, :], sw[:-1]]), sw) <= 0.0
+    froms = np.vstack([climb[None, :], sw[:-1]])
+    direct_ok = air.clear_many(froms, sw)
+    # the level each failing leg needs flown horizontally (depends on x, y only), one batched call
+    needs = np.full(len(sw), np.nan)
+    fail = np.flatnonzero(~direct_ok)
+    if fail.size:
+        flat_a, flat_b = froms[fail].copy(), sw[fail].copy()
+        flat_a[:, 2] = flat_b[:, 2] = 0.0
+        needs[fail] = np.maximum(air.deficits(flat_a, flat_b), 0.0) + MARGIN_M
     last_kept = -1
     for k, s in enumerate(sweep):
         what = "transit to the first preset" if prev is climb else f"sweep leg to preset {kept[k]}"
         s = s.copy()
         z_prev = float(pts[-1][2])
         try:
-            mid = _connect(air, pts[-1], s, drone_id, what, bool(direct_ok[k]) and last_kept == k - 1)
+            in_order = last_kept == k - 1  # else the leg starts at an earlier preset: nothing batched applies
+            mid = _connect(air, pts[-1], s, drone_id, what, bool(direct_ok[k]) and in_order,
+                           float(needs[k]) if in_order and not np.isnan(needs[k]) else None)
         except NoSafePoint as exc:
             pts[-1][2] = z_prev
             problems.append(str(exc))  # the preset is walled in on the raster: skip it
@@ -258,14 +264,12 @@ def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) ->
     z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), top)
     zs = np.unique(np.concatenate([[z0], np.linspace(z0, top, 5)[1:]]))
     starts = np.column_stack([np.full(len(zs), pad[0]), np.full(len(zs), pad[1]), zs])
-    dfc = air.deficits(starts, np.repeat(target[None, :], len(zs), axis=0))
+    ends = np.repeat(target[None, :], len(zs), axis=0)
+    dfc = air.deficits(starts, ends)
     ok = dfc <= 0.0
-    if ok.any():
-        return starts[int(np.argmax(ok))]
-    for p, d in zip(starts, dfc, strict=True):  # the raster is conservative at the pad: the exact test, lowest first
-        if air.clear(p, target, float(d)):
-            return p
-    return starts[0]
+    if not ok.any():  # the raster is conservative at the pad: the exact test of every candidate, lowest first
+        ok = air.clear_many(starts, ends, dfc)
+    return starts[int(np.argmax(ok))] if ok.any() else starts[0]
 
 
 def timed(points: np.ndarray, speed_mps: float, start_delay_s: float = 0.0,

@@ -31,6 +31,9 @@ CORRIDOR_MARGIN_M = 0.05
 MIN_SPEED_FACTOR = 1.05  # legs are kept this much above the verifier's slowest leg speed
 SEP_MARGIN_M = 0.05
 _SQRT3 = math.sqrt(3.0)
+# a step only has to be good enough for the true-merit test: PIQP to 1e-6 with 3 scaling passes takes ~0.8 of
+# the default's time on these problems (the self-check still holds the true constraints to 1e-6)
+_PIQP_STEP: dict[str, float] = {"eps": 1e-6, "preconditioner_iter": 3}
 
 
 @dataclass(frozen=True)
@@ -484,7 +487,7 @@ def solve_step(fleet: Fleet, x: np.ndarray, r: float, solver: str = "piqp") -> t
     """One subproblem solve: the new stacked waypoints (clipped into their bounds) and the predicted decrease."""
     sub = build_subproblem(fleet, x, r)
     reduced, free, z = sub.qp.without_fixed()
-    sol = qp_solve(reduced, solver)
+    sol = qp_solve(reduced, solver, **(_PIQP_STEP if solver == "piqp" else {}))
     z = z.copy()
     z[free] = sol.x
     z = np.clip(z, sub.qp.x_l, sub.qp.x_u)
