@@ -74,6 +74,27 @@ def test_segment_clipping_a_corner_is_caught_and_repaired(tmp_path: Path) -> Non
     assert report.min_clearance_m >= 5.0 - 1e-6
 
 
+def test_raster_deficits_match_the_scalar_test_and_are_conservative(tmp_path: Path) -> None:
+    rng = np.random.default_rng(5)
+    h = np.where(rng.random((N, N)) < 0.25, rng.uniform(10.0, 50.0, (N, N)), 0.0)
+    air = build_airspace(_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    a = np.column_stack([rng.uniform(-15.0, 45.0, (400, 2)), rng.uniform(15.0, 55.0, 400)])
+    b = np.column_stack([a[:, :2] + rng.uniform(-15.0, 15.0, (400, 2)), rng.uniform(15.0, 55.0, 400)])
+    b[:40, :2] = a[:40, :2]  # vertical legs
+    b[40:80, 1] = a[40:80, 1]  # axis-parallel legs
+    a[80:120, :2] = np.round(a[80:120, :2] * 2.0) / 2.0  # end points on grid lines (h = 0.5 m)
+    b[80:120, :2] = np.round(b[80:120, :2] * 2.0) / 2.0
+    batched = air.deficits(a, b)
+    scalar = np.array([air.segment_deficit(p, q, raster=air.floor_m) for p, q in zip(a, b, strict=True)])
+    finite = np.isfinite(scalar)
+    assert np.array_equal(np.isfinite(batched), finite)
+    np.testing.assert_allclose(batched[finite], scalar[finite], rtol=0, atol=1e-9)
+    clear = batched <= 0.0
+    assert 20 < clear.sum() < len(clear) - 20
+    # conservative: whatever the raster calls clear is clear by the exact segment-to-building distance
+    assert (air.exact_distances(a[clear], b[clear]) >= air.clearance_m - 1e-9).all()
+
+
 def test_batched_clearance_tests_agree_with_the_single_ones(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
     h = np.where(rng.random((N, N)) < 0.2, rng.uniform(10.0, 50.0, (N, N)), 0.0)
