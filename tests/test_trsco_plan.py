@@ -95,6 +95,18 @@ def test_raster_deficits_match_the_scalar_test_and_are_conservative(tmp_path: Pa
     assert (air.exact_distances(a[clear], b[clear]) >= air.clearance_m - 1e-9).all()
 
 
+def test_box_floors_from_the_sparse_table_equal_the_brute_force_max(tmp_path: Path) -> None:
+    rng = np.random.default_rng(7)
+    h = np.where(rng.random((N, N)) < 0.25, rng.uniform(10.0, 50.0, (N, N)), 0.0)
+    air = build_airspace(_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    lo = rng.uniform(-12.0, 42.0, (300, 2))
+    hi = lo + rng.uniform(0.0, 20.0, (300, 2)) * (rng.random((300, 1)) < 0.9)  # some boxes are points
+    got = air.box_floors(lo, hi)
+    want = np.array([air.box_floor(a[0], a[1], b[0], b[1]) for a, b in zip(lo, hi, strict=True)])
+    assert np.array_equal(got, want)
+    assert np.isinf(want).any() and np.isfinite(want).sum() > 100  # boxes off the raster and on it
+
+
 def test_batched_clearance_tests_agree_with_the_single_ones(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
     h = np.where(rng.random((N, N)) < 0.2, rng.uniform(10.0, 50.0, (N, N)), 0.0)

@@ -37,35 +37,48 @@ class Airspace:
     clearance_m: float
     _labels: dict[float, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
     _graphs: dict[float, tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False, compare=False)
-    _table: list[list[np.ndarray]] = field(default_factory=list, repr=False, compare=False)
+    _flat: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _padded: np.ndarray | None = field(default=None, repr=False, compare=False)
     _rects: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _routes: dict[tuple[float, ...], list[tuple[float, float]] | None] = field(default_factory=dict, repr=False,
                                                                                 compare=False)
 
     def build_table(self) -> None:
-        """The 2-D sparse max table behind `box_floors` (static data: built once, at set-up)."""
-        if not self._table:
-            levels = [[self.floor_m]]
-            nu, nv = self.shape
-            k = 1
-            while (1 << k) <= nu:  # along u
-                prev = levels[-1][0]
-                step = 1 << (k - 1)
-                levels.append([np.maximum(prev[:-step], prev[step:])])
-                k += 1
-            for row in levels:
-                k = 1
-                while (1 << k) <= nv:
-                    prev = row[-1]
-                    step = 1 << (k - 1)
-                    row.append(np.maximum(prev[:, :-step], prev[:, step:]))
-                    k += 1
-            self._table.extend(levels)
+        """The 2-D sparse max table behind `box_floors` (static data: built once, at set-up).
+
+        Level (a, b) holds the max over 2^a x 2^b blocks; all levels live in ONE flat array (`_flat`, with each
+        level's offset and row stride) so a batch of queries of mixed sizes is four gathers, not one per size.
+        """
+        if self._flat is not None:
+            return
+        nu, nv = self.shape
+        ka = max(1, int(math.floor(math.log2(nu))) + 1)
+        kb = max(1, int(math.floor(math.log2(nv))) + 1)
+        sizes = [(nu - (1 << a) + 1) * (nv - (1 << b) + 1) for a in range(ka) for b in range(kb)]
+        flat = np.empty(int(sum(sizes)))
+        offsets = np.zeros((ka, kb), np.int64)
+        strides = np.zeros((ka, kb), np.int64)
+        pos = 0
+        row = self.floor_m
+        for a in range(ka):
+            if a:
+                step = 1 << (a - 1)
+                row = np.maximum(row[:-step], row[step:])
+            level = row
+            for b in range(kb):
+                if b:
+                    step = 1 << (b - 1)
+                    level = np.maximum(level[:, :-step], level[:, step:])
+                offsets[a, b], strides[a, b] = pos, level.shape[1]
+                flat[pos:pos + level.size] = level.ravel()
+                pos += level.size
+        flat.setflags(write=False)
+        object.__setattr__(self, "_flat", (flat, offsets, strides))
 
     def box_floors(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Vectorised `box_floor` for boxes lo[i] .. hi[i] (m x 2 arrays): a 2-D sparse max table, O(1) each."""
         self.build_table()
+        flat, offsets, strides = self._flat  # type: ignore[misc]
         ox, oy = self.origin_m
         h = self.h_m
         nu, nv = self.shape
@@ -78,17 +91,12 @@ class Airspace:
         if not ok.any():
             return out
         u0, u1, v0, v1 = u0[ok], u1[ok], v0[ok], v1[ok]
-        ku = np.floor(np.log2(u1 - u0 + 1)).astype(int)
-        kv = np.floor(np.log2(v1 - v0 + 1)).astype(int)
-        res = np.empty(len(u0))
-        for a in np.unique(ku):
-            for b in np.unique(kv[ku == a]):
-                sel = (ku == a) & (kv == b)
-                t = self._table[a][b]
-                ua, ub = u0[sel], u1[sel] - (1 << a) + 1
-                va, vb = v0[sel], v1[sel] - (1 << b) + 1
-                res[sel] = np.maximum(np.maximum(t[ua, va], t[ua, vb]), np.maximum(t[ub, va], t[ub, vb]))
-        out[ok] = res
+        ku = np.floor(np.log2(u1 - u0 + 1)).astype(np.int64)
+        kv = np.floor(np.log2(v1 - v0 + 1)).astype(np.int64)
+        base, stride = offsets[ku, kv], strides[ku, kv]
+        ub, vb = u1 - (1 << ku) + 1, v1 - (1 << kv) + 1
+        out[ok] = np.maximum(np.maximum(flat[base + u0 * stride + v0], flat[base + u0 * stride + vb]),
+                             np.maximum(flat[base + ub * stride + v0], flat[base + ub * stride + vb]))
         return out
 
     @property
