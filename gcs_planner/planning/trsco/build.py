@@ -164,6 +164,11 @@ def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
     k, n_lv = len(corners), len(levels)
     lv = np.repeat(np.asarray(levels, float), k)  # every level's corners in one call: (level, corner) rows
     c3 = np.column_stack([np.tile(corners, (n_lv, 1)), lv])
+    # a corner in a cell blocked at its level cannot work: drop those before the (costly) leg tests
+    free = air.box_floors(c3[:, :2], c3[:, :2]) <= lv
+    if not free.any():
+        return None
+    lv, c3 = lv[free], c3[free]
     a3 = np.column_stack([np.full((len(lv), 2), a[:2]), lv])
     b3 = np.column_stack([np.full((len(lv), 2), b[:2]), lv])
     # the vertical legs a -> a3 and b3 -> b need no test: above a clear point the column stays clear
