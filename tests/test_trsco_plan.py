@@ -107,6 +107,22 @@ def test_box_floors_from_the_sparse_table_equal_the_brute_force_max(tmp_path: Pa
     assert np.isinf(want).any() and np.isfinite(want).sum() > 100  # boxes off the raster and on it
 
 
+def test_building_boxes_cover_every_built_cell_once_at_its_height() -> None:
+    from gcs_planner.planning.trsco.airspace import _merge_cells
+
+    rng = np.random.default_rng(11)
+    h = np.where(rng.random((40, 35)) < 0.3, rng.choice([12.0, 30.0, 47.0], (40, 35)), 0.0)
+    h[5:12, 3:9] = 30.0  # a block of one height: one rectangle
+    lo, hi = _merge_cells(h, 2.0)
+    count = np.zeros(h.shape, int)
+    for a, b in zip(lo, hi, strict=True):
+        i0, j0, i1, j1 = (int(round(v / 2.0)) for v in (a[0], a[1], b[0], b[1]))
+        assert a[2] == 0.0 and (h[i0:i1, j0:j1] == b[2]).all()
+        count[i0:i1, j0:j1] += 1
+    assert np.array_equal(count, (h > 0).astype(int))
+    assert len(lo) < (h > 0).sum()  # merged, not one box per cell
+
+
 def test_batched_clearance_tests_agree_with_the_single_ones(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
     h = np.where(rng.random((N, N)) < 0.2, rng.uniform(10.0, 50.0, (N, N)), 0.0)

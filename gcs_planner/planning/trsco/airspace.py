@@ -477,25 +477,34 @@ class Airspace:
 
 
 def _merge_cells(heights: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Cover the built cells exactly by rectangles of equal height (greedy: runs along j, then grown along i)."""
+    """Cover the built cells exactly by rectangles of equal height, disjoint (vectorised).
+
+    Runs of equal height along j in every row, then equal runs (same columns and height) in consecutive rows
+    stacked into one rectangle.
+    """
     n_i, n_j = heights.shape
-    done = heights <= 0
-    lo, hi = [], []
-    for i in range(n_i):
-        for j in range(n_j):
-            if done[i, j]:
-                continue
-            h = heights[i, j]
-            j1 = j
-            while j1 + 1 < n_j and not done[i, j1 + 1] and heights[i, j1 + 1] == h:
-                j1 += 1
-            i1 = i
-            while i1 + 1 < n_i and not done[i1 + 1, j:j1 + 1].any() and np.all(heights[i1 + 1, j:j1 + 1] == h):
-                i1 += 1
-            done[i:i1 + 1, j:j1 + 1] = True
-            lo.append((i * cell_m, j * cell_m, 0.0))
-            hi.append(((i1 + 1) * cell_m, (j1 + 1) * cell_m, h))
-    return np.array(lo, float).reshape(-1, 3), np.array(hi, float).reshape(-1, 3)
+    h = np.asarray(heights, float)
+    pad = np.zeros((n_i, 1))
+    ext = np.hstack([pad, h, pad])
+    change = ext[:, 1:] != ext[:, :-1]  # n_i x (n_j + 1): a run starts or ends at column boundary k
+    ri, rk = np.nonzero(change)
+    # consecutive boundaries in a row delimit a run [rk[t], rk[t+1]); keep the built ones
+    same_row = ri[:-1] == ri[1:]
+    i_run, j0, j1 = ri[:-1][same_row], rk[:-1][same_row], rk[1:][same_row]
+    hv = h[i_run, j0]
+    built = hv > 0
+    i_run, j0, j1, hv = i_run[built], j0[built], j1[built], hv[built]
+    if i_run.size == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    order = np.lexsort((i_run, hv, j1, j0))
+    i_run, j0, j1, hv = i_run[order], j0[order], j1[order], hv[order]
+    new_box = np.ones(len(i_run), bool)
+    new_box[1:] = (j0[1:] != j0[:-1]) | (j1[1:] != j1[:-1]) | (hv[1:] != hv[:-1]) | (i_run[1:] != i_run[:-1] + 1)
+    first = np.flatnonzero(new_box)
+    last = np.concatenate([first[1:], [len(i_run)]]) - 1
+    lo = np.column_stack([i_run[first] * cell_m, j0[first] * cell_m, np.zeros(len(first))])
+    hi = np.column_stack([(i_run[last] + 1) * cell_m, j1[first] * cell_m, hv[first]])
+    return lo.astype(float), hi.astype(float)
 
 
 def _touch(lab: np.ndarray, u: int, v: int) -> set[int]:
