@@ -27,6 +27,11 @@ def test_bench_command_writes_table_and_json(tmp_path: Path, capsys: pytest.Capt
     assert rows["trsco"]["verified_share"] == 1.0
     assert rows["trsco"]["median_wall_s"] > 0 and rows["trsco"]["median_iterations"] >= 1
     assert data["machine"]["nproc"] >= 1
+    # the reference method flies the reference polylines: every drone within 1.10, no excess to attribute
+    assert rows["reference"]["median_worst_drone_ratio"] == pytest.approx(1.0)
+    assert rows["reference"]["drones_within_share"] == 1.0
+    assert rows["reference"]["median_worst_transit_share"] is None
+    assert 0.0 <= rows["trsco"]["drones_within_share"] <= 1.0
     table = (tmp_path / "bench.md").read_text()
     assert "| trsco | 5 | 1 |" in table and "| reference | 5 | 1 |" in table
     assert "| trsco | 5 | 1 |" in capsys.readouterr().out

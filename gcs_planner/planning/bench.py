@@ -63,6 +63,8 @@ class Run:
     path_length_m: float
     reference_length_m: float
     worst_drone_path_ratio: float  # max over drones of its path / its reference polyline
+    drones_within_share: float  # share of drones whose path is <= 1.10 x their reference polyline
+    worst_drone_transit_share: float  # of the worst drone's excess, the share in its transit (pad <-> presets) legs
     smoothness: float
     coverage_fraction: float
     verified: bool
@@ -85,6 +87,8 @@ class Row:
     median_path_ratio: float  # path / reference polyline (pad -> presets -> pad)
     max_path_ratio: float
     median_worst_drone_ratio: float  # per run the worst drone's path / its reference; median over runs
+    drones_within_share: float  # over all drones of all runs: path <= 1.10 x reference
+    median_worst_transit_share: float  # per run the share of the worst drone's excess in transit; median
     median_smoothness: float
     median_coverage_fraction: float
     verified_share: float
@@ -95,18 +99,45 @@ def _length(w: Sequence[Sequence[float]]) -> float:
     return sum(math.dist(a, b) for a, b in zip(w, w[1:], strict=False))
 
 
-def _reference_lengths(outcome: Any) -> tuple[float, float]:
-    """Total reference length (m) and the worst per-drone ratio path / reference."""
+def _transit_m(waypoints: Sequence[Sequence[float]], marks: Sequence[object]) -> float:
+    """Length flown before the first preset and after the last (pad, climb, transit; the whole flight if none)."""
+    idx = [i for i, m in enumerate(marks) if m is not None]
+    if not idx:
+        return _length(waypoints)
+    return _length(waypoints[:idx[0] + 1]) + _length(waypoints[idx[-1]:])
+
+
+@dataclass(frozen=True)
+class _PerDrone:
+    reference_m: float  # the fleet's total reference length
+    worst_ratio: float  # max over drones of path / reference polyline
+    within_share: float  # share of drones with path <= 1.10 x reference
+    worst_transit_share: float  # of the worst drone's excess over its reference, the share in its transit legs
+
+
+def _per_drone(outcome: Any) -> _PerDrone:
+    """Each drone against its reference polyline (pad -> climb -> presets -> pad, ignoring obstacles)."""
     from gcs_planner.world.allocation import reference_flight
 
-    total, worst = 0.0, 0.0
-    flown = {d.id: _length(d.waypoints_m) for d in outcome.plan.drones}
+    total, worst, within, count, transit = 0.0, 0.0, 0, 0, math.nan
+    flown = {d.id: d for d in outcome.plan.drones}
     for task in outcome.allocation.tasks:
-        ref = _length(reference_flight(outcome.world, task).waypoints_m)
+        ref_flight = reference_flight(outcome.world, task)
+        ref = _length(ref_flight.waypoints_m)
         total += ref
-        if ref > 0 and task.id in flown:
-            worst = max(worst, flown[task.id] / ref)
-    return total, worst
+        d = flown.get(task.id)
+        if ref <= 0 or d is None:
+            continue
+        length = _length(d.waypoints_m)
+        count += 1
+        within += length <= 1.10 * ref + 1e-9
+        if length / ref > worst:
+            worst = length / ref
+            excess = length - ref
+            extra_transit = _transit_m(d.waypoints_m, d.presets_m) - _transit_m(ref_flight.waypoints_m,
+                                                                                   ref_flight.presets_m)
+            transit = min(max(extra_transit / excess, 0.0), 1.0) if excess > 1e-9 else math.nan
+    return _PerDrone(total, worst, within / count if count else math.nan, transit)
 
 
 def run_one(method: str, scenario: Scenario, seed: int) -> Run:
@@ -119,21 +150,28 @@ def run_one(method: str, scenario: Scenario, seed: int) -> Run:
         out = plan_scenario_full(scenario, method)
     except PlannerError as exc:
         wall = time.perf_counter() - started
-        return Run(method, n, seed, wall, 0, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, False,
-                   "error", str(exc)[:300])
+        return Run(method, n, seed, wall, 0, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
+                   math.nan, False, "error", str(exc)[:300])
     m = out.plan.metrics
     assert m is not None
     its = max(int(m.iterations), 0)
     iter_times = out.result.iteration_times_s
     per_it = statistics.median(iter_times) if iter_times else (m.solve_time_s / its if its else math.nan)
-    ref_total, worst = _reference_lengths(out)
-    return Run(method, n, seed, m.solve_time_s, its, per_it, m.path_length_m, ref_total, worst, m.smoothness,
-               m.coverage_fraction, bool(m.verified), out.result.status, out.result.reason[:300])
+    pd = _per_drone(out)
+    return Run(method, n, seed, m.solve_time_s, its, per_it, m.path_length_m, pd.reference_m, pd.worst_ratio,
+               pd.within_share, pd.worst_transit_share, m.smoothness, m.coverage_fraction, bool(m.verified),
+               out.result.status, out.result.reason[:300])
 
 
 def _median(values: Sequence[float]) -> float:
     vals = [v for v in values if not math.isnan(v)]
     return statistics.median(vals) if vals else math.nan
+
+
+def _weighted_within(rs: Sequence[Run]) -> float:
+    """Share of all drones (every run weighted by its fleet size) within 1.10 x their reference."""
+    ok = [(r.drones_within_share, r.drones) for r in rs if not math.isnan(r.drones_within_share)]
+    return sum(s * n for s, n in ok) / sum(n for _, n in ok) if ok else math.nan
 
 
 def aggregate(runs: Sequence[Run]) -> list[Row]:
@@ -153,7 +191,8 @@ def aggregate(runs: Sequence[Run]) -> list[Row]:
                         _median([float(r.iterations) for r in rs]), _median([r.time_per_iteration_s for r in rs]),
                         _median([r.path_length_m for r in rs]), _median(ratios),
                         max((x for x in ratios if not math.isnan(x)), default=math.nan),
-                        _median([r.worst_drone_path_ratio for r in rs]), _median([r.smoothness for r in rs]),
+                        _median([r.worst_drone_path_ratio for r in rs]), _weighted_within(rs),
+                        _median([r.worst_drone_transit_share for r in rs]), _median([r.smoothness for r in rs]),
                         _median([r.coverage_fraction for r in rs]),
                         sum(r.verified for r in rs) / len(rs), statuses))
     return rows
@@ -192,17 +231,23 @@ def _fmt(v: float, spec: str) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
+def _pct(v: float) -> str:
+    return "-" if math.isnan(v) else f"{v * 100:.0f} %"
+
+
 def render_markdown(rows: Sequence[Row], spec: BenchSpec) -> str:
     """The table recorded in README."""
     head = ("| method | drones | seeds | median wall (s) | max wall (s) | iterations | time/iter (ms) | path (m) | "
-            "path / reference | max path / ref | worst drone / ref | smoothness | coverage | verified |")
-    lines = [head, "|" + "---|" * 14]
+            "path / reference | max path / ref | worst drone / ref | drones <= 1.10 ref | worst's excess in transit "
+            "| smoothness | coverage | verified |")
+    lines = [head, "|" + "---|" * 16]
     for r in rows:
         lines.append(
             f"| {r.method} | {r.drones} | {r.seeds} | {_fmt(r.median_wall_s, '.3f')} | {_fmt(r.max_wall_s, '.3f')} | "
             f"{_fmt(r.median_iterations, '.0f')} | {_fmt(r.median_time_per_iteration_s * 1000, '.1f')} | "
             f"{_fmt(r.median_path_length_m, '.0f')} | {_fmt(r.median_path_ratio, '.3f')} | "
             f"{_fmt(r.max_path_ratio, '.3f')} | {_fmt(r.median_worst_drone_ratio, '.3f')} | "
+            f"{_pct(r.drones_within_share)} | {_pct(r.median_worst_transit_share)} | "
             f"{_fmt(r.median_smoothness, '.0f')} | "
             f"{_fmt(r.median_coverage_fraction, '.3f')} | {r.verified_share * 100:.0f} % |")
     notes = []
