@@ -36,7 +36,8 @@ class Airspace:
     cell_m: float
     clearance_m: float
     _labels: dict[float, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
-    _graphs: dict[float, tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False, compare=False)
+    _graphs: dict[tuple[float, int], tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False,
+                                                                             compare=False)
     _flat: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _padded: np.ndarray | None = field(default=None, repr=False, compare=False)
     _rects: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
@@ -310,12 +311,20 @@ class Airspace:
             self._labels[key] = lab  # type: ignore[index]
         return lab
 
-    def _graph_at(self, key: float) -> tuple[csr_matrix, np.ndarray]:
-        cached = self._graphs.get(key)
+    def _graph_at(self, key: float, block: int = 1) -> tuple[csr_matrix, np.ndarray]:
+        """The grid graph of the cells free at level `key` (cached); block > 1: of block x block groups of fine
+        cells, a group free when all its cells are (the raster's edge padded as blocked)."""
+        cached = self._graphs.get((key, block))  # type: ignore[call-overload]
         if cached is None:
             free = self.floor_m <= key
-            cached = (_grid_graph(free, self.h_m), free)
-            self._graphs[key] = cached
+            if block > 1:
+                nu, nv = free.shape
+                hu, hv = -(-nu // block), -(-nv // block)
+                grid = np.zeros((hu * block, hv * block), bool)
+                grid[:nu, :nv] = free
+                free = grid.reshape(hu, block, hv, block).all(axis=(1, 3))
+            cached = (_grid_graph(free, self.h_m * block), free)
+            self._graphs[(key, block)] = cached  # type: ignore[index]
         return cached
 
     def _connected(self, su: int, sv: int, gu: int, gv: int, key: float) -> bool:
@@ -357,11 +366,16 @@ class Airspace:
         if not self._connected(su, sv, gu, gv, key):
             return None
         cells = self._route_window(su, sv, gu, gv, key)
-        if cells is None:
-            cells = self._route_full(su, sv, gu, gv, key)
-        if cells is None:
-            return None
-        return self._pull(cells, start_xy, goal_xy, z_m)
+        if cells is not None:
+            return self._pull(cells, start_xy, goal_xy, z_m)
+        # the detour leaves the window: the whole raster, first in 2 x 2 groups (a quarter of the nodes; for a
+        # long detour the few decimetres that grain costs do not matter), then in fine cells if that fails
+        for block in (2, 1):
+            cells = self._route_full(su, sv, gu, gv, key, block)
+            found = None if cells is None else self._pull(cells, start_xy, goal_xy, z_m)
+            if found is not None:
+                return found
+        return None
 
     def _route_window(self, su: int, sv: int, gu: int, gv: int, key: float) -> list[tuple[int, int]] | None:
         """Dijkstra on a small window around the two cells (cheap to build); None if the path leaves it."""
@@ -383,10 +397,16 @@ class Airspace:
         chain.reverse()
         return [((c // wn) + u0, (c % wn) + v0) for c in chain]
 
-    def _route_full(self, su: int, sv: int, gu: int, gv: int, key: float) -> list[tuple[int, int]] | None:
-        """Dijkstra on the cached whole-raster graph of the level, with a growing search radius."""
-        nu, nv = self.shape
-        graph, free = self._graph_at(key)
+    def _route_full(self, su: int, sv: int, gu: int, gv: int, key: float,
+                    block: int = 1) -> list[tuple[float, float]] | None:
+        """Dijkstra on the cached whole-raster graph of the level, with a growing search radius.
+
+        block > 1: on the graph of block x block groups (see `_graph_at`); the path is returned in fine-cell
+        coordinates of the group centres (fractional), which `_pull` turns into points.
+        """
+        graph, free = self._graph_at(key, block)
+        nu, nv = free.shape
+        bu, bv, eu, ev = su // block, sv // block, gu // block, gv // block
 
         def sources(u: int, v: int) -> list[int]:
             if free[u, v]:
@@ -394,7 +414,7 @@ class Airspace:
             return [uu * nv + vv for uu in range(max(0, u - 1), min(nu, u + 2))
                     for vv in range(max(0, v - 1), min(nv, v + 2)) if free[uu, vv]]
 
-        src, dst = sources(su, sv), sources(gu, gv)
+        src, dst = sources(bu, bv), sources(eu, ev)
         if not src or not dst:
             return None
         straight = self.h_m * math.hypot(su - gu, sv - gv)
@@ -410,10 +430,12 @@ class Airspace:
         while pred[chain[-1]] >= 0:
             chain.append(int(pred[chain[-1]]))
         chain.reverse()
-        cells = [(su, sv), *[(c // nv, c % nv) for c in chain], (gu, gv)]
+        off = (block - 1) / 2.0  # fine-cell coordinate of a group's centre (between cells when block is even)
+        cells = [(float(su), float(sv)), *[(block * (c // nv) + off, block * (c % nv) + off) for c in chain],
+                 (float(gu), float(gv))]
         return [c for k, c in enumerate(cells) if k == 0 or c != cells[k - 1]]
 
-    def _pull(self, cells: list[tuple[int, int]], start_xy: tuple[float, float], goal_xy: tuple[float, float],
+    def _pull(self, cells: list[tuple[float, float]], start_xy: tuple[float, float], goal_xy: tuple[float, float],
               z_m: float) -> list[tuple[float, float]] | None:
         ox, oy = self.origin_m
         # keep the cells where the grid path turns (a straight run between turns is one visible leg anyway)
