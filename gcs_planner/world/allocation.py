@@ -29,6 +29,7 @@ import numpy as np
 import shapely
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import csgraph
 
 from gcs_planner.errors import PlanningError
 from gcs_planner.planning.trajectories import DroneTrajectory
@@ -244,7 +245,118 @@ def _samples(poly: np.ndarray, step: float) -> np.ndarray:
     return np.vstack([poly[:1], a[leg] + frac[:, None] * (b[leg] - a[leg])])
 
 
-def _presets(world: World, cells: np.ndarray, layer_z: float, count: int) -> tuple[tuple[Point3, ...], float]:
+@dataclass(frozen=True)
+class _Blocked:
+    """The forbidden region (keep-out | no-fly) rasterised at cell_m over the operating area (cell centre inside)."""
+
+    mask: np.ndarray
+    x0: float
+    y0: float
+    res: float
+
+
+def _blocked_raster(world: World) -> _Blocked | None:
+    if world.forbidden.is_empty:
+        return None
+    (x0, y0), (x1, y1) = world.area_m
+    r = world.city.cell_m
+    xs = x0 + r * (np.arange(max(1, math.ceil((x1 - x0) / r))) + 0.5)
+    ys = y0 + r * (np.arange(max(1, math.ceil((y1 - y0) / r))) + 0.5)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    return _Blocked(np.asarray(shapely.intersects_xy(world.forbidden, gx, gy), bool), x0, y0, r)
+
+
+def _blocked_length(bl: _Blocked, a: np.ndarray, b: np.ndarray, samples: int = 32) -> np.ndarray:
+    """Per straight leg a[k] -> b[k] (x, y): metres of it over forbidden raster cells (estimate, 0 = clear).
+
+    The leg is sampled at `samples` interior points; those closer than one raster cell to either end are not
+    counted (an end point is flyable, but its raster cell's centre may lie just inside the keep-out).
+    """
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    t = (np.arange(samples) + 0.5) / samples
+    p = a[:, None, :] + t[None, :, None] * d[:, None, :]
+    i = np.clip(((p[..., 0] - bl.x0) / bl.res).astype(np.int64), 0, bl.mask.shape[0] - 1)
+    j = np.clip(((p[..., 1] - bl.y0) / bl.res).astype(np.int64), 0, bl.mask.shape[1] - 1)
+    along = t[None, :] * length[:, None]
+    inner = (along > bl.res) & (along < length[:, None] - bl.res)
+    return (bl.mask[i, j] & inner).sum(axis=1) * length / samples
+
+
+def _tour_cost(cost: np.ndarray, seq: list[int]) -> float:
+    """Cost of pad -> runs (seq: run k forward = 2k, reversed = 2k + 1) -> pad; cost over the end-point nodes."""
+    exit_of = [s ^ 1 for s in seq]  # the node a run is left from: its other end
+    nodes = [len(cost) - 1]
+    for s, e in zip(seq, exit_of, strict=True):
+        nodes += [s, e]
+    nodes.append(len(cost) - 1)
+    return float(sum(cost[nodes[k], nodes[k + 1]] for k in range(0, len(nodes), 2)))
+
+
+def _two_opt(cost: np.ndarray, seq: list[int]) -> list[int]:
+    """2-opt over the run sequence: reversing a block of runs flips each of them; best improvement first."""
+    seq = list(seq)
+    pad = len(cost) - 1
+    for _ in range(4 * len(seq)):
+        m = len(seq)
+        ent = np.array(seq)
+        ext = ent ^ 1
+        before = np.concatenate([[pad], ext])  # before[k]: the node the jump into run k starts from
+        after = np.concatenate([ent, [pad]])  # after[k]: the node the jump out of run k - 1 lands on
+        jump = cost[before, after]  # jump[k] = before[k] -> after[k], k = 0..m
+        # reverse runs k..l: jumps before[k] -> ext[l] and ent[k] -> after[l + 1] replace jump[k], jump[l + 1]
+        k, l_ = np.triu_indices(m)
+        delta = cost[before[k], ext[l_]] + cost[ent[k], after[l_ + 1]] - jump[k] - jump[l_ + 1]
+        best = int(np.argmin(delta))
+        if delta[best] > -1e-9:
+            break
+        a, b = int(k[best]), int(l_[best])
+        seq[a:b + 1] = [s ^ 1 for s in reversed(seq[a:b + 1])]
+    return seq
+
+
+def _chain_runs(bl: _Blocked, pts: np.ndarray, runs: list[np.ndarray], pad: Point2,
+                lane_m: float) -> list[np.ndarray]:
+    """Order and orient the flyable runs so the straight jumps between them avoid keep-out where they can.
+
+    Nodes: every run's two ends and the pad. A jump whose straight line is clear costs its length; a blocked
+    one costs the shortest way between its ends over clear jumps and along runs (a graph over the nodes: a
+    detour the planner can fly), or, when there is none, its length + 3 x its blocked length + 2 lane spacings.
+    Candidates: the sweep order and the nearest-next chain from the pad, each improved by 2-opt; the cheaper
+    tour wins (the sweep order on ties).
+    """
+    ends = np.array([pts[r[p]] for r in runs for p in (0, -1)])  # node 2k = run k's first point, 2k + 1 its last
+    nodes = np.vstack([ends, np.asarray(pad, float)[None, :]])
+    n = len(nodes)
+    a = np.repeat(nodes, n, axis=0)
+    b = np.tile(nodes, (n, 1))
+    length = np.hypot(*(b - a).T).reshape(n, n)
+    over = _blocked_length(bl, a, b).reshape(n, n)
+    clear = over <= 0.0
+    graph = np.where(clear, np.maximum(length, 1e-6), 0.0)
+    for k, r in enumerate(runs):
+        run_m = max(float(np.linalg.norm(np.diff(pts[r], axis=0), axis=1).sum()), 1e-6)
+        graph[2 * k, 2 * k + 1] = graph[2 * k + 1, 2 * k] = run_m
+    np.fill_diagonal(graph, 0.0)
+    around = csgraph.shortest_path(graph, method="D", directed=False)
+    fallback = length + 3.0 * over + 2.0 * lane_m
+    cost = np.where(clear, length, np.where(np.isfinite(around), np.maximum(around, length), fallback))
+    sweep = _two_opt(cost, [2 * k for k in range(len(runs))])
+    chain: list[int] = []
+    left = set(range(len(runs)))
+    at = n - 1
+    while left:
+        s = min((2 * k + o for k in left for o in (0, 1)), key=lambda s: (cost[at, s], s))
+        chain.append(s)
+        left.discard(s // 2)
+        at = s ^ 1
+    chain = _two_opt(cost, chain)
+    seq = chain if _tour_cost(cost, chain) < _tour_cost(cost, sweep) - 1e-9 else sweep
+    return [runs[s // 2] if s % 2 == 0 else runs[s // 2][::-1] for s in seq]
+
+
+def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: Point2 | None = None,
+             blocked: _Blocked | None = None) -> tuple[tuple[Point3, ...], float]:
     tan_half = math.tan(math.radians(world.scenario.fov_deg) / 2)
     lane = max(2.0 * layer_z * tan_half, world.city.cell_m)
     poly = _sweep_polyline(world, cells, lane)
@@ -256,10 +368,10 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int) -> tup
         # fall back to the share's flyable cell centres, visited lane by lane in boustrophedon order
         pts = _cell_order(world, cells, lane)
         z, ok = _candidates(world, pts, layer_z)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
     idx = np.nonzero(ok)[0]
     if len(idx) == 0:
         return (), lane
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
     if len(idx) <= count:
         pick = idx
     else:
@@ -274,6 +386,12 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int) -> tup
             pick_list.append(int(idx[m]))
             pos = m + 1
         pick = np.asarray(pick_list)
+    # flyable runs: maximal stretches of consecutive flyable candidates; a jump from one run to the next crosses
+    # what made the gap (keep-out, a no-fly zone). The picked presets stay; only the order of the runs changes.
+    run_of = np.cumsum(np.concatenate([[0], np.diff(idx) > 1]))[np.searchsorted(idx, pick)]
+    runs = np.split(np.arange(len(pick)), np.flatnonzero(np.diff(run_of)) + 1)
+    if len(runs) > 1 and blocked is not None and pad is not None:
+        pick = pick[np.concatenate(_chain_runs(blocked, pts[pick, :2], runs, pad, lane))]
     return tuple((float(pts[m, 0]), float(pts[m, 1]), float(z[m])) for m in pick), lane
 
 
@@ -291,12 +409,13 @@ def _tasks(world: World, groups: list[np.ndarray]) -> list[DroneTask] | int:
         owner[g[:, 0], g[:, 1]] = k
     layers = _layers(world)
     colour = _colour(owner, n, len(layers))
+    blocked = _blocked_raster(world)
     tasks = []
     for k in range(n):
         g = groups[share_of[k]]
         g = g[np.lexsort((g[:, 1], g[:, 0]))]
         layer = layers[colour[k]]
-        presets, lane = _presets(world, g, layer, world.scenario.fleet.waypoints)
+        presets, lane = _presets(world, g, layer, world.scenario.fleet.waypoints, world.pads_m[k], blocked)
         if not presets:
             return k
         tasks.append(DroneTask(k, world.pads_m[k], tuple(map(tuple, g.tolist())), presets, layer, lane))
