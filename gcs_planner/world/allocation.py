@@ -29,7 +29,6 @@ import numpy as np
 import shapely
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse import csgraph
 
 from gcs_planner.errors import PlanningError
 from gcs_planner.planning.trajectories import DroneTrajectory
@@ -283,6 +282,29 @@ def _blocked_length(bl: _Blocked, a: np.ndarray, b: np.ndarray, samples: int = 3
     return (bl.mask[i, j] & inner).sum(axis=1) * length / samples
 
 
+def _entry_penalty(bl: _Blocked, pads: np.ndarray, groups: list[np.ndarray], cell_m: float) -> np.ndarray:
+    """Per (pad, share): 3 x the keep-out length on the straight line from the pad to the share's nearest cell
+    outside keep-out (0 when that line is clear or the share has no such cell)."""
+    out = np.zeros((len(pads), len(groups)))
+    starts, ends, where = [], [], []
+    for g, cells in enumerate(groups):
+        xy = (cells + 0.5) * cell_m
+        i = np.clip(((xy[:, 0] - bl.x0) / bl.res).astype(np.int64), 0, bl.mask.shape[0] - 1)
+        j = np.clip(((xy[:, 1] - bl.y0) / bl.res).astype(np.int64), 0, bl.mask.shape[1] - 1)
+        free = xy[~bl.mask[i, j]]
+        if len(free) == 0:
+            continue
+        near = np.argmin(((pads[:, None, :] - free[None, :, :]) ** 2).sum(axis=2), axis=1)
+        starts.append(pads)
+        ends.append(free[near])
+        where += [(p, g) for p in range(len(pads))]
+    if where:
+        over = _blocked_length(bl, np.vstack(starts), np.vstack(ends))
+        rows, cols = zip(*where, strict=True)
+        out[list(rows), list(cols)] = 3.0 * over
+    return out
+
+
 def _tour_cost(cost: np.ndarray, seq: list[int]) -> float:
     """Cost of pad -> runs (seq: run k forward = 2k, reversed = 2k + 1) -> pad; cost over the end-point nodes."""
     exit_of = [s ^ 1 for s in seq]  # the node a run is left from: its other end
@@ -333,12 +355,12 @@ def _chain_runs(bl: _Blocked, pts: np.ndarray, runs: list[np.ndarray], pad: Poin
     length = np.hypot(*(b - a).T).reshape(n, n)
     over = _blocked_length(bl, a, b).reshape(n, n)
     clear = over <= 0.0
-    graph = np.where(clear, np.maximum(length, 1e-6), 0.0)
+    around = np.where(clear, length, np.inf)
     for k, r in enumerate(runs):
-        run_m = max(float(np.linalg.norm(np.diff(pts[r], axis=0), axis=1).sum()), 1e-6)
-        graph[2 * k, 2 * k + 1] = graph[2 * k + 1, 2 * k] = run_m
-    np.fill_diagonal(graph, 0.0)
-    around = csgraph.shortest_path(graph, method="D", directed=False)
+        run_m = float(np.linalg.norm(np.diff(pts[r], axis=0), axis=1).sum())
+        around[2 * k, 2 * k + 1] = around[2 * k + 1, 2 * k] = min(around[2 * k, 2 * k + 1], run_m)
+    for k in range(n):  # Floyd-Warshall (a few dozen nodes)
+        np.minimum(around, around[:, k, None] + around[None, k, :], out=around)
     fallback = length + 3.0 * over + 2.0 * lane_m
     cost = np.where(clear, length, np.where(np.isfinite(around), np.maximum(around, length), fallback))
     sweep = _two_opt(cost, [2 * k for k in range(len(runs))])
@@ -402,6 +424,9 @@ def _tasks(world: World, groups: list[np.ndarray]) -> list[DroneTask] | int:
     centroids = np.array([(g.mean(axis=0) + 0.5) * c for g in groups])
     pads = np.asarray(world.pads_m, float)
     cost = np.linalg.norm(pads[:, None, :] - centroids[None, :, :], axis=2)
+    blocked = _blocked_raster(world)
+    if blocked is not None:
+        cost = cost + _entry_penalty(blocked, pads, groups, c)
     _, share_of = linear_sum_assignment(cost)  # drone k -> group share_of[k]
     owner = np.full(world.street_mask.shape, -1)
     for k in range(n):
@@ -409,7 +434,6 @@ def _tasks(world: World, groups: list[np.ndarray]) -> list[DroneTask] | int:
         owner[g[:, 0], g[:, 1]] = k
     layers = _layers(world)
     colour = _colour(owner, n, len(layers))
-    blocked = _blocked_raster(world)
     tasks = []
     for k in range(n):
         g = groups[share_of[k]]
