@@ -6,10 +6,16 @@ Choices (documented in README "Allocation"):
   ``pedestrian_seed`` is given (a few seeded Gaussian hot spots on top of 1).
 * Split: balanced recursive bisection. The cell set is cut across its longer bounding-box side at the weight
   quantile n1 / n (n1 = n // 2 drones on one side), recursively, so every street cell is assigned to exactly one
-  drone, shares are compact contiguous blocks and their weights differ by at most one cell. A share none of whose
-  cells can be screened from a flyable spot (keep-out, no-fly zone) is merged with a neighbour and the pair is
-  split again by screenable weight, so every share has something to screen.
-* Pads: shares are matched to the drones' pads by a minimum-total-distance assignment (pad -> share centroid).
+  drone, shares are compact blocks and their weights differ by rounding only (one cell per cut level at most).
+  Keep-out walls: a cell is *free* if its centre is outside keep-out and no-fly zones (the top of the band). When
+  the cut across the longer side leaves a wall inside a half (more than WALL_SHARE of the smaller half's free
+  cells are not 8-connected to their half's largest free component), the cut across the shorter side, at the
+  same quantile, is taken instead if it scores lower (cut-off free cells + difference in free cells per drone),
+  so shares are cut along walls where a balanced cut can follow them. A share none of whose cells can be
+  screened from a flyable spot (keep-out, no-fly zone) is merged with a neighbour and the pair is split again by
+  screenable weight, so every share has something to screen.
+* Pads: shares are matched to the drones' pads by a minimum-total-cost assignment: distance pad -> share
+  centroid, + 3 x the keep-out length on the straight line from the pad to the share's nearest free cell.
 * Sweep layer: each drone gets a sweep altitude ``layer_z_m`` = altitude_min + 1 m + k (separation_m + 1 m), k in
   0..L-1 (L <= 3, as many as fit under altitude_max - 1 m); neighbouring shares get different layers (greedy
   colouring) so drones working side by side are vertically apart.
@@ -18,10 +24,20 @@ Choices (documented in README "Allocation"):
   floor + 0.5 m) and are kept only if flyable (in band, in area, outside keep-out and no-fly zones). fleet.waypoints
   of them are picked evenly by arc length; a share with fewer flyable candidates gets fewer presets. When the lane
   centre lines miss every flyable spot, the share's flyable cell centres (boustrophedon order) are the candidates.
+* Preset order (the order the reference flight pad -> presets -> pad and the planner visit them): the picked
+  presets fall into *runs*, stretches of consecutive flyable candidates of the sweep; between two runs the sweep
+  crossed keep-out or a no-fly zone. If every jump between runs and both pad legs are clear straight lines (on a
+  cell_m raster of the forbidden region), the sweep order stays. Otherwise the runs are chained again: a tour
+  pad -> runs (each either way round) -> pad, where a clear jump costs its length and a blocked one the shortest
+  way between its ends over clear jumps and along runs (or, without one, its length + 3 x its blocked length +
+  2 lane spacings): the nearest-next chain from the pad, improved by 2-opt, replaces the sweep order if it costs
+  less. So a share split by a wall is swept one side after the other, crossing the wall once or going round it
+  where the runs lead round, instead of on every lane. Same presets, other order; deterministic.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -38,6 +54,8 @@ Point2 = tuple[float, float]
 Point3 = tuple[float, float, float]
 
 PRESET_MARGIN_M = 0.5  # presets sit this far above the clearance floor
+WALL_SHARE = 0.1  # bisection: a cut cutting off more than this share of the smaller half's free cells from the
+# halves' largest free components (a keep-out wall inside a half) is compared with the cut across the other side
 
 
 @dataclass(frozen=True)
@@ -73,19 +91,65 @@ def pedestrian_density(world: World, seed: int) -> np.ndarray:
     return np.where(world.street_mask, w, 0.0)
 
 
-def _bisect(cells: np.ndarray, weights: np.ndarray, n: int) -> list[np.ndarray]:
-    """Split cell rows (i, j) into n groups of near-equal weight by recursive cuts across the longer side."""
+def _cut(cells: np.ndarray, weights: np.ndarray, n: int, n1: int, axis: int) -> tuple[np.ndarray, int]:
+    """Row order of the cells along `axis` and the cut: the first `cut` rows carry ~n1 / n of the weight."""
+    order = np.lexsort((cells[:, 1 - axis], cells[:, axis]))
+    cum = np.cumsum(weights[order])
+    cut = int(np.argmin(np.abs(cum - cum[-1] * n1 / n))) + 1
+    cut = min(max(cut, n1), len(cells) - (n - n1))  # every drone gets at least one cell
+    return order, cut
+
+
+def _split_cells(free: np.ndarray, cells: np.ndarray) -> int:
+    """Free (outside keep-out) cells of a cell set that are not in its largest 8-connected free component."""
+    f = cells[free]
+    if len(f) == 0:
+        return 0
+    lo = f.min(axis=0)
+    grid = np.zeros(tuple(f.max(axis=0) - lo + 1), bool)
+    grid[f[:, 0] - lo[0], f[:, 1] - lo[1]] = True
+    lab, k = ndimage.label(grid, structure=np.ones((3, 3), bool))
+    if k <= 1:
+        return 0
+    return int(len(f) - np.bincount(lab.ravel())[1:].max())
+
+
+def _bisect(cells: np.ndarray, weights: np.ndarray, n: int, free: np.ndarray | None = None) -> list[np.ndarray]:
+    """Split cell rows (i, j) into n groups of near-equal weight by recursive cuts across one side.
+
+    Each cut is at the weight quantile n1 / n (n1 = n // 2 drones on the low side). Without `free` (per row:
+    outside keep-out) it goes across the longer side. With it, when that cut leaves more than WALL_SHARE of the
+    smaller half's free cells cut off from their half's largest free component (a keep-out wall inside a half),
+    the cut across the shorter side is tried too, and the one with the lower score wins (the longer side on
+    ties): cut-off free cells of both halves + the difference in free cells per drone between the halves.
+    """
     if n == 1:
         return [cells]
-    n1 = n // 2
     span = cells.max(axis=0) - cells.min(axis=0)
-    axis = 0 if span[0] >= span[1] else 1
-    order = np.lexsort((cells[:, 1 - axis], cells[:, axis]))
-    cells, weights = cells[order], weights[order]
-    cum = np.cumsum(weights)
-    cut = int(np.argmin(np.abs(cum - cum[-1] * n1 / n))) + 1  # the first `cut` cells carry ~n1/n of the weight
-    cut = min(max(cut, n1), len(cells) - (n - n1))  # every drone gets at least one cell
-    return _bisect(cells[:cut], weights[:cut], n1) + _bisect(cells[cut:], weights[cut:], n - n1)
+    long_axis = 0 if span[0] >= span[1] else 1
+    options = [(long_axis, n // 2)]
+    if free is not None and free.any() and not free.all():
+        options += [(1 - long_axis, n // 2)]
+    best = None
+    for axis, n1 in options:
+        order, cut = _cut(cells, weights, n, n1, axis)
+        if len(options) == 1:
+            best = (0.0, n1, order, cut)
+            break
+        fo = free[order]
+        score = float(_split_cells(fo[:cut], cells[order[:cut]]) + _split_cells(fo[cut:], cells[order[cut:]]))
+        if best is None and score <= WALL_SHARE * min(fo[:cut].sum(), fo[cut:].sum()):
+            best = (score, n1, order, cut)  # the plain cut leaves no wall inside a half: keep it
+            break
+        score += abs(float(fo[:cut].sum()) / n1 - float(fo[cut:].sum()) / (n - n1))  # free cells per drone
+        if best is None or score < best[0]:
+            best = (score, n1, order, cut)
+    assert best is not None
+    _, n1, order, cut = best
+    lo, hi = order[:cut], order[cut:]
+    f_lo = None if free is None else free[lo]
+    f_hi = None if free is None else free[hi]
+    return _bisect(cells[lo], weights[lo], n1, f_lo) + _bisect(cells[hi], weights[hi], n - n1, f_hi)
 
 
 def _layers(world: World) -> list[float]:
@@ -265,6 +329,12 @@ def _blocked_raster(world: World) -> _Blocked | None:
     return _Blocked(np.asarray(shapely.intersects_xy(world.forbidden, gx, gy), bool), x0, y0, r)
 
 
+def _raster_index(bl: _Blocked, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    i = np.clip(((xy[..., 0] - bl.x0) / bl.res).astype(np.int64), 0, bl.mask.shape[0] - 1)
+    j = np.clip(((xy[..., 1] - bl.y0) / bl.res).astype(np.int64), 0, bl.mask.shape[1] - 1)
+    return i, j
+
+
 def _blocked_length(bl: _Blocked, a: np.ndarray, b: np.ndarray, samples: int = 32) -> np.ndarray:
     """Per straight leg a[k] -> b[k] (x, y): metres of it over forbidden raster cells (estimate, 0 = clear).
 
@@ -274,9 +344,7 @@ def _blocked_length(bl: _Blocked, a: np.ndarray, b: np.ndarray, samples: int = 3
     d = b - a
     length = np.hypot(d[:, 0], d[:, 1])
     t = (np.arange(samples) + 0.5) / samples
-    p = a[:, None, :] + t[None, :, None] * d[:, None, :]
-    i = np.clip(((p[..., 0] - bl.x0) / bl.res).astype(np.int64), 0, bl.mask.shape[0] - 1)
-    j = np.clip(((p[..., 1] - bl.y0) / bl.res).astype(np.int64), 0, bl.mask.shape[1] - 1)
+    i, j = _raster_index(bl, a[:, None, :] + t[None, :, None] * d[:, None, :])
     along = t[None, :] * length[:, None]
     inner = (along > bl.res) & (along < length[:, None] - bl.res)
     return (bl.mask[i, j] & inner).sum(axis=1) * length / samples
@@ -286,22 +354,21 @@ def _entry_penalty(bl: _Blocked, pads: np.ndarray, groups: list[np.ndarray], cel
     """Per (pad, share): 3 x the keep-out length on the straight line from the pad to the share's nearest cell
     outside keep-out (0 when that line is clear or the share has no such cell)."""
     out = np.zeros((len(pads), len(groups)))
-    starts, ends, where = [], [], []
-    for g, cells in enumerate(groups):
-        xy = (cells + 0.5) * cell_m
-        i = np.clip(((xy[:, 0] - bl.x0) / bl.res).astype(np.int64), 0, bl.mask.shape[0] - 1)
-        j = np.clip(((xy[:, 1] - bl.y0) / bl.res).astype(np.int64), 0, bl.mask.shape[1] - 1)
-        free = xy[~bl.mask[i, j]]
-        if len(free) == 0:
-            continue
-        near = np.argmin(((pads[:, None, :] - free[None, :, :]) ** 2).sum(axis=2), axis=1)
-        starts.append(pads)
-        ends.append(free[near])
-        where += [(p, g) for p in range(len(pads))]
-    if where:
-        over = _blocked_length(bl, np.vstack(starts), np.vstack(ends))
-        rows, cols = zip(*where, strict=True)
-        out[list(rows), list(cols)] = 3.0 * over
+    xy = (np.vstack(groups) + 0.5) * cell_m
+    owner = np.repeat(np.arange(len(groups)), [len(g) for g in groups])
+    free = ~bl.mask[_raster_index(bl, xy)]
+    xy, owner = xy[free], owner[free]
+    if len(xy) == 0:
+        return out
+    d2 = ((pads[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
+    starts = np.flatnonzero(np.diff(np.concatenate([[-1], owner])))  # first free cell of each share (in order)
+    shares = owner[starts]
+    ends = np.empty((len(pads), len(shares), 2))
+    for k, a in enumerate(starts):
+        b = starts[k + 1] if k + 1 < len(starts) else len(xy)
+        ends[:, k] = xy[a + np.argmin(d2[:, a:b], axis=1)]
+    over = _blocked_length(bl, np.repeat(pads, len(shares), axis=0), ends.reshape(-1, 2))
+    out[:, shares] = 3.0 * over.reshape(len(pads), len(shares))
     return out
 
 
@@ -313,6 +380,11 @@ def _tour_cost(cost: np.ndarray, seq: list[int]) -> float:
         nodes += [s, e]
     nodes.append(len(cost) - 1)
     return float(sum(cost[nodes[k], nodes[k + 1]] for k in range(0, len(nodes), 2)))
+
+
+@functools.cache
+def _triu(m: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(m)
 
 
 def _two_opt(cost: np.ndarray, seq: list[int]) -> list[int]:
@@ -327,7 +399,7 @@ def _two_opt(cost: np.ndarray, seq: list[int]) -> list[int]:
         after = np.concatenate([ent, [pad]])  # after[k]: the node the jump out of run k - 1 lands on
         jump = cost[before, after]  # jump[k] = before[k] -> after[k], k = 0..m
         # reverse runs k..l: jumps before[k] -> ext[l] and ent[k] -> after[l + 1] replace jump[k], jump[l + 1]
-        k, l_ = np.triu_indices(m)
+        k, l_ = _triu(m)
         delta = cost[before[k], ext[l_]] + cost[ent[k], after[l_ + 1]] - jump[k] - jump[l_ + 1]
         best = int(np.argmin(delta))
         if delta[best] > -1e-9:
@@ -344,16 +416,20 @@ def _chain_runs(bl: _Blocked, pts: np.ndarray, runs: list[np.ndarray], pad: Poin
     Nodes: every run's two ends and the pad. A jump whose straight line is clear costs its length; a blocked
     one costs the shortest way between its ends over clear jumps and along runs (a graph over the nodes: a
     detour the planner can fly), or, when there is none, its length + 3 x its blocked length + 2 lane spacings.
-    Candidates: the sweep order and the nearest-next chain from the pad, each improved by 2-opt; the cheaper
-    tour wins (the sweep order on ties).
+    Candidates: the sweep order as it is, and the nearest-next chain from the pad improved by 2-opt; the
+    cheaper tour wins (the sweep order on ties).
     """
     ends = np.array([pts[r[p]] for r in runs for p in (0, -1)])  # node 2k = run k's first point, 2k + 1 its last
     nodes = np.vstack([ends, np.asarray(pad, float)[None, :]])
     n = len(nodes)
-    a = np.repeat(nodes, n, axis=0)
-    b = np.tile(nodes, (n, 1))
-    length = np.hypot(*(b - a).T).reshape(n, n)
-    over = _blocked_length(bl, a, b).reshape(n, n)
+    jumps = np.vstack([nodes[-1:], ends[1::2]]), np.vstack([ends[0::2], nodes[-1:]])
+    if not np.any(_blocked_length(bl, *jumps)):
+        return runs  # the sweep order's jumps (and pad legs) are all clear: keep it
+    iu, ju = np.triu_indices(n, 1)
+    length = np.hypot(*(nodes[:, None, :] - nodes[None, :, :]).transpose(2, 0, 1))
+    over = np.zeros((n, n))
+    over[iu, ju] = _blocked_length(bl, nodes[iu], nodes[ju])
+    over += over.T
     clear = over <= 0.0
     around = np.where(clear, length, np.inf)
     for k, r in enumerate(runs):
@@ -363,7 +439,7 @@ def _chain_runs(bl: _Blocked, pts: np.ndarray, runs: list[np.ndarray], pad: Poin
         np.minimum(around, around[:, k, None] + around[None, k, :], out=around)
     fallback = length + 3.0 * over + 2.0 * lane_m
     cost = np.where(clear, length, np.where(np.isfinite(around), np.maximum(around, length), fallback))
-    sweep = _two_opt(cost, [2 * k for k in range(len(runs))])
+    sweep = [2 * k for k in range(len(runs))]
     chain: list[int] = []
     left = set(range(len(runs)))
     at = n - 1
@@ -417,14 +493,13 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: P
     return tuple((float(pts[m, 0]), float(pts[m, 1]), float(z[m])) for m in pick), lane
 
 
-def _tasks(world: World, groups: list[np.ndarray]) -> list[DroneTask] | int:
+def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None) -> list[DroneTask] | int:
     """Match shares to pads, colour layers, place presets; the id of a drone left without presets instead."""
     n = len(groups)
     c = world.city.cell_m
     centroids = np.array([(g.mean(axis=0) + 0.5) * c for g in groups])
     pads = np.asarray(world.pads_m, float)
     cost = np.linalg.norm(pads[:, None, :] - centroids[None, :, :], axis=2)
-    blocked = _blocked_raster(world)
     if blocked is not None:
         cost = cost + _entry_penalty(blocked, pads, groups, c)
     _, share_of = linear_sum_assignment(cost)  # drone k -> group share_of[k]
@@ -461,11 +536,15 @@ def allocate(world: World, *, pedestrian_seed: int | None = None) -> Allocation:
     else:
         dens = pedestrian_density(world, pedestrian_seed)
         weights = dens[cells[:, 0], cells[:, 1]]
-    groups = _bisect(cells, weights, n)
-    tasks = _tasks(world, groups)
+    blocked = _blocked_raster(world)
+    free = None
+    if blocked is not None:
+        free = ~blocked.mask[_raster_index(blocked, (cells + 0.5) * world.city.cell_m)]
+    groups = _bisect(cells, weights, n, free)
+    tasks = _tasks(world, groups, blocked)
     if isinstance(tasks, int):  # some share has nothing flyable to screen: re-split it with a neighbour, once
         # (only then: the screenability of every street cell costs as much as the whole allocation)
-        tasks = _tasks(world, _give_flyable_screening(world, groups, weights, cells))
+        tasks = _tasks(world, _give_flyable_screening(world, groups, weights, cells), blocked)
     if isinstance(tasks, int):
         raise PlanningError(
             f"allocation: drone {tasks}'s share has no flyable preset: every candidate is in keep-out, a no-fly "

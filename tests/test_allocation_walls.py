@@ -1,0 +1,135 @@
+"""Allocation around keep-out walls: shares cut along a wall, presets ordered so straight legs avoid keep-out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from gcs_planner.world.allocation import allocate
+from gcs_planner.world.scenario import parse_scenario
+from gcs_planner.world.world import World, build_world
+
+N = 50  # cells of 1 m: the paper's city size, band 20-50 m, clearance 5 m (tall = above 45 m)
+
+
+def _city(tmp_path: Path, heights: np.ndarray, drones: int) -> World:
+    """A hand-made city (heights[i, j], x index i) in the paper class, default pads."""
+    rows = [",".join(f"{heights[i, j]:g}" for i in range(N)) for j in range(N)]  # CSV row j = y index j
+    (tmp_path / "h.csv").write_text("\n".join(rows) + "\n")
+    data = {
+        "name": "walls",
+        "origin": {"lat": 52.52, "lon": 13.405, "alt_amsl_m": 34.0},
+        "city": {"cell_m": 1.0, "heights_csv": "h.csv"},
+        "area": {"margin_m": 10.0},
+        "fleet": {"drones": drones, "waypoints": 40, "speed_mps": 5.0},
+        "limits": {"altitude_min_m": 20.0, "altitude_max_m": 50.0, "clearance_m": 5.0, "separation_m": 5.0,
+                   "deviation_m": 3.0, "max_path_m": 2000.0},
+        "camera": {"fov_deg": 20.0},
+    }
+    return build_world(parse_scenario(data, tmp_path))
+
+
+def _check(world: World, alloc) -> None:
+    """Every street cell in exactly one share, shares balanced to rounding, presets flyable and clear of keep-out."""
+    owner = np.full(world.street_mask.shape, -1)
+    for task in alloc.tasks:
+        for i, j in task.share_cells:
+            assert world.street_mask[i, j] and owner[i, j] == -1
+            owner[i, j] = task.id
+        p = np.asarray(task.presets_m)
+        assert len(p) == world.scenario.fleet.waypoints
+        assert world.flyable_mask(p[:, 0], p[:, 1], p[:, 2]).all()
+        assert not np.any(shapely.intersects_xy(world.forbidden, p[:, 0], p[:, 1]))
+        assert task.pad_m == world.pads_m[task.id]
+    assert np.all((owner >= 0) == world.street_mask)
+    sizes = [len(t.share_cells) for t in alloc.tasks]
+    assert max(sizes) - min(sizes) <= 2, sizes
+
+
+def _blocked_legs(world: World, task, pads: bool = True) -> int:
+    """Straight legs of the reference (pad -> presets in order -> pad) that cross keep-out (pads=False: only the
+    legs between presets)."""
+    xy = [(p[0], p[1]) for p in task.presets_m]
+    if pads:
+        xy = [task.pad_m, *xy, task.pad_m]
+    legs = shapely.linestrings([[a, b] for a, b in zip(xy[:-1], xy[1:], strict=True) if a != b])
+    return int(np.sum(shapely.intersects(world.forbidden, legs)))
+
+
+def test_shares_are_cut_along_a_wall_across_the_city(tmp_path: Path) -> None:
+    # a 50 m tall wall across the whole city at y 24..26: the plain cut (across x, the square's first side)
+    # would give both drones presets north and south of it, each crossing the wall on every lane
+    h = np.zeros((N, N))
+    h[:, 24:26] = 50.0
+    world = _city(tmp_path, h, 2)
+    alloc = allocate(world)
+    _check(world, alloc)
+    for task in alloc.tasks:
+        ys = np.array([p[1] for p in task.presets_m])
+        assert np.all(ys < 24) or np.all(ys > 26), f"drone {task.id} has presets on both sides of the wall"
+        cells = np.asarray(task.share_cells)
+        assert np.all(cells[:, 1] < 24) or np.all(cells[:, 1] >= 26)
+        assert _blocked_legs(world, task, pads=False) == 0  # (the default pads sit at the wall's ends)
+
+
+def test_shares_are_cut_along_walls_with_more_drones(tmp_path: Path) -> None:
+    # the same wall, 6 drones: three shares south of it, three north, none straddling it (cutting across x
+    # first, as the plain bisection does, leaves 3 drones per half and one pair of them across the wall)
+    h = np.zeros((N, N))
+    h[:, 24:26] = 50.0
+    world = _city(tmp_path, h, 6)
+    alloc = allocate(world)
+    _check(world, alloc)
+    for task in alloc.tasks:
+        cells = np.asarray(task.share_cells)
+        assert np.all(cells[:, 1] < 24) or np.all(cells[:, 1] >= 26), task.id
+
+
+def test_one_share_across_a_wall_crosses_it_at_most_twice(tmp_path: Path) -> None:
+    # one drone, a tall wall along y through the middle (x 24..26, y 5..45): the lanes (along x) all cross it.
+    # Run by run, the sweep covers one side, crosses once (or around an end of the wall) and covers the other.
+    h = np.zeros((N, N))
+    h[24:26, 5:45] = 50.0
+    world = _city(tmp_path, h, 1)
+    alloc = allocate(world)
+    _check(world, alloc)
+    (task,) = alloc.tasks
+    assert _blocked_legs(world, task) <= 2
+    xs = np.array([p[0] for p in task.presets_m])
+    side = xs > 25
+    assert int(np.sum(side[1:] != side[:-1])) <= 2  # switches sides at most twice
+
+
+def test_no_wall_keeps_the_plain_sweep(tmp_path: Path) -> None:
+    # low buildings only (no keep-out): nothing to avoid, the boustrophedon is kept as it was
+    h = np.zeros((N, N))
+    h[10:14, 10:14] = 20.0
+    h[30:36, 28:33] = 30.0
+    world = _city(tmp_path, h, 3)
+    assert world.forbidden.is_empty
+    alloc = allocate(world)
+    _check(world, alloc)
+    for task in alloc.tasks:
+        assert _blocked_legs(world, task) == 0
+
+
+@pytest.mark.parametrize("drones", [5, 10])
+def test_paper_class_keeps_the_partition_properties(drones: int) -> None:
+    from gcs_planner.planning.bench import paper_scenario
+
+    for seed in (0, 16):
+        world = build_world(paper_scenario(drones, seed))
+        alloc = allocate(world)
+        owner = np.full(world.street_mask.shape, -1)
+        for task in alloc.tasks:
+            c = np.asarray(task.share_cells)
+            assert np.all(owner[c[:, 0], c[:, 1]] == -1)
+            owner[c[:, 0], c[:, 1]] = task.id
+            p = np.asarray(task.presets_m)
+            assert len(p) >= 1 and world.flyable_mask(p[:, 0], p[:, 1], p[:, 2]).all()
+        assert np.all((owner >= 0) == world.street_mask)
+        sizes = [len(t.share_cells) for t in alloc.tasks]
+        assert max(sizes) - min(sizes) <= 2, sizes
