@@ -217,7 +217,11 @@ def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float) -> np.ndarra
 
 def _candidates(world: World, pts: np.ndarray, layer_z: float) -> tuple[np.ndarray, np.ndarray]:
     """Preset altitude per (x, y) point and whether it is flyable there (band, area, keep-out, no-fly zones)."""
-    z = np.maximum(layer_z, world.clearance_floor_m(pts[:, 0], pts[:, 1]) + PRESET_MARGIN_M)
+    # the exact floor only where even the per-cell upper bound reaches the layer (elsewhere z is the layer)
+    z = np.full(len(pts), float(layer_z))
+    near = world.clearance_floor_bound_m(pts[:, 0], pts[:, 1]) + PRESET_MARGIN_M > layer_z
+    if near.any():
+        z[near] = np.maximum(layer_z, world.clearance_floor_m(pts[near, 0], pts[near, 1]) + PRESET_MARGIN_M)
     # World.flyable_mask without its second clearance-floor evaluation: z is above the floor by construction
     lim = world.scenario.limits
     (ax0, ay0), (ax1, ay1) = world.area_m

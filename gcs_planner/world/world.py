@@ -14,7 +14,7 @@ altitude (a conservative superset of the columns whose floor is above the band).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -54,6 +54,7 @@ class World:
     keepout: shapely.Geometry
     no_fly: shapely.Geometry
     forbidden: shapely.Geometry
+    _floor_bound: tuple[np.ndarray, int] | None = field(default=None, repr=False, compare=False)
 
     # --- convenience -----------------------------------------------------------------------------------
     @property
@@ -84,6 +85,23 @@ class World:
         Vectorised over numpy arrays of x and y (same shape); ignores the band, area and no-fly zones.
         """
         return _clearance_floor(self.city, self.clearance_m, np.asarray(x_m, float), np.asarray(y_m, float))
+
+    def clearance_floor_bound_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """An upper bound of `clearance_floor_m` per point, from a per-cell raster (cheap; built once).
+
+        Cell (i, j) holds the floor of its worst point: max over building cells of roof + sqrt(c^2 - d^2) with
+        d the smallest box-to-box distance. Callers use it to skip the exact floor where even the bound is low.
+        """
+        if self._floor_bound is None:
+            object.__setattr__(self, "_floor_bound", _floor_bound_raster(self.city, self.clearance_m))
+        raster, k = self._floor_bound  # type: ignore[misc]
+        cell = self.city.cell_m
+        i = np.floor(np.asarray(x_m, float) / cell).astype(np.int64) + k
+        j = np.floor(np.asarray(y_m, float) / cell).astype(np.int64) + k
+        inside = (i >= 0) & (j >= 0) & (i < raster.shape[0]) & (j < raster.shape[1])
+        out = np.zeros(i.shape)
+        out[inside] = raster[i[inside], j[inside]]
+        return out
 
     def min_safe_z_m(self, x_m: float, y_m: float) -> float:
         """Lowest z (m) in the altitude band at (x, y) with >= clearance_m to all buildings; inf if none.
@@ -171,6 +189,21 @@ def _clearance_floor(city: City, clearance_m: float, x: np.ndarray, y: np.ndarra
     near = (h > 0) & ((d2 < c2) | (d2 <= 0.0))
     out = np.where(near, h + np.sqrt(np.maximum(c2 - d2, 0.0)), 0.0).max(axis=1, initial=0.0)
     return out.reshape(shape)
+
+
+def _floor_bound_raster(city: City, clearance_m: float) -> tuple[np.ndarray, int]:
+    """Per cell of the city grid padded by k cells: the largest clearance floor over the closed cell (see
+    `World.clearance_floor_bound_m`); beyond the padding no building is within clearance_m."""
+    cell = city.cell_m
+    k = int(math.ceil(clearance_m / cell)) + 1
+    a = np.arange(-k, k + 1)
+    gap = cell * np.hypot(np.maximum(np.abs(a)[:, None] - 1, 0), np.maximum(np.abs(a)[None, :] - 1, 0))
+    footprint = gap < clearance_m
+    structure = np.where(footprint, np.sqrt(np.maximum(clearance_m ** 2 - gap ** 2, 0.0)), 0.0)
+    roofs = np.pad(np.where(city.heights_m > 0, city.heights_m, -np.inf), k, constant_values=-np.inf)
+    # symmetric footprint and structure: grey_dilation's reflection does not matter
+    out = ndimage.grey_dilation(roofs, footprint=footprint, structure=structure, mode="constant", cval=-np.inf)
+    return np.maximum(out, 0.0), k
 
 
 def _clearance_floor_by_offset(city: City, clearance_m: float, x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:

@@ -45,19 +45,16 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     """The preset at a safe altitude; if its column is unflyable, the nearest flyable spot within the deviation.
 
     floor_m, exact_m: `air.floor_at` and `air.point_floor` of the preset when the caller has them (batched).
-    The raster's floor is preferred wherever it is in the band, though beside a tall building it can be tens of
-    metres above the exact one: legs from there pass the cheap test, and the flat sweeps that result cross fewer
-    obstacles (measured on the paper class: the exact floor gave as long paths and ~13 % more construction time).
+    The exact floor decides: the raster's can be tens of metres higher beside a tall building (its cells are
+    judged by their nearest point), and one high preset lifts a whole flat sweep.
     """
     top = air.altitude_max_m - TOP_MARGIN_M
     low = air.altitude_min_m + MARGIN_M
     x, y, z = preset
     z = min(z, top)  # the allocation's altitude is a wish; the band top with our margin wins
     raster = (air.floor_at(x, y) if floor_m is None else floor_m) + MARGIN_M
-    if raster <= top:
-        need = max(z, low, raster)
-    else:
-        need = max(z, low, (air.point_floor(x, y) if exact_m is None else exact_m) + MARGIN_M)
+    exact = (air.point_floor(x, y) if exact_m is None else exact_m) + MARGIN_M
+    need = max(z, low, min(raster, exact))
     if need <= top:
         return np.array([x, y, need])
     best: tuple[float, np.ndarray] | None = None
@@ -195,14 +192,10 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     problems = []
     xy = np.array([(p[0], p[1]) for p in presets], float).reshape(-1, 2)
     floors = air.box_floors(xy, xy)  # = floor_at of every preset, one batched query
-    exact = np.full(len(xy), np.nan)
-    high = floors + MARGIN_M > air.altitude_max_m - TOP_MARGIN_M  # the exact floor is needed only there
-    if high.any():
-        exact[high] = air.point_floors(xy[high, 0], xy[high, 1])
+    exact = air.point_floors(xy[:, 0], xy[:, 1])
     for k, p in enumerate(presets):
         try:
-            sweep.append(_lift_preset(air, p, dev_m, drone_id, k, float(floors[k]),
-                                       None if np.isnan(exact[k]) else float(exact[k])))
+            sweep.append(_lift_preset(air, p, dev_m, drone_id, k, float(floors[k]), float(exact[k])))
             kept.append(k)
         except NoSafePoint as exc:
             problems.append(str(exc))
