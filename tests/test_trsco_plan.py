@@ -136,6 +136,34 @@ def test_batched_clearance_tests_agree_with_the_single_ones(tmp_path: Path) -> N
     assert 0 < clear.sum() < len(clear)  # both answers occur, so the comparison means something
 
 
+def test_a_drone_with_no_way_home_on_the_raster_flies_back_the_way_it_came(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import gcs_planner.planning.trsco.build as build
+
+    h = np.zeros((N, N))
+    h[12:15, 4:26] = 30.0
+    world = _world(tmp_path, h, 1, [[-5.0, 15.0]])
+    real = build._connect
+
+    def no_way_home(air, a, b, drone, what, *args, **kwargs):  # type: ignore[no-untyped-def]
+        if what == "transit back to the pad":
+            raise build.NoSafePoint("cut off")
+        return real(air, a, b, drone, what, *args, **kwargs)
+
+    monkeypatch.setattr(build, "_connect", no_way_home)
+    presets = tuple((x, y, 30.0) for x, y in [(22.0, 12.0), (25.0, 15.0), (22.0, 18.0)])
+    path = build.build_path(build_airspace(world), 0, (-5.0, 15.0), presets, 3.0, 1.0)
+    pts = path.points_m
+    first = next(i for i, m in enumerate(path.presets_m) if m is not None)
+    last = max(i for i, m in enumerate(path.presets_m) if m is not None)
+    # after the last preset: the outbound points in reverse, down to the climb column, then the pad
+    np.testing.assert_allclose(pts[last + 1:-1], pts[1:last][::-1])
+    assert path.fixed[-2] and path.fixed[-1] and first >= 2
+    np.testing.assert_allclose(pts[-1], [-5.0, 15.0, 0.0])
+    p, _ = _plan(world, [DroneTask(0, (-5.0, 15.0), (), presets)])
+    assert verify_plan(p).ok
+
+
 def test_crossing_drones_are_separated(tmp_path: Path) -> None:
     world = _world(tmp_path, np.zeros((N, N)), 2, [[-5.0, 15.0], [15.0, -5.0]])
     east = tuple((x, 15.0, 30.0) for x in (5.0, 10.0, 15.0, 20.0, 25.0))

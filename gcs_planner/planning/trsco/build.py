@@ -259,9 +259,18 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
         raise NoSafePoint(f"drone {drone_id}: none of its {len(presets)} presets can be reached safely; "
                           f"first: {problems[0]}")
     back = _climb_point(air, pad, prev)
-    for p in _connect(air, pts[-1], back, drone_id, "transit back to the pad"):
-        add(p, None)
-    add(back, None, True)
+    z_last = float(pts[-1][2])
+    try:
+        for p in _connect(air, pts[-1], back, drone_id, "transit back to the pad"):
+            add(p, None)
+        add(back, None, True)
+    except NoSafePoint:
+        # the conservative raster can hold a pocket that was entered by an exact test but shows no way out:
+        # fly home the way we came (every one of those legs is clear, in either direction)
+        pts[-1][2] = z_last
+        for p in [q.copy() for q in pts[-2:0:-1]]:
+            add(p, None)
+        fixed[-1] = True  # the climb column above the pad, as a constructed return would end
     add(ground, None, True)
     return Path(drone_id, pad, np.array(pts), tuple(pre), tuple(fixed), len(problems), tuple(problems))
 
