@@ -17,6 +17,7 @@ from gcs_planner.planning.trsco.airspace import Airspace
 
 MARGIN_M = 0.1  # height kept above the conservative floor
 TOP_MARGIN_M = 0.02  # and below the band top
+CLIMB_STEP_M = 1.0  # the climb above the pad is tried at every metre from the target's altitude up
 
 
 @dataclass(frozen=True)
@@ -279,7 +280,7 @@ def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) ->
     """Top of the vertical climb above the pad: the target's altitude, or higher if that makes the leg clear."""
     top = air.altitude_max_m - TOP_MARGIN_M
     z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), top)
-    zs = np.unique(np.concatenate([[z0], np.linspace(z0, top, 5)[1:]]))
+    zs = np.unique(np.concatenate([np.arange(z0, top, CLIMB_STEP_M), [top]]))  # one batched test of them all
     starts = np.column_stack([np.full(len(zs), pad[0]), np.full(len(zs), pad[1]), zs])
     ends = np.repeat(target[None, :], len(zs), axis=0)
     dfc = air.deficits(starts, ends)
