@@ -477,17 +477,14 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: P
     if len(idx) <= count:
         pick = idx
     else:
+        # per target the nearest flyable candidate after the previous pick, leaving room for the remaining ones:
+        # m_k = clip(nearest_k, m_(k-1) + 1, len - count + k), i.e. m_k - k = min(cummax(nearest_k - k), len - count)
         targets = np.linspace(arc[idx[0]], arc[idx[-1]], count)
-        pick_list: list[int] = []
-        pos = 0
-        for k, t in enumerate(targets):
-            # nearest flyable candidate at or after the previous pick, leaving room for the remaining ones
-            hi = len(idx) - (count - k)
-            cand = idx[pos:hi + 1]
-            m = pos + int(np.argmin(np.abs(arc[cand] - t)))
-            pick_list.append(int(idx[m]))
-            pos = m + 1
-        pick = np.asarray(pick_list)
+        a = arc[idx]
+        j = np.clip(np.searchsorted(a, targets), 1, len(a) - 1)
+        nearest = np.where(np.abs(targets - a[j - 1]) <= np.abs(a[j] - targets), j - 1, j)
+        k = np.arange(count)
+        pick = idx[np.minimum(np.maximum.accumulate(nearest - k), len(idx) - count) + k]
     # flyable runs: maximal stretches of consecutive flyable candidates; a jump from one run to the next crosses
     # what made the gap (keep-out, a no-fly zone). The picked presets stay; only the order of the runs changes.
     run_of = np.cumsum(np.concatenate([[0], np.diff(idx) > 1]))[np.searchsorted(idx, pick)]
