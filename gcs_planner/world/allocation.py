@@ -215,22 +215,36 @@ def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float) -> np.ndarra
     return np.asarray(pts, float)
 
 
-def _candidates(world: World, pts: np.ndarray, layer_z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Preset altitude per (x, y) point and whether it is flyable there (band, area, keep-out, no-fly zones)."""
+def _preset_z(world: World, pts: np.ndarray, layer_z: float) -> np.ndarray:
+    """Preset altitude per (x, y) point: max(layer, clearance floor + margin)."""
     # the exact floor only where even the per-cell upper bound reaches the layer (elsewhere z is the layer)
     z = np.full(len(pts), float(layer_z))
     near = world.clearance_floor_bound_m(pts[:, 0], pts[:, 1]) + PRESET_MARGIN_M > layer_z
     if near.any():
         z[near] = np.maximum(layer_z, world.clearance_floor_m(pts[near, 0], pts[near, 1]) + PRESET_MARGIN_M)
-    # World.flyable_mask without its second clearance-floor evaluation: z is above the floor by construction
+    return z
+
+
+def _flyable(world: World, pts: np.ndarray, layer_z: float) -> np.ndarray:
+    """Whether a preset at `_preset_z` is flyable per point (band, area, keep-out, no-fly zones).
+
+    With the layer in the band, z >= altitude_min holds and z <= altitude_max needs the exact floor only where the
+    per-cell bound is above it (beside the tallest buildings): the candidates' altitudes need not all be computed.
+    """
     lim = world.scenario.limits
     (ax0, ay0), (ax1, ay1) = world.area_m
     x, y, eps = pts[:, 0], pts[:, 1], 1e-9
-    ok = (z >= lim.altitude_min_m - eps) & (z <= lim.altitude_max_m + eps)
-    ok &= (x >= ax0 - eps) & (x <= ax1 + eps) & (y >= ay0 - eps) & (y <= ay1 + eps)
+    ok = (x >= ax0 - eps) & (x <= ax1 + eps) & (y >= ay0 - eps) & (y <= ay1 + eps)
+    if layer_z < lim.altitude_min_m - eps or layer_z > lim.altitude_max_m + eps:  # not from `_layers`: all exact
+        z = _preset_z(world, pts, layer_z)
+        ok &= (z >= lim.altitude_min_m - eps) & (z <= lim.altitude_max_m + eps)
+    else:
+        high = ok & (world.clearance_floor_bound_m(x, y) + PRESET_MARGIN_M > lim.altitude_max_m + eps)
+        if high.any():
+            ok[high] = _preset_z(world, pts[high], layer_z) <= lim.altitude_max_m + eps
     if not world.forbidden.is_empty and ok.any():  # forbidden = keep-out | no-fly zones
         ok &= ~np.asarray(shapely.intersects_xy(world.forbidden, pts[:, 0], pts[:, 1]), bool)
-    return z, ok
+    return ok
 
 
 def _cell_order(world: World, cells: np.ndarray, lane_m: float) -> np.ndarray:
@@ -247,7 +261,7 @@ def _cell_order(world: World, cells: np.ndarray, lane_m: float) -> np.ndarray:
 def _screenable(world: World, cells: np.ndarray) -> np.ndarray:
     """Per street cell: is there a flyable preset altitude over its centre (the allocation's preset rule)?"""
     centers = (cells + 0.5) * world.city.cell_m
-    return _candidates(world, centers, world.altitude_min_m)[1]
+    return _flyable(world, centers, world.altitude_min_m)
 
 
 def _give_flyable_screening(world: World, groups: list[np.ndarray], weights: np.ndarray,
@@ -464,12 +478,12 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: P
     poly = _sweep_polyline(world, cells, lane)
     step = world.city.cell_m / 2
     pts = _samples(poly, step)
-    z, ok = _candidates(world, pts, layer_z)
+    ok = _flyable(world, pts, layer_z)
     if not ok.any():
         # the lane centre lines miss every flyable spot of the share (they can all run through keep-out):
         # fall back to the share's flyable cell centres, visited lane by lane in boustrophedon order
         pts = _cell_order(world, cells, lane)
-        z, ok = _candidates(world, pts, layer_z)
+        ok = _flyable(world, pts, layer_z)
     idx = np.nonzero(ok)[0]
     if len(idx) == 0:
         return (), lane
@@ -491,7 +505,8 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: P
     runs = np.split(np.arange(len(pick)), np.flatnonzero(np.diff(run_of)) + 1)
     if len(runs) > 1 and blocked is not None and pad is not None:
         pick = pick[np.concatenate(_chain_runs(blocked, pts[pick, :2], runs, pad, lane))]
-    return tuple((float(pts[m, 0]), float(pts[m, 1]), float(z[m])) for m in pick), lane
+    z = _preset_z(world, pts[pick], layer_z)  # the altitude of the picked ones only
+    return tuple((float(pts[m, 0]), float(pts[m, 1]), float(zm)) for m, zm in zip(pick, z, strict=True)), lane
 
 
 def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None) -> list[DroneTask] | int:
