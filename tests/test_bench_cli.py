@@ -32,6 +32,7 @@ def test_bench_command_writes_table_and_json(tmp_path: Path, capsys: pytest.Capt
     assert rows["reference"]["drones_within_share"] == 1.0
     assert rows["reference"]["median_worst_transit_share"] is None
     assert 0.0 <= rows["trsco"]["drones_within_share"] <= 1.0
+    assert rows["reference"]["over_horizontal_m"] == 0.0 and rows["reference"]["over_vertical_m"] == 0.0
     table = (tmp_path / "bench.md").read_text()
     assert "| trsco | 5 | 1 |" in table and "| reference | 5 | 1 |" in table
     assert "| trsco | 5 | 1 |" in capsys.readouterr().out

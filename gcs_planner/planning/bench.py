@@ -65,6 +65,8 @@ class Run:
     worst_drone_path_ratio: float  # max over drones of its path / its reference polyline
     drones_within_share: float  # share of drones whose path is <= 1.10 x their reference polyline
     worst_drone_transit_share: float  # of the worst drone's excess, the share in its transit (pad <-> presets) legs
+    over_horizontal_m: float  # drones above 1.10 x reference: horizontal length minus their references'
+    over_vertical_m: float  # and vertical travel minus their references'
     smoothness: float
     coverage_fraction: float
     verified: bool
@@ -89,6 +91,8 @@ class Row:
     median_worst_drone_ratio: float  # per run the worst drone's path / its reference; median over runs
     drones_within_share: float  # over all drones of all runs: path <= 1.10 x reference
     median_worst_transit_share: float  # per run the share of the worst drone's excess in transit; median
+    over_horizontal_m: float  # summed over runs: drones above 1.10 x reference, their extra horizontal length
+    over_vertical_m: float  # and their extra vertical travel
     median_smoothness: float
     median_coverage_fraction: float
     verified_share: float
@@ -113,6 +117,17 @@ class _PerDrone:
     worst_ratio: float  # max over drones of path / reference polyline
     within_share: float  # share of drones with path <= 1.10 x reference
     worst_transit_share: float  # of the worst drone's excess over its reference, the share in its transit legs
+    over_horizontal_m: float  # drones above 1.10 x reference: their horizontal length minus their reference's
+    over_vertical_m: float  # and their vertical travel (sum of |dz|) minus their reference's
+
+
+def _h_v(waypoints: Sequence[Sequence[float]]) -> tuple[float, float]:
+    """Horizontal length and vertical travel (sum of |dz|) of a polyline."""
+    h = v = 0.0
+    for a, b in zip(waypoints, waypoints[1:], strict=False):
+        h += math.hypot(b[0] - a[0], b[1] - a[1])
+        v += abs(b[2] - a[2])
+    return h, v
 
 
 def _per_drone(outcome: Any) -> _PerDrone:
@@ -120,6 +135,7 @@ def _per_drone(outcome: Any) -> _PerDrone:
     from gcs_planner.world.allocation import reference_flight
 
     total, worst, within, count, transit = 0.0, 0.0, 0, 0, math.nan
+    over_h = over_v = 0.0
     flown = {d.id: d for d in outcome.plan.drones}
     for task in outcome.allocation.tasks:
         ref_flight = reference_flight(outcome.world, task)
@@ -131,13 +147,17 @@ def _per_drone(outcome: Any) -> _PerDrone:
         length = _length(d.waypoints_m)
         count += 1
         within += length <= 1.10 * ref + 1e-9
+        if length > 1.10 * ref + 1e-9:
+            (fh, fv), (rh, rv) = _h_v(d.waypoints_m), _h_v(ref_flight.waypoints_m)
+            over_h += fh - rh
+            over_v += fv - rv
         if length / ref > worst:
             worst = length / ref
             excess = length - ref
             extra_transit = _transit_m(d.waypoints_m, d.presets_m) - _transit_m(ref_flight.waypoints_m,
                                                                                    ref_flight.presets_m)
             transit = min(max(extra_transit / excess, 0.0), 1.0) if excess > 1e-9 else math.nan
-    return _PerDrone(total, worst, within / count if count else math.nan, transit)
+    return _PerDrone(total, worst, within / count if count else math.nan, transit, over_h, over_v)
 
 
 def run_one(method: str, scenario: Scenario, seed: int) -> Run:
@@ -151,7 +171,7 @@ def run_one(method: str, scenario: Scenario, seed: int) -> Run:
     except PlannerError as exc:
         wall = time.perf_counter() - started
         return Run(method, n, seed, wall, 0, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
-                   math.nan, False, "error", str(exc)[:300])
+                   math.nan, math.nan, math.nan, False, "error", str(exc)[:300])
     m = out.plan.metrics
     assert m is not None
     its = max(int(m.iterations), 0)
@@ -159,13 +179,18 @@ def run_one(method: str, scenario: Scenario, seed: int) -> Run:
     per_it = statistics.median(iter_times) if iter_times else (m.solve_time_s / its if its else math.nan)
     pd = _per_drone(out)
     return Run(method, n, seed, m.solve_time_s, its, per_it, m.path_length_m, pd.reference_m, pd.worst_ratio,
-               pd.within_share, pd.worst_transit_share, m.smoothness, m.coverage_fraction, bool(m.verified),
+               pd.within_share, pd.worst_transit_share, pd.over_horizontal_m, pd.over_vertical_m, m.smoothness,
+               m.coverage_fraction, bool(m.verified),
                out.result.status, out.result.reason[:300])
 
 
 def _median(values: Sequence[float]) -> float:
     vals = [v for v in values if not math.isnan(v)]
     return statistics.median(vals) if vals else math.nan
+
+
+def _sum(values: Sequence[float]) -> float:
+    return float(sum(v for v in values if not math.isnan(v)))
 
 
 def _weighted_within(rs: Sequence[Run]) -> float:
@@ -192,7 +217,8 @@ def aggregate(runs: Sequence[Run]) -> list[Row]:
                         _median([r.path_length_m for r in rs]), _median(ratios),
                         max((x for x in ratios if not math.isnan(x)), default=math.nan),
                         _median([r.worst_drone_path_ratio for r in rs]), _weighted_within(rs),
-                        _median([r.worst_drone_transit_share for r in rs]), _median([r.smoothness for r in rs]),
+                        _median([r.worst_drone_transit_share for r in rs]), _sum([r.over_horizontal_m for r in rs]),
+                        _sum([r.over_vertical_m for r in rs]), _median([r.smoothness for r in rs]),
                         _median([r.coverage_fraction for r in rs]),
                         sum(r.verified for r in rs) / len(rs), statuses))
     return rows
@@ -254,6 +280,11 @@ def render_markdown(rows: Sequence[Row], spec: BenchSpec) -> str:
     if any(m.startswith("paper") for m in spec.methods):
         notes.append(f"paper methods: first {spec.paper_seeds} seeds only, fleets <= {spec.paper_max_drones} drones.")
     notes.append("wall = world + allocation + method (setup included); time/iter = median SCP iteration.")
+    over = [f"{r.method} {r.drones}: {r.over_horizontal_m:+.0f} m horizontal, {r.over_vertical_m:+.0f} m vertical"
+            for r in rows if r.drones_within_share < 1.0]
+    if over:
+        notes.append("Drones above 1.10 x their reference, extra length against it (all runs): " + "; ".join(over)
+                     + ".")
     return "\n".join(lines) + "\n\n" + " ".join(notes) + "\n"
 
 
