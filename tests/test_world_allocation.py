@@ -159,3 +159,25 @@ def test_the_cheap_clearance_floor_bound_is_never_below_the_exact_floor() -> Non
     bound, exact = world.clearance_floor_bound_m(x, y), world.clearance_floor_m(x, y)
     assert (bound >= exact - 1e-9).all()
     assert (bound - exact).mean() < 2.0 and (exact > 0).mean() > 0.3  # tight enough to be useful, city built
+
+
+def test_presets_are_picked_by_arc_length_as_the_greedy_rule_says() -> None:
+    from gcs_planner.world.allocation import _pick_by_arc
+
+    def greedy(a: np.ndarray, count: int) -> list[int]:  # the rule, one target at a time
+        out, pos = [], 0
+        for k, t in enumerate(np.linspace(a[0], a[-1], count)):
+            hi = len(a) - (count - k)
+            m = pos + int(np.argmin(np.abs(a[pos:hi + 1] - t)))
+            out.append(m)
+            pos = m + 1
+        return out
+
+    rng = np.random.default_rng(4)
+    for _ in range(3000):
+        n = int(rng.integers(3, 40))
+        a = np.unique(np.round(rng.uniform(0.0, 20.0, n) * 2.0) / 2.0)  # candidates 0.5 m apart: ties between two
+        if len(a) < 3:
+            continue
+        count = int(rng.integers(2, len(a)))
+        assert _pick_by_arc(a, count).tolist() == greedy(a, count)

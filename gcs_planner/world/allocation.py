@@ -471,6 +471,19 @@ def _chain_runs(bl: _Blocked, pts: np.ndarray, runs: list[np.ndarray], pad: Poin
     return [runs[s // 2] if s % 2 == 0 else runs[s // 2][::-1] for s in seq]
 
 
+def _pick_by_arc(a: np.ndarray, count: int) -> np.ndarray:
+    """`count` positions into the strictly increasing arc lengths `a` (len(a) > count), spread from a[0] to a[-1].
+
+    Per target the nearest candidate (the lower on a tie) after the previous pick, leaving room for the remaining
+    ones: m_k = clip(nearest_k, m_(k-1) + 1, len - count + k), i.e. m_k - k = min(cummax(nearest_k - k), len - count).
+    """
+    targets = np.linspace(a[0], a[-1], count)
+    j = np.clip(np.searchsorted(a, targets), 1, len(a) - 1)  # a[j - 1] < t <= a[j]
+    nearest = np.where(np.abs(targets - a[j - 1]) <= np.abs(a[j] - targets), j - 1, j)
+    k = np.arange(count)
+    return np.minimum(np.maximum.accumulate(nearest - k), len(a) - count) + k
+
+
 def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: Point2 | None = None,
              blocked: _Blocked | None = None) -> tuple[tuple[Point3, ...], float]:
     tan_half = math.tan(math.radians(world.scenario.fov_deg) / 2)
@@ -488,17 +501,12 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: P
     if len(idx) == 0:
         return (), lane
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    # a lane of zero length repeats a point: one preset per spot
+    idx = idx[np.concatenate([[True], np.diff(arc[idx]) > 0.0])]
     if len(idx) <= count:
         pick = idx
     else:
-        # per target the nearest flyable candidate after the previous pick, leaving room for the remaining ones:
-        # m_k = clip(nearest_k, m_(k-1) + 1, len - count + k), i.e. m_k - k = min(cummax(nearest_k - k), len - count)
-        targets = np.linspace(arc[idx[0]], arc[idx[-1]], count)
-        a = arc[idx]
-        j = np.clip(np.searchsorted(a, targets), 1, len(a) - 1)
-        nearest = np.where(np.abs(targets - a[j - 1]) <= np.abs(a[j] - targets), j - 1, j)
-        k = np.arange(count)
-        pick = idx[np.minimum(np.maximum.accumulate(nearest - k), len(idx) - count) + k]
+        pick = idx[_pick_by_arc(arc[idx], count)]
     # flyable runs: maximal stretches of consecutive flyable candidates; a jump from one run to the next crosses
     # what made the gap (keep-out, a no-fly zone). The picked presets stay; only the order of the runs changes.
     run_of = np.cumsum(np.concatenate([[0], np.diff(idx) > 1]))[np.searchsorted(idx, pick)]
