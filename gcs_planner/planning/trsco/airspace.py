@@ -55,24 +55,26 @@ class Airspace:
         nu, nv = self.shape
         ka = max(1, int(math.floor(math.log2(nu))) + 1)
         kb = max(1, int(math.floor(math.log2(nv))) + 1)
-        sizes = [(nu - (1 << a) + 1) * (nv - (1 << b) + 1) for a in range(ka) for b in range(kb)]
-        flat = np.empty(int(sum(sizes)))
+        shapes = {(a, b): (nu - (1 << a) + 1, nv - (1 << b) + 1) for a in range(ka) for b in range(kb)}
+        flat = np.empty(int(sum(r * c for r, c in shapes.values())))
         offsets = np.zeros((ka, kb), np.int64)
         strides = np.zeros((ka, kb), np.int64)
+        views: dict[tuple[int, int], np.ndarray] = {}
         pos = 0
-        row = self.floor_m
+        for (a, b), (r, c) in shapes.items():  # every level computed straight into its slot of the flat array
+            offsets[a, b], strides[a, b] = pos, c
+            views[a, b] = flat[pos:pos + r * c].reshape(r, c)
+            pos += r * c
+        views[0, 0][:] = self.floor_m
         for a in range(ka):
             if a:
                 step = 1 << (a - 1)
-                row = np.maximum(row[:-step], row[step:])
-            level = row
-            for b in range(kb):
-                if b:
-                    step = 1 << (b - 1)
-                    level = np.maximum(level[:, :-step], level[:, step:])
-                offsets[a, b], strides[a, b] = pos, level.shape[1]
-                flat[pos:pos + level.size] = level.ravel()
-                pos += level.size
+                prev = views[a - 1, 0]
+                np.maximum(prev[:-step], prev[step:], out=views[a, 0])
+            for b in range(1, kb):
+                step = 1 << (b - 1)
+                prev = views[a, b - 1]
+                np.maximum(prev[:, :-step], prev[:, step:], out=views[a, b])
         flat.setflags(write=False)
         object.__setattr__(self, "_flat", (flat, offsets, strides))
 
