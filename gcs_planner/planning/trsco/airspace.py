@@ -130,18 +130,12 @@ class Airspace:
         return float(grid[u0:u1 + 1, v0:v1 + 1].max())
 
     def clear(self, a: np.ndarray, b: np.ndarray, deficit: float | None = None) -> bool:
-        """Is the segment a->b clear? The raster first; where it says no, an exact segment-to-box distance.
+        """Is the segment a->b clear? `clear_many` for one segment (raster first, exact where it says no).
 
         deficit: the segment's raster deficit when the caller already has it (from a batched `deficits`).
         """
-        if deficit is None:
-            deficit = self.segment_deficit(a, b)
-        if deficit <= 0.0:
-            return True
-        if not math.isfinite(deficit):
-            return False  # it touches the area edge or a no-fly zone
-        c = self.clearance_m
-        return self.exact_distance(a, b) >= c
+        a1, b1 = np.asarray(a, float)[None, :], np.asarray(b, float)[None, :]
+        return bool(self.clear_many(a1, b1, None if deficit is None else np.array([deficit]))[0])
 
     def _boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """The buildings as few boxes: runs of equal-height cells merged into rectangles (cached)."""
@@ -151,16 +145,7 @@ class Airspace:
 
     def exact_distance(self, a: np.ndarray, b: np.ndarray) -> float:
         """Smallest 3-D distance from segment a->b to any building box (inf when none is within clearance)."""
-        lo, hi = self._boxes()
-        if lo.shape[0] == 0:
-            return math.inf
-        reach = self.clearance_m + 1e-6
-        s_lo = np.minimum(a, b) - reach
-        s_hi = np.maximum(a, b) + reach
-        near = np.all((lo <= s_hi) & (hi >= s_lo), axis=1)
-        if not near.any():
-            return math.inf
-        return float(np.sqrt(_segment_box_dist2(a, b, lo[near], hi[near]).min()))
+        return float(self.exact_distances(np.asarray(a, float)[None, :], np.asarray(b, float)[None, :])[0])
 
     def exact_distances(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Batched `exact_distance` for segments a[i] -> b[i]: every (segment, nearby box) pair in one evaluation."""
@@ -482,10 +467,9 @@ class Airspace:
             dfc = self.deficits(starts, ends)
             vis = dfc <= 0.0
             unsure = ~vis & np.isfinite(dfc)
-            if not exact_from:
-                unsure[:] = False
-                if first and exact_goal:
-                    unsure[-1] = not vis[-1] and bool(np.isfinite(dfc[-1]))
+            if not exact_from:  # then only the leg to the goal may need the exact test
+                unsure[:-1] = False
+                unsure[-1] &= first and exact_goal
             if unsure.any():
                 vis[unsure] = self.exact_distances(starts[unsure], ends[unsure]) >= self.clearance_m
             if first:
