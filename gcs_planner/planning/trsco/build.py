@@ -81,11 +81,16 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     return best[1]
 
 
-def _horizontal_need(air: Airspace, a: np.ndarray, b: np.ndarray) -> float:
-    """Lowest altitude at which the horizontal leg between a and b (x, y) is clear."""
-    lo = np.array([a[0], a[1], 0.0])
-    hi = np.array([b[0], b[1], 0.0])
-    return max(0.0, air.segment_deficit(lo, hi)) + MARGIN_M
+def _horizontal_needs(air: Airspace, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per leg a[k] -> b[k] (rows; x, y used): the lowest altitude at which it is clear flown horizontally."""
+    lo, hi = np.array(a, float).reshape(-1, 3), np.array(b, float).reshape(-1, 3)
+    lo[:, 2] = hi[:, 2] = 0.0
+    return np.maximum(air.deficits(lo, hi), 0.0) + MARGIN_M
+
+
+def _not_at_ends(pts: list[np.ndarray], a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
+    """The points that coincide with neither end of the leg a -> b."""
+    return [p for p in pts if min(float(np.max(np.abs(p - a))), float(np.max(np.abs(p - b)))) > 1e-9]
 
 
 def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
@@ -95,12 +100,12 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     May raise a and/or b IN PLACE (a is the last point already placed): raising an end point never breaks the
     clearance of the legs before it, and costs less length than vertical detours. Order of attempts: direct;
     raise b; raise both to the level the horizontal leg needs (then to the band top); route around keep-out.
-    need_m: `_horizontal_need(a, b)` when the caller has it (batched).
+    need_m: `_horizontal_needs` of the leg when the caller has it (batched).
     """
     if known_clear:
         return []
     top = air.altitude_max_m - TOP_MARGIN_M
-    need = min(_horizontal_need(air, a, b) if need_m is None else need_m, top)
+    need = min(float(_horizontal_needs(air, a, b)[0]) if need_m is None else need_m, top)
     # candidates, cheapest in length first: direct; b raised; both raised to the needed level; both to the top
     cands = [(a[2], b[2])]
     cands += [(a[2], float(z)) for z in np.unique(np.linspace(b[2], max(need, b[2]), 4)[1:])]
@@ -141,7 +146,7 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     if best is None:
         raise NoSafePoint(f"drone {drone}: {what} from ({a[0]:.1f}, {a[1]:.1f}) to ({b[0]:.1f}, {b[1]:.1f}) is cut "
                           f"off by keep-out (tall buildings, no-fly zones or the area edge) at every altitude")
-    return [p for p in best[1] if min(float(np.max(np.abs(p - a))), float(np.max(np.abs(p - b)))) > 1e-9]
+    return _not_at_ends(best[1], a, b)
 
 
 def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
@@ -177,8 +182,7 @@ def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
     horiz = np.hypot(*(c3[good, :2] - a[:2]).T) + np.hypot(*(c3[good, :2] - b[:2]).T)
     total = horiz + (lv[good] - a[2]) + (lv[good] - b[2])
     g = int(good[int(np.argmin(total))])
-    pts = [p for p in (a3[g], c3[g], b3[g]) if min(float(np.max(np.abs(p - a))), float(np.max(np.abs(p - b)))) > 1e-9]
-    return float(total.min()), pts
+    return float(total.min()), _not_at_ends([a3[g], c3[g], b3[g]], a, b)
 
 
 def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
@@ -234,9 +238,7 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     needs = np.full(len(sw), np.nan)
     fail = np.flatnonzero(~direct_ok)
     if fail.size:
-        flat_a, flat_b = froms[fail].copy(), sw[fail].copy()
-        flat_a[:, 2] = flat_b[:, 2] = 0.0
-        needs[fail] = np.maximum(air.deficits(flat_a, flat_b), 0.0) + MARGIN_M
+        needs[fail] = _horizontal_needs(air, froms[fail], sw[fail])
     last_kept = -1
     for k, s in enumerate(sweep):
         what = "transit to the first preset" if prev is climb else f"sweep leg to preset {kept[k]}"
