@@ -14,11 +14,10 @@ import threading
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from gcs_planner.mission.encode import VehicleMissions  # noqa: E402
 from gcs_planner.service.backend import NativeBackend  # noqa: E402
-from gcs_planner.service.results import UploadOptions, VehicleTarget  # noqa: E402
-from gcs_planner.service.upload import PreparedUpload, upload_fleet  # noqa: E402
-from gcs_planner.service.upload_bench import BENCH_HOME, bench_mission  # noqa: E402
+from gcs_planner.service.results import UploadOptions  # noqa: E402
+from gcs_planner.service.upload import upload_fleet  # noqa: E402
+from gcs_planner.service.upload_bench import bench_mission, bench_targets, same_mission_upload  # noqa: E402
 
 CLASSES = sorted(mavlink2.mavlink_map.values(), key=lambda c: c.id)
 
@@ -47,8 +46,7 @@ def test_client_survives_a_flood_on_its_own_port() -> None:
     mission = bench_mission(100)
     opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, timeout_s=0.5, retries=5, heartbeat_timeout_s=3.0)
     with StubFleet(FleetConfig(vehicles=3, profile="ardupilot", no_space_s=0.0)) as fleet:
-        targets = [VehicleTarget(k, f"udpout:{h}:{p}", s, BENCH_HOME)
-                   for k, ((h, p), s) in enumerate(zip(fleet.addresses, fleet.sysids, strict=True))]
+        targets = bench_targets(fleet.addresses, fleet.sysids)
         backend = NativeBackend(targets, opts)
         try:
             ports = []
@@ -89,10 +87,7 @@ def test_client_survives_a_flood_on_its_own_port() -> None:
                     if sent[0] >= 300:
                         break
                     stop.wait(0.01)
-                res = upload_fleet(PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
-                                                  missions={t.vehicle_id: VehicleMissions(t.vehicle_id, mission, (),
-                                                                                          ()) for t in targets},
-                                                  problems={t.vehicle_id: () for t in targets}),
+                res = upload_fleet(same_mission_upload([t.vehicle_id for t in targets], mission),
                                    targets, opts, backend=backend)
             finally:
                 stop.set()

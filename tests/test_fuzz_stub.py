@@ -26,10 +26,9 @@ from hypothesis import strategies as st
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from gcs_planner.mission.encode import VehicleMissions  # noqa: E402
-from gcs_planner.service.results import UploadOptions, VehicleTarget  # noqa: E402
-from gcs_planner.service.upload import PreparedUpload, upload_fleet  # noqa: E402
-from gcs_planner.service.upload_bench import BENCH_HOME, bench_mission  # noqa: E402
+from gcs_planner.service.results import UploadOptions  # noqa: E402
+from gcs_planner.service.upload import upload_fleet  # noqa: E402
+from gcs_planner.service.upload_bench import bench_mission, bench_targets, same_mission_upload  # noqa: E402
 
 EXAMPLES = int(os.environ.get("GCS_FUZZ_EXAMPLES", "1000"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
@@ -237,11 +236,8 @@ def test_fleet_keeps_serving_after_fuzz_and_udp_blast(fleet: Any) -> None:
     assert all(v["counters"]["handler_errors"] == 0 for v in report["vehicles"])
     assert sum(v["counters"]["ignored_other_target"] for v in report["vehicles"]) >= 1000
     mission = bench_mission(20)
-    targets = [VehicleTarget(k, f"udpout:{h}:{p}", s, BENCH_HOME)
-               for k, ((h, p), s) in enumerate(zip(fleet.addresses, fleet.sysids, strict=True))]
-    prepared = PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
-                              missions={t.vehicle_id: VehicleMissions(t.vehicle_id, mission, (), ()) for t in targets},
-                              problems={t.vehicle_id: () for t in targets})
+    targets = bench_targets(fleet.addresses, fleet.sysids)
+    prepared = same_mission_upload([t.vehicle_id for t in targets], mission)
     opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, timeout_s=0.5, retries=3, heartbeat_timeout_s=3.0)
     with fleet.lock:  # a random PARAM_SET may have lowered the ceiling below 30 m: that is a legal change
         for k in range(3):

@@ -23,14 +23,13 @@ import pytest
 from _e2e_plans import strip_plan
 
 from gcs_planner.link.driver import _default_bound
-from gcs_planner.mission.encode import VehicleMissions
 from gcs_planner.mission.export import export_plan_dir
 from gcs_planner.mission.items import MissionItem
 from gcs_planner.planning.trajectories import write_plan
 from gcs_planner.protocol.transfer import Download, TransferConfig, Upload
-from gcs_planner.service.results import FleetResult, UploadOptions, VehicleTarget
-from gcs_planner.service.upload import PreparedUpload, upload_fleet
-from gcs_planner.service.upload_bench import BENCH_HOME, bench_mission
+from gcs_planner.service.results import FleetResult, UploadOptions
+from gcs_planner.service.upload import upload_fleet
+from gcs_planner.service.upload_bench import bench_mission, bench_targets, same_mission_upload
 
 # Failures a lossy link may legitimately end in: the client gave up (bounded), or the vehicle cancelled.
 LINK_FAILURES = {"TIMEOUT", "OPERATION_CANCELLED"}
@@ -91,12 +90,8 @@ def run_scenario(sc: Scenario) -> Outcome:
     opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, retries=sc.retries, timeout_s=sc.timeout_s,
                          heartbeat_timeout_s=10.0)
     with StubFleet(cfg) as fleet:
-        targets = [VehicleTarget(k, f"udpout:{h}:{p}", s, BENCH_HOME)
-                   for k, ((h, p), s) in enumerate(zip(fleet.addresses, fleet.sysids, strict=True))]
-        prepared = PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
-                                  missions={t.vehicle_id: VehicleMissions(t.vehicle_id, mission, (), ())
-                                            for t in targets},
-                                  problems={t.vehicle_id: () for t in targets})
+        targets = bench_targets(fleet.addresses, fleet.sysids)
+        prepared = same_mission_upload([t.vehicle_id for t in targets], mission)
         t0 = time.monotonic()
         res = upload_fleet(prepared, targets, opts)
         elapsed = time.monotonic() - t0

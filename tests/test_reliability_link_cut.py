@@ -26,15 +26,14 @@ from _reliability_net import MSG_MISSION_ITEM_INT, UdpProxy
 
 from gcs_planner.link.connection import MavLink
 from gcs_planner.link.driver import VehicleSession
-from gcs_planner.mission.encode import VehicleMissions
 from gcs_planner.mission.export import export_plan_dir
 from gcs_planner.mission.items import MissionItem
 from gcs_planner.planning.trajectories import Plan, write_plan
 from gcs_planner.planning.verify import verify_plan
 from gcs_planner.protocol.transfer import Download, TransferConfig
 from gcs_planner.service.results import FleetResult, UploadOptions, VehicleTarget
-from gcs_planner.service.upload import PreparedUpload, upload_fleet
-from gcs_planner.service.upload_bench import BENCH_HOME, bench_mission
+from gcs_planner.service.upload import upload_fleet
+from gcs_planner.service.upload_bench import BENCH_HOME, bench_mission, same_mission_upload
 
 REPO = Path(__file__).resolve().parent.parent
 FAST = UploadOptions(mission_only=True, feasibility_wait_s=0.0, timeout_s=0.3, retries=2, heartbeat_timeout_s=3.0)
@@ -60,14 +59,9 @@ def _core(items: list[dict]) -> list[tuple]:
     return [(it["command"], it["x"], it["y"], round(it["z"], 2)) for it in items]
 
 
-def _prepared(mission: tuple[MissionItem, ...]) -> PreparedUpload:
-    return PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
-                          missions={0: VehicleMissions(0, mission, (), ())}, problems={0: ()})
-
-
 def _upload(conn: str, mission: tuple[MissionItem, ...], options: UploadOptions = FAST,
             sysid: int | None = None) -> FleetResult:
-    return upload_fleet(_prepared(mission), [VehicleTarget(0, conn, sysid, BENCH_HOME)], options)
+    return upload_fleet(same_mission_upload([0], mission), [VehicleTarget(0, conn, sysid, BENCH_HOME)], options)
 
 
 def _download(addr: tuple[str, int], mission_type: int = 0) -> tuple[MissionItem, ...] | None:

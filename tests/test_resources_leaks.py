@@ -15,10 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.mission.encode import VehicleMissions
-from gcs_planner.service.results import FleetResult, UploadOptions, VehicleTarget
-from gcs_planner.service.upload import PreparedUpload, upload_fleet
-from gcs_planner.service.upload_bench import BENCH_HOME, bench_mission
+from gcs_planner.service.results import FleetResult, UploadOptions
+from gcs_planner.service.upload import upload_fleet
+from gcs_planner.service.upload_bench import bench_mission, bench_targets, same_mission_upload
 
 OPTS = UploadOptions(mission_only=True, feasibility_wait_s=0.0, timeout_s=0.3, retries=2, heartbeat_timeout_s=1.0)
 
@@ -38,12 +37,8 @@ def _round(vehicles: int, items: int, overrides: dict[int, dict] | None = None,
     mission = bench_mission(items)
     cfg = FleetConfig(vehicles=vehicles, profile=profile, no_space_s=0.0, overrides=overrides or {})
     with StubFleet(cfg) as fleet:
-        targets = [VehicleTarget(k, f"udpout:{h}:{p}", s, BENCH_HOME)
-                   for k, ((h, p), s) in enumerate(zip(fleet.addresses, fleet.sysids, strict=True))]
-        prepared = PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
-                                  missions={t.vehicle_id: VehicleMissions(t.vehicle_id, mission, (), ())
-                                            for t in targets},
-                                  problems={t.vehicle_id: () for t in targets})
+        targets = bench_targets(fleet.addresses, fleet.sysids)
+        prepared = same_mission_upload([t.vehicle_id for t in targets], mission)
         return upload_fleet(prepared, targets, options)
 
 

@@ -38,8 +38,7 @@ from gcs_planner.files import write_json_atomic
 
 if TYPE_CHECKING:  # the link stack (pymavlink) loads only when a benchmark runs, not for `gcs-planner --help`
     from gcs_planner.mission.items import MissionItem
-    from gcs_planner.service.results import FleetResult, UploadOptions, VehicleTarget
-    from gcs_planner.service.upload import PreparedUpload
+    from gcs_planner.service.results import FleetResult, UploadOptions
 
 
 @dataclass(frozen=True)
@@ -158,37 +157,21 @@ class _StubProcess:
         self.close()
 
 
-def _prepared(vehicles: int, mission: tuple[MissionItem, ...]) -> PreparedUpload:
-    from gcs_planner.mission.encode import VehicleMissions
-    from gcs_planner.service.upload import PreparedUpload
-
-    return PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
-                          missions={k: VehicleMissions(k, mission, (), ()) for k in range(vehicles)},
-                          problems={k: () for k in range(vehicles)})
-
-
-def _targets(addresses: Sequence[tuple[str, int]], sysids: Sequence[int]) -> list[VehicleTarget]:
-    from gcs_planner.service.results import VehicleTarget
-    from gcs_planner.service.upload_bench import BENCH_HOME
-
-    return [VehicleTarget(k, f"udpout:{h}:{p}", s, BENCH_HOME)
-            for k, ((h, p), s) in enumerate(zip(addresses, sysids, strict=True))]
-
-
 def _timed_upload(vehicles: int, mission: tuple[MissionItem, ...], stub: _StubProcess,
                   opts: UploadOptions) -> tuple[FleetResult, float]:
     """Heartbeats first (untimed, as a ground station is connected before it uploads), then the timed
     concurrent upload + read-back."""
     from gcs_planner.service.backend import NativeBackend
     from gcs_planner.service.upload import upload_fleet
+    from gcs_planner.service.upload_bench import bench_targets, same_mission_upload
 
-    targets = _targets(stub.addresses, stub.sysids)
+    targets = bench_targets(stub.addresses, stub.sysids)
     backend = NativeBackend(targets, opts)
     try:
         for t in targets:
             backend.session(t).wait_heartbeat(opts.heartbeat_timeout_s)
         t0 = time.perf_counter()
-        res = upload_fleet(_prepared(vehicles, mission), targets, opts, backend=backend)
+        res = upload_fleet(same_mission_upload(range(vehicles), mission), targets, opts, backend=backend)
         return res, time.perf_counter() - t0
     finally:
         backend.close()

@@ -73,6 +73,19 @@ def bench_mission(items: int) -> tuple[MissionItem, ...]:
     return tuple(out)
 
 
+def bench_targets(addresses: Sequence[tuple[str, int]], sysids: Sequence[int]) -> list[VehicleTarget]:
+    """One target per simulated vehicle (udpout to its port, its system id), homes at BENCH_HOME."""
+    return [VehicleTarget(k, f"udpout:{h}:{p}", s, BENCH_HOME)
+            for k, ((h, p), s) in enumerate(zip(addresses, sysids, strict=True))]
+
+
+def same_mission_upload(vehicle_ids: Sequence[int], mission: tuple[MissionItem, ...]) -> PreparedUpload:
+    """An upload of `mission` (no fence, no rally) to every vehicle id, without a plan behind it (benchmarks)."""
+    return PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
+                          missions={k: VehicleMissions(k, mission, (), ()) for k in vehicle_ids},
+                          problems={k: () for k in vehicle_ids})
+
+
 def bench_uploads(counts: Sequence[int], items: int, *, profile: str = "px4", runs: int = 3,
                   options: UploadOptions | None = None) -> UploadBenchReport:
     """Median wall time of `runs` concurrent upload + read-back rounds for each fleet size in `counts`."""
@@ -84,12 +97,8 @@ def bench_uploads(counts: Sequence[int], items: int, *, profile: str = "px4", ru
     base: float | None = None
     for n in counts:
         with StubProcess(vehicles=n, profile=profile, no_space_s=0.0, max_items=100000) as stub:
-            targets = [VehicleTarget(k, f"udpout:{h}:{p}", s, BENCH_HOME)
-                       for k, ((h, p), s) in enumerate(zip(stub.addresses, stub.sysids, strict=True))]
-            prepared = PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
-                                      missions={t.vehicle_id: VehicleMissions(t.vehicle_id, mission, (), ())
-                                                for t in targets},
-                                      problems={t.vehicle_id: () for t in targets})
+            targets = bench_targets(stub.addresses, stub.sysids)
+            prepared = same_mission_upload([t.vehicle_id for t in targets], mission)
             backend = NativeBackend(targets, options)
             try:
                 for t in targets:  # warm-up, untimed: heartbeats both ways
