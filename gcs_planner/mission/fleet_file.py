@@ -20,7 +20,8 @@ from gcs_planner.errors import FileFormatError
 from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
 from gcs_planner.mission.items import Firmware
-from gcs_planner.world.scenario import Limits, altitude_problem, limits_problem, polygon_problem, xy_problem
+from gcs_planner.planning.trajectories import read_area_and_zones
+from gcs_planner.world.scenario import Limits, altitude_problem, limits_problem, xy_problem
 
 Point2 = tuple[float, float]
 FLEET_FILE = "fleet.json"
@@ -156,24 +157,7 @@ def fleet_from_json(data: Any) -> FleetFile:
     problem = limits_problem(limits, speed)
     if problem:
         raise FileFormatError(problem)
-    area = data.get("area")
-    if not isinstance(area, list) or len(area) != 2:
-        raise FileFormatError("area must be [[x_min, y_min], [x_max, y_max]]")
-    a0, a1 = _point(area[0], "area[0]"), _point(area[1], "area[1]")
-    if not (a0[0] < a1[0] and a0[1] < a1[1]):
-        raise FileFormatError(f"area {a0} .. {a1} is empty")
-    zones_raw = data.get("no_fly_zones", [])
-    if not isinstance(zones_raw, list):
-        raise FileFormatError("no_fly_zones must be a list of polygons")
-    zones = []
-    for k, z in enumerate(zones_raw):
-        if not isinstance(z, list) or len(z) < 3:
-            raise FileFormatError(f"no_fly_zones[{k}] must be a polygon of at least 3 [x, y] points")
-        zone = tuple(_point(p, f"no_fly_zones[{k}][{m}]") for m, p in enumerate(z))
-        problem = polygon_problem(zone)
-        if problem:
-            raise FileFormatError(f"no_fly_zones[{k}] {problem}")
-        zones.append(zone)
+    (a0, a1), zones = read_area_and_zones(data.get("area"), data.get("no_fly_zones", []), _point)
     max_items = data.get("max_items")
     if max_items is not None and (isinstance(max_items, bool) or not isinstance(max_items, int) or max_items < 1):
         raise FileFormatError(f"max_items must be a positive integer or null, got {max_items!r}")
@@ -212,7 +196,7 @@ def fleet_from_json(data: Any) -> FleetFile:
                                      pad_m=_point(v["pad_m"], f"{where}.pad_m"),
                                      home=_geo(v["home"], f"{where}.home")))
     return FleetFile(scenario=str(data.get("scenario", "")), firmware=firmware, origin=origin, limits=limits,
-                     speed_mps=speed, area_m=(a0, a1), no_fly_zones=tuple(zones), max_items=max_items,
+                     speed_mps=speed, area_m=(a0, a1), no_fly_zones=zones, max_items=max_items,
                      vehicles=tuple(vehicles))
 
 

@@ -18,6 +18,7 @@ by the reader: the encoder starts every drone's climb at the mission start).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -177,6 +178,31 @@ def _pt(value: Any, dim: int, where: str) -> tuple[float, ...]:
     return point
 
 
+def read_area_and_zones(area: Any, zones_raw: Any, point: Callable[[Any, str], Point2],
+                        ) -> tuple[tuple[Point2, Point2], tuple[tuple[Point2, ...], ...]]:
+    """The `area` and `no_fly_zones` fields of a plan or fleet file, checked (FileFormatError naming the problem).
+
+    point(value, where): the file's own point reader (it names the field in its errors).
+    """
+    if not isinstance(area, list) or len(area) != 2:
+        raise FileFormatError("area must be [[x_min, y_min], [x_max, y_max]]")
+    a0, a1 = point(area[0], "area[0]"), point(area[1], "area[1]")
+    if not (a0[0] < a1[0] and a0[1] < a1[1]):
+        raise FileFormatError(f"area {a0} .. {a1} is empty")
+    if not isinstance(zones_raw, list):
+        raise FileFormatError("no_fly_zones must be a list of polygons")
+    zones = []
+    for k, z in enumerate(zones_raw):
+        if not isinstance(z, list) or len(z) < 3:
+            raise FileFormatError(f"no_fly_zones[{k}] must be a polygon of at least 3 [x, y] points")
+        zone = tuple(point(p, f"no_fly_zones[{k}][{m}]") for m, p in enumerate(z))
+        problem = polygon_problem(zone)
+        if problem:
+            raise FileFormatError(f"no_fly_zones[{k}] {problem}")
+        zones.append(zone)
+    return (a0, a1), tuple(zones)
+
+
 def plan_from_json(data: Any) -> Plan:
     if not isinstance(data, dict):
         raise FileFormatError("top level must be an object")
@@ -214,24 +240,8 @@ def plan_from_json(data: Any) -> Plan:
     problem = limits_problem(limits, speed)
     if problem:
         raise FileFormatError(problem)
-    area = _get(data, "area", "")
-    if not isinstance(area, list) or len(area) != 2:
-        raise FileFormatError("area must be [[x_min, y_min], [x_max, y_max]]")
-    a0, a1 = _pt(area[0], 2, "area[0]"), _pt(area[1], 2, "area[1]")
-    if not (a0[0] < a1[0] and a0[1] < a1[1]):
-        raise FileFormatError(f"area {a0} .. {a1} is empty")
-    zones_raw = _get(data, "no_fly_zones", "")
-    if not isinstance(zones_raw, list):
-        raise FileFormatError("no_fly_zones must be a list of polygons")
-    zones = []
-    for k, z in enumerate(zones_raw):
-        if not isinstance(z, list) or len(z) < 3:
-            raise FileFormatError(f"no_fly_zones[{k}] must be a polygon of at least 3 [x, y] points")
-        zone = tuple(_pt(p, 2, f"no_fly_zones[{k}][{m}]") for m, p in enumerate(z))
-        problem = polygon_problem(zone)  # type: ignore[arg-type]
-        if problem:
-            raise FileFormatError(f"no_fly_zones[{k}] {problem}")
-        zones.append(zone)
+    (a0, a1), zones = read_area_and_zones(_get(data, "area", ""), _get(data, "no_fly_zones", ""),
+                                          lambda v, where: _pt(v, 2, where))  # type: ignore[arg-type,return-value]
     drones_raw = _get(data, "drones", "")
     if not isinstance(drones_raw, list) or not drones_raw:
         raise FileFormatError("drones must be a non-empty list")
@@ -273,8 +283,8 @@ def plan_from_json(data: Any) -> Plan:
         heights_m=heights,
         limits=limits,
         speed_mps=speed,
-        area_m=(a0, a1),  # type: ignore[arg-type]
-        no_fly_zones=tuple(zones),
+        area_m=(a0, a1),
+        no_fly_zones=zones,
         drones=tuple(drones),
         metrics=metrics,
         extra={k: v for k, v in data.items() if k not in known},
