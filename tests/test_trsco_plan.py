@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from trsco_helpers import synthetic_world
 
 from gcs_planner.planning.qp import solve
 from gcs_planner.planning.trajectories import Plan
@@ -16,24 +17,9 @@ from gcs_planner.planning.trsco.region import RegionSettings, trust_region
 from gcs_planner.planning.trsco.scp import build_subproblem, make_fleet, solve_step, violation
 from gcs_planner.planning.verify import verify_plan
 from gcs_planner.world.allocation import Allocation, DroneTask
-from gcs_planner.world.city import write_heights_csv
-from gcs_planner.world.scenario import parse_scenario
-from gcs_planner.world.world import World, build_world
+from gcs_planner.world.world import World
 
 N = 30
-
-
-def _world(tmp_path: Path, heights: np.ndarray, drones: int, pads: list[list[float]]) -> World:
-    csv = tmp_path / "heights.csv"
-    csv.write_text(write_heights_csv(heights))
-    scen = parse_scenario({
-        "name": "synthetic", "origin": {"lat": 52.5, "lon": 13.4, "alt_amsl_m": 30.0},
-        "city": {"heights_csv": str(csv), "cell_m": 1.0}, "area": {"margin_m": 10.0},
-        "fleet": {"drones": drones, "waypoints": 10, "speed_mps": 5.0, "pads": pads},
-        "limits": {"altitude_min_m": 20.0, "altitude_max_m": 50.0, "clearance_m": 5.0, "separation_m": 5.0,
-                   "deviation_m": 3.0, "max_path_m": 2000.0},
-    })
-    return build_world(scen)
 
 
 def _plan(world: World, tasks: list[DroneTask]) -> tuple[Plan, object]:
@@ -47,7 +33,7 @@ def _plan(world: World, tasks: list[DroneTask]) -> tuple[Plan, object]:
 def test_tall_building_between_pad_and_presets_is_flown_around(tmp_path: Path) -> None:
     h = np.zeros((N, N))
     h[12:15, 4:26] = 48.0  # a wall taller than altitude_max - clearance = 45 m, x 12..15, y 4..26
-    world = _world(tmp_path, h, 1, [[-5.0, 15.0]])
+    world = synthetic_world(tmp_path, h, 1, [[-5.0, 15.0]])
     presets = tuple((x, y, 30.0) for x, y in [(22.0, 12.0), (25.0, 15.0), (22.0, 18.0), (26.0, 21.0)])
     p, result = _plan(world, [DroneTask(0, (-5.0, 15.0), (), presets)])
     report = verify_plan(p)
@@ -61,7 +47,7 @@ def test_tall_building_between_pad_and_presets_is_flown_around(tmp_path: Path) -
 def test_segment_clipping_a_corner_is_caught_and_repaired(tmp_path: Path) -> None:
     h = np.zeros((N, N))
     h[10:13, 10:13] = 30.0
-    world = _world(tmp_path, h, 1, [[-5.0, 5.0]])
+    world = synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]])
     air = build_airspace(world)
     a, b = np.array([4.0, 13.0, 25.0]), np.array([13.0, 4.0, 25.0])
     # both waypoints are 6 m from the building, but the straight segment passes 2.1 m from its corner
@@ -77,7 +63,7 @@ def test_segment_clipping_a_corner_is_caught_and_repaired(tmp_path: Path) -> Non
 def test_raster_deficits_match_the_scalar_test_and_are_conservative(tmp_path: Path) -> None:
     rng = np.random.default_rng(5)
     h = np.where(rng.random((N, N)) < 0.25, rng.uniform(10.0, 50.0, (N, N)), 0.0)
-    air = build_airspace(_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
     a = np.column_stack([rng.uniform(-15.0, 45.0, (400, 2)), rng.uniform(15.0, 55.0, 400)])
     b = np.column_stack([a[:, :2] + rng.uniform(-15.0, 15.0, (400, 2)), rng.uniform(15.0, 55.0, 400)])
     b[:40, :2] = a[:40, :2]  # vertical legs
@@ -98,7 +84,7 @@ def test_raster_deficits_match_the_scalar_test_and_are_conservative(tmp_path: Pa
 def test_box_floors_from_the_sparse_table_equal_the_brute_force_max(tmp_path: Path) -> None:
     rng = np.random.default_rng(7)
     h = np.where(rng.random((N, N)) < 0.25, rng.uniform(10.0, 50.0, (N, N)), 0.0)
-    air = build_airspace(_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
     lo = rng.uniform(-12.0, 42.0, (300, 2))
     hi = lo + rng.uniform(0.0, 20.0, (300, 2)) * (rng.random((300, 1)) < 0.9)  # some boxes are points
     got = air.box_floors(lo, hi)
@@ -126,7 +112,7 @@ def test_building_boxes_cover_every_built_cell_once_at_its_height() -> None:
 def test_batched_clearance_tests_agree_with_the_single_ones(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
     h = np.where(rng.random((N, N)) < 0.2, rng.uniform(10.0, 50.0, (N, N)), 0.0)
-    air = build_airspace(_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
     a = np.column_stack([rng.uniform(-5.0, 35.0, (200, 2)), rng.uniform(20.0, 50.0, 200)])
     b = np.column_stack([a[:, :2] + rng.uniform(-12.0, 12.0, (200, 2)), rng.uniform(20.0, 50.0, 200)])
     single = np.array([air.exact_distance(p, q) for p, q in zip(a, b, strict=True)])
@@ -142,7 +128,7 @@ def test_a_drone_with_no_way_home_on_the_raster_flies_back_the_way_it_came(
 
     h = np.zeros((N, N))
     h[12:15, 4:26] = 30.0
-    world = _world(tmp_path, h, 1, [[-5.0, 15.0]])
+    world = synthetic_world(tmp_path, h, 1, [[-5.0, 15.0]])
     real = build._connect
 
     def no_way_home(air, a, b, drone, what, *args, **kwargs):  # type: ignore[no-untyped-def]
@@ -165,7 +151,7 @@ def test_a_drone_with_no_way_home_on_the_raster_flies_back_the_way_it_came(
 
 
 def test_crossing_drones_are_separated(tmp_path: Path) -> None:
-    world = _world(tmp_path, np.zeros((N, N)), 2, [[-5.0, 15.0], [15.0, -5.0]])
+    world = synthetic_world(tmp_path, np.zeros((N, N)), 2, [[-5.0, 15.0], [15.0, -5.0]])
     east = tuple((x, 15.0, 30.0) for x in (5.0, 10.0, 15.0, 20.0, 25.0))
     north = tuple((15.0, y, 30.0) for y in (5.0, 10.0, 15.0, 20.0, 25.0))
     p, result = _plan(world, [DroneTask(0, (-5.0, 15.0), (), east), DroneTask(1, (15.0, -5.0), (), north)])
@@ -176,7 +162,7 @@ def test_crossing_drones_are_separated(tmp_path: Path) -> None:
 
 
 def _crossing_fleet(tmp_path: Path):
-    world = _world(tmp_path, np.zeros((N, N)), 2, [[-5.0, 15.0], [15.0, -5.0]])
+    world = synthetic_world(tmp_path, np.zeros((N, N)), 2, [[-5.0, 15.0], [15.0, -5.0]])
     air = build_airspace(world)
     t = np.linspace(0.0, 10.0, 6)
     a = np.column_stack([np.linspace(5, 25, 6), np.full(6, 15.0), np.full(6, 30.0)])
@@ -240,7 +226,7 @@ def test_difference_operators_are_kron_of_per_drone_differences(tmp_path: Path) 
 
     from gcs_planner.planning.trsco.scp import _diff_matrix
 
-    world = _world(tmp_path, np.zeros((N, N)), 3, [[-5.0, 15.0], [15.0, -5.0], [-5.0, -5.0]])
+    world = synthetic_world(tmp_path, np.zeros((N, N)), 3, [[-5.0, 15.0], [15.0, -5.0], [-5.0, -5.0]])
     air = build_airspace(world)
     sizes = (6, 2, 9)
     times = [np.arange(float(n)) for n in sizes]

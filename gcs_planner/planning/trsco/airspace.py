@@ -170,6 +170,11 @@ class Airspace:
         lo, hi = self._boxes()
         c2 = (self.clearance_m + 2e-3) ** 2
         out = np.zeros(x.shape)
+        if lo.shape[0] and x.size:  # only boxes within clearance of the points' bounding box can matter
+            reach = self.clearance_m + 3e-3
+            near = ((lo[:, 0] <= x.max() + reach) & (hi[:, 0] >= x.min() - reach)
+                    & (lo[:, 1] <= y.max() + reach) & (hi[:, 1] >= y.min() - reach))
+            lo, hi = lo[near], hi[near]
         if lo.shape[0]:
             dx = np.maximum(np.maximum(lo[None, :, 0] - x[:, None], x[:, None] - hi[None, :, 0]), 0.0)
             dy = np.maximum(np.maximum(lo[None, :, 1] - y[:, None], y[:, None] - hi[None, :, 1]), 0.0)

@@ -17,6 +17,9 @@ from gcs_planner.planning.trsco.airspace import Airspace
 
 MARGIN_M = 0.1  # height kept above the conservative floor
 TOP_MARGIN_M = 0.02  # and below the band top
+ROUTE_WORTH_M = 2.0  # a one-corner detour longer than this over the straight leg (or 5 %) is compared with routes
+DETOUR_WORTH_M = 1.0  # a raise adding less length than this is taken without looking for a detour
+SIDESTEP_LIFT_M = 0.5  # a preset lifted more than this above its wish looks for a cheaper spot beside it
 CLIMB_STEP_M = 1.0  # the climb above the pad is tried at every metre from the target's altitude up
 
 
@@ -43,7 +46,8 @@ class NoSafePoint(Exception):
 
 def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float, drone: int,
                  index: int, floor_m: float | None = None, exact_m: float | None = None) -> np.ndarray:
-    """The preset at a safe altitude; if its column is unflyable, the nearest flyable spot within the deviation.
+    """The preset at a safe altitude; if its column is unflyable or far above its wish there, the spot within the
+    deviation that costs least (lift + sidestep).
 
     floor_m, exact_m: `air.floor_at` and `air.point_floor` of the preset when the caller has them (batched).
     The exact floor decides: the raster's can be tens of metres higher beside a tall building (its cells are
@@ -56,13 +60,18 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     raster = (air.floor_at(x, y) if floor_m is None else floor_m) + MARGIN_M
     exact = (air.point_floor(x, y) if exact_m is None else exact_m) + MARGIN_M
     need = max(z, low, min(raster, exact))
-    if need <= top:
+    if need <= min(top, z + SIDESTEP_LIFT_M):
         return np.array([x, y, need])
-    best: tuple[float, np.ndarray] | None = None
+    # lifted far above its wish (beside a wall: a preset exactly clearance_m from one is lifted over its roof by
+    # our 2 mm margin) or unflyable: the spot within the deviation that costs least, lift plus sidestep
     reach = 0.95 * dev_m
     steps = max(2, int(math.ceil(reach / (air.h_m / 2))))
     g = np.linspace(-reach, reach, 2 * steps + 1)
-    gx, gy = (v.ravel() for v in np.meshgrid(g, g, indexing="ij"))
+    gx, gy = (v.ravel() for v in np.meshgrid(g, g, indexing="ij"))  # includes (0, 0)
+    ring = np.array([0.01, 0.02, 0.05, 0.1])  # off a wall by a hair first
+    angles = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
+    gx = np.concatenate([gx, np.outer(ring, np.cos(angles)).ravel()])
+    gy = np.concatenate([gy, np.outer(ring, np.sin(angles)).ravel()])
     r = np.hypot(gx, gy)
     inside = r <= reach
     gx, gy, r = gx[inside], gy[inside], r[inside]
@@ -71,8 +80,9 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     floor = np.minimum(raster, air.point_floors(px, py))
     need_z = np.maximum(np.maximum(z, low), floor + MARGIN_M)
     ok = np.flatnonzero(need_z <= top)
+    best: tuple[float, np.ndarray] | None = None
     if ok.size:
-        k = int(ok[np.argmin(r[ok])])
+        k = int(ok[np.argmin(need_z[ok] + r[ok])])
         best = (float(r[k]), np.array([px[k], py[k], need_z[k]]))
     if best is None:
         raise NoSafePoint(
@@ -94,13 +104,14 @@ def _not_at_ends(pts: list[np.ndarray], a: np.ndarray, b: np.ndarray) -> list[np
 
 
 def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
-             known_clear: bool = False, need_m: float | None = None) -> list[np.ndarray]:
+             known_clear: bool = False, need_m: float | None = None,
+             exact_corners: bool = False) -> list[np.ndarray]:
     """Intermediate points that make a -> b safe (a and b flyable, in the band), possibly none.
 
     May raise a and/or b IN PLACE (a is the last point already placed): raising an end point never breaks the
-    clearance of the legs before it, and costs less length than vertical detours. Order of attempts: direct;
-    raise b; raise both to the level the horizontal leg needs (then to the band top); route around keep-out.
-    need_m: `_horizontal_needs` of the leg when the caller has it (batched).
+    clearance of the legs before it. Attempts: direct; b raised, or both raised to the level the horizontal leg
+    needs (or the band top), unless a one-corner detour adds less length; a route around keep-out.
+    need_m: `_horizontal_needs` of the leg when the caller has it (batched). exact_corners: see `_one_corner`.
     """
     if known_clear:
         return []
@@ -121,14 +132,21 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
         ok[0] = air.clear(starts[0], ends[0], float(dfc[0]))
     else:  # exact tests of every candidate, batched
         ok = air.clear_many(starts, ends, dfc)
-    if ok.any():
-        a[2], b[2] = cands[int(np.argmax(ok))]
-        return []
+    raised: int | None = None
+    if ok.any():  # the raise that adds least length (a raised end costs its lift once more on its other leg)
+        cost = (starts[:, 2] - a[2]) + np.linalg.norm(ends - starts, axis=1) + (ends[:, 2] - b[2])
+        raised = int(min(np.flatnonzero(ok), key=lambda i: cost[i]))
+        if cost[raised] <= cost[0] + DETOUR_WORTH_M:
+            a[2], b[2] = cands[raised]
+            return []
     low = max(a[2], b[2])
-    best: tuple[float, list[np.ndarray]] | None = _one_corner(air, a, b, sorted({low, top}))
-    if best is not None:
-        return best[1]
+    best: tuple[float, list[np.ndarray]] | None = _one_corner(air, a, b, low, top, exact_corners)
+    if raised is not None and (best is None or best[0] >= cost[raised]):
+        a[2], b[2] = cands[raised]
+        return []
     flat = float(np.hypot(b[0] - a[0], b[1] - a[1]))
+    if best is not None and best[0] <= flat + 2 * low - a[2] - b[2] + max(ROUTE_WORTH_M, 0.05 * flat):
+        return best[1]  # within a few metres of the straight leg at its level: a route cannot gain much
     # levels within 1 m of the band top: only the top (their routes differ by at most 2 m of climbing, and
     # routing three times 0.25 m apart cost a third of the construction)
     for level in sorted({low, 0.5 * (low + top), top}) if top - low >= 1.0 else [top]:
@@ -149,11 +167,13 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     return _not_at_ends(best[1], a, b)
 
 
-def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
-                levels: list[float]) -> tuple[float, list[np.ndarray]] | None:
-    """The shortest detour over ONE corner point beside the leg (one batched raster test), or None.
+def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray, low: float, top: float,
+                exact: bool = False) -> tuple[float, list[np.ndarray]] | None:
+    """The shortest detour over ONE corner point beside the leg, each corner flown at the level it needs, or None.
 
-    Most legs that cross keep-out only clip one building; this avoids a graph search for them.
+    Most legs that cross keep-out only clip one building; this avoids a graph search for them. A corner's level
+    is the lowest at which both its horizontal legs are clear (at least `low`, at most `top`): a detour beside a
+    tall building that must pass over a lower one climbs just over that one, not to the band top.
     """
     d = b[:2] - a[:2]
     length = float(np.hypot(*d))
@@ -164,25 +184,35 @@ def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray,
     offsets = np.concatenate([offsets, -offsets])
     fracs = np.array([0.25, 0.5, 0.75])
     corners = ((a[:2] + fracs[:, None, None] * d) + offsets[None, :, None] * normal[None, None, :]).reshape(-1, 2)
-    k, n_lv = len(corners), len(levels)
-    lv = np.repeat(np.asarray(levels, float), k)  # every level's corners in one call: (level, corner) rows
-    c3 = np.column_stack([np.tile(corners, (n_lv, 1)), lv])
-    # a corner in a cell blocked at its level cannot work: drop those before the (costly) leg tests
-    free = air.box_floors(c3[:, :2], c3[:, :2]) <= lv
-    if not free.any():
+    # a corner in a cell blocked at the band top cannot work: drop those before the (costly) leg tests
+    corners = corners[air.box_floors(corners, corners) <= top]
+    k = len(corners)
+    if k == 0:
         return None
-    lv, c3 = lv[free], c3[free]
-    a3 = np.column_stack([np.full((len(lv), 2), a[:2]), lv])
-    b3 = np.column_stack([np.full((len(lv), 2), b[:2]), lv])
-    # the vertical legs a -> a3 and b3 -> b need no test: above a clear point the column stays clear
-    ok = air.deficits(np.vstack([a3, c3]), np.vstack([c3, b3])) <= 0.0
-    good = np.flatnonzero(ok[:len(lv)] & ok[len(lv):])
+    c3 = np.column_stack([corners, np.zeros(k)])
+    # both legs of every corner in one batched call; the vertical legs a -> above a and above b -> b need no
+    # test: above a clear point the column stays clear
+    need = _horizontal_needs(air, np.vstack([np.tile(a, (k, 1)), c3]), np.vstack([c3, np.tile(b, (k, 1))]))
+    # the lowest level with MARGIN_M above the floors; at the top, the floors themselves (as `_connect` tests)
+    level = np.maximum(np.maximum(need[:k], need[k:]), low)
+    level = np.where((level > top) & (level - MARGIN_M <= top), top, level)
+    if exact:  # the raster is conservative in gaps ~2 x clearance wide: corners it lifts, tested exactly at `low`
+        up = np.flatnonzero((level > low + 1e-9) & (air.point_floors(corners[:, 0], corners[:, 1]) < low))
+        if up.size:
+            c_low = np.column_stack([corners[up], np.full(up.size, low)])
+            a_low, b_low = np.tile([a[0], a[1], low], (up.size, 1)), np.tile([b[0], b[1], low], (up.size, 1))
+            ok = air.clear_many(np.vstack([a_low, c_low]), np.vstack([c_low, b_low]))
+            level[up[ok[:up.size] & ok[up.size:]]] = low
+    good = np.flatnonzero(level <= top)
     if good.size == 0:
         return None
-    horiz = np.hypot(*(c3[good, :2] - a[:2]).T) + np.hypot(*(c3[good, :2] - b[:2]).T)
-    total = horiz + (lv[good] - a[2]) + (lv[good] - b[2])
-    g = int(good[int(np.argmin(total))])
-    return float(total.min()), _not_at_ends([a3[g], c3[g], b3[g]], a, b)
+    lv = level[good]
+    horiz = np.hypot(*(corners[good] - a[:2]).T) + np.hypot(*(corners[good] - b[:2]).T)
+    total = horiz + (lv - a[2]) + (lv - b[2])
+    g = int(np.argmin(total))
+    z = float(lv[g])
+    pts = [np.array([a[0], a[1], z]), np.array([*corners[good[g]], z]), np.array([b[0], b[1], z])]
+    return float(total[g]), _not_at_ends(pts, a, b)
 
 
 def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
@@ -223,16 +253,18 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
         fixed.append(pin)
 
     ground = np.array([pad[0], pad[1], 0.0])
-    climb = _climb_point(air, pad, sweep[0])
+    climb, *lead = _pad_leg(air, pad, sweep[0])
     add(ground, None, True)
     add(climb, None, True)
-    prev = climb
+    for p in lead:
+        add(p, None)
+    prev = start = pts[-1]
     kept_sweep = 0
     # one batched test (raster, then exact where the raster says no) of every direct leg at its lifted altitude;
     # a leg that passes stays clear when its end points are raised later (monotonicity: buildings stand on the
     # ground, so raising a point never brings it nearer one), so only the failures take the slow path
     sw = np.array(sweep)
-    froms = np.vstack([climb[None, :], sw[:-1]])
+    froms = np.vstack([start[None, :], sw[:-1]])
     direct_ok = air.clear_many(froms, sw)
     # the level each failing leg needs flown horizontally (depends on x, y only), one batched call
     needs = np.full(len(sw), np.nan)
@@ -241,13 +273,14 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
         needs[fail] = _horizontal_needs(air, froms[fail], sw[fail])
     last_kept = -1
     for k, s in enumerate(sweep):
-        what = "transit to the first preset" if prev is climb else f"sweep leg to preset {kept[k]}"
+        what = "transit to the first preset" if prev is start else f"sweep leg to preset {kept[k]}"
         s = s.copy()
         z_prev = float(pts[-1][2])
         try:
             in_order = last_kept == k - 1  # else the leg starts at an earlier preset: nothing batched applies
             mid = _connect(air, pts[-1], s, drone_id, what, bool(direct_ok[k]) and in_order,
-                           float(needs[k]) if in_order and not np.isnan(needs[k]) else None)
+                           float(needs[k]) if in_order and not np.isnan(needs[k]) else None,
+                           exact_corners=prev is start)
         except NoSafePoint as exc:
             pts[-1][2] = z_prev
             problems.append(str(exc))  # the preset is walled in on the raster: skip it
@@ -261,10 +294,11 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     if kept_sweep == 0:
         raise NoSafePoint(f"drone {drone_id}: none of its {len(presets)} presets can be reached safely; "
                           f"first: {problems[0]}")
-    back = _climb_point(air, pad, prev)
+    back, *trail = _pad_leg(air, pad, prev)
     z_last = float(pts[-1][2])
     try:
-        for p in _connect(air, pts[-1], back, drone_id, "transit back to the pad"):
+        for p in trail[::-1] if trail else _connect(air, pts[-1], back, drone_id, "transit back to the pad",
+                                                           exact_corners=True):
             add(p, None)
         add(back, None, True)
     except NoSafePoint:
@@ -278,8 +312,30 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     return Path(drone_id, pad, np.array(pts), tuple(pre), tuple(fixed), len(problems), tuple(problems))
 
 
-def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> np.ndarray:
-    """Top of the vertical climb above the pad: the target's altitude, or higher if that makes the leg clear."""
+def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> list[np.ndarray]:
+    """The top of the vertical climb above the pad, then the points flown to just before `target`, if any.
+
+    The lowest climb from which the straight leg is clear, unless a one-corner detour at the target's own level
+    is shorter (a roof corner beside the pad: climbing over it costs twice its height, side-stepping it a few
+    metres). When no climb makes the straight leg clear, that climb alone: the caller connects it (`_connect`).
+    """
+    climb, clear = _climb_point(air, pad, target)
+    z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), air.altitude_max_m - TOP_MARGIN_M)
+    if not clear or climb[2] <= z0 + 1e-9:
+        return [climb]
+    low = np.array([pad[0], pad[1], z0])
+    corner = _one_corner(air, low, target, z0, air.altitude_max_m - TOP_MARGIN_M, exact=True)
+    if corner is None:
+        return [climb]
+    if not clear or corner[0] >= climb[2] - z0 + float(np.linalg.norm(target - climb)):
+        return [climb]
+    top = corner[1][0] if abs(corner[1][0][0] - pad[0]) + abs(corner[1][0][1] - pad[1]) <= 1e-9 else low
+    return [top, *_not_at_ends(corner[1], top, target)]
+
+
+def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Top of the vertical climb above the pad: the target's altitude, or higher if that makes the leg clear;
+    and whether some height did (else the target's altitude)."""
     top = air.altitude_max_m - TOP_MARGIN_M
     z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), top)
     zs = np.unique(np.concatenate([np.arange(z0, top, CLIMB_STEP_M), [top]]))  # one batched test of them all
@@ -287,9 +343,10 @@ def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) ->
     ends = np.repeat(target[None, :], len(zs), axis=0)
     dfc = air.deficits(starts, ends)
     ok = dfc <= 0.0
-    if not ok.any():  # the raster is conservative at the pad: the exact test of every candidate, lowest first
-        ok = air.clear_many(starts, ends, dfc)
-    return starts[int(np.argmax(ok))] if ok.any() else starts[0]
+    first = int(np.argmax(ok)) if ok.any() else len(zs)
+    if first > 0:  # the raster is conservative (beside a roof corner by ~8 m here): exact tests below its answer
+        ok[:first] = air.clear_many(starts[:first], ends[:first], dfc[:first])
+    return (starts[int(np.argmax(ok))], True) if ok.any() else (starts[0], False)
 
 
 def timed(points: np.ndarray, speed_mps: float, start_delay_s: float = 0.0,

@@ -1,0 +1,81 @@
+"""trsco construction: detours and lifts that cost least length, each leg still clear of every building."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from trsco_helpers import synthetic_world
+
+from gcs_planner.planning.trsco import build
+from gcs_planner.planning.trsco.airspace import Airspace, build_airspace
+
+N = 30
+
+
+def _legs_clear(air: Airspace, pts: list[np.ndarray] | np.ndarray) -> bool:
+    p = np.asarray(pts, float)
+    return bool(air.clear_many(p[:-1], p[1:]).all())
+
+
+def _walled_block(tmp_path: Path) -> Airspace:
+    """A 48 m block (keep-out: 48 + 5 > 50) on the leg y = 8.5, with 30 m bars along both sides of it."""
+    h = np.zeros((N, N))
+    h[14:17, 6:11] = 48.0
+    h[8:23, 0:2] = 30.0
+    h[8:23, 15:17] = 30.0
+    return build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 8.5]]))
+
+
+def test_a_one_corner_detour_climbs_only_as_high_as_its_corner_needs(tmp_path: Path) -> None:
+    air = _walled_block(tmp_path)
+    a, b = np.array([5.0, 8.5, 25.0]), np.array([25.0, 8.5, 25.0])
+    top = air.altitude_max_m - build.TOP_MARGIN_M
+    assert not air.clear_many(a[None], b[None])[0]
+    found = build._one_corner(air, a, b, 25.0, top)
+    assert found is not None
+    _, pts = found
+    z = pts[0][2]
+    # every corner crosses or passes a 30 m bar: 35 m is needed, not the band top (was: 49.98)
+    assert 35.0 <= z <= 37.0
+    assert all(p[2] == z for p in pts)
+    assert _legs_clear(air, [a, *pts, b])
+
+
+def test_a_transit_past_a_keep_out_block_is_not_flown_at_the_band_top(tmp_path: Path) -> None:
+    air = _walled_block(tmp_path)
+    presets = ((25.0, 8.5, 25.0), (25.0, 9.5, 25.0))
+    path = build.build_path(air, 0, (-5.0, 8.5), presets, 3.0, 1.0)
+    assert path.dropped_presets == 0
+    assert path.points_m[:, 2].max() < 40.0
+    assert _legs_clear(air, path.points_m[1:-1])
+
+
+def test_a_preset_exactly_clearance_from_a_wall_is_not_lifted_over_its_roof(tmp_path: Path) -> None:
+    h = np.zeros((N, N))
+    h[10:20, 10:14] = 40.0  # its north face at y = 14
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    assert air.point_floor(15.0, 19.0) > 40.0  # the planner's 2 mm margin puts y = 19 over the roof
+    p = build._lift_preset(air, (15.0, 19.0, 25.0), 3.0, 0, 0)
+    assert p[2] <= 25.0 + build.MARGIN_M + 1e-9  # a hair north instead of 15 m up
+    assert 0.0 < np.hypot(p[0] - 15.0, p[1] - 19.0) <= 0.1
+    assert air.point_floor(p[0], p[1]) <= p[2]
+
+
+def test_the_climb_beside_a_roof_corner_uses_the_exact_test_or_a_sidestep(tmp_path: Path) -> None:
+    h = np.zeros((N, N))
+    h[7:11, 0:4] = 26.0  # its corner (11, 0) is 5.4 m from the pad, 4.84 m from the straight leg
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[13.0, -5.0]]))
+    pad, target = (13.0, -5.0), np.array([18.0, 0.5, 21.0])
+    climb, clear = build._climb_point(air, pad, target)
+    assert clear and air.clear_many(climb[None], target[None])[0]
+    raster_lowest = min(z for z in np.arange(21.0, 50.0, 0.5)
+                        if air.deficits(np.array([[*pad, z]]), target[None])[0] <= 0.0)
+    assert climb[2] < raster_lowest - 3.0  # the raster alone would climb ~8 m higher
+    pts = build._pad_leg(air, pad, target)
+    # side-stepping the corner at the target's level is shorter than any climb over it
+    assert max(p[2] for p in pts) <= target[2] + 1e-9
+    assert np.allclose(pts[0][:2], pad)
+    assert _legs_clear(air, [*pts, target])
+    length = np.linalg.norm(np.diff(np.array([*pts, target]), axis=0), axis=1).sum()
+    assert length < (climb[2] - target[2]) + np.linalg.norm(target - climb)
