@@ -1,9 +1,11 @@
 """A safe initial flight per drone: pad -> vertical climb -> transit -> sweep -> transit -> vertical descent.
 
-Every leg is checked against the conservative airspace raster. A leg that clips a building is repaired by
-raising its end points (raising never breaks clearance), and a leg that crosses keep-out (tall buildings,
-no-fly zones, the area edge) is routed around it at the top transit layer. The result is safe for buildings
-before any optimisation; separation between drones is the scheduler's job (`schedule.py`).
+Every leg is checked against the conservative airspace raster (and exactly where the raster says no). A leg
+that clips a building is repaired by raising its end points (raising never breaks clearance) or by a detour over
+one corner beside it, whichever adds less length; a leg that crosses keep-out (tall buildings, no-fly zones,
+the area edge) goes over one corner or is routed around it. Each detour is flown at the lowest level it needs:
+what a flight climbs is length too. The result is safe for buildings before any optimisation; separation
+between drones is the scheduler's job (`schedule.py`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from gcs_planner.planning.trsco.airspace import Airspace
 
 MARGIN_M = 0.1  # height kept above the conservative floor
 TOP_MARGIN_M = 0.02  # and below the band top
-ROUTE_WORTH_M = 2.0  # a one-corner detour longer than this over the straight leg (or 5 %) is compared with routes
+ROUTE_WORTH_M = 5.0  # a one-corner detour longer than this over the straight leg at its level
+ROUTE_WORTH_SHARE = 0.1  # (or this share of it) is compared with routes around keep-out
 DETOUR_WORTH_M = 1.0  # a raise adding less length than this is taken without looking for a detour
 SIDESTEP_LIFT_M = 0.5  # a preset lifted more than this above its wish looks for a cheaper spot beside it
 CLIMB_STEP_M = 1.0  # the climb above the pad is tried at every metre from the target's altitude up
@@ -145,7 +148,7 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
         a[2], b[2] = cands[raised]
         return []
     flat = float(np.hypot(b[0] - a[0], b[1] - a[1]))
-    if best is not None and best[0] <= flat + 2 * low - a[2] - b[2] + max(ROUTE_WORTH_M, 0.05 * flat):
+    if best is not None and best[0] <= flat + 2 * low - a[2] - b[2] + max(ROUTE_WORTH_M, ROUTE_WORTH_SHARE * flat):
         return best[1]  # within a few metres of the straight leg at its level: a route cannot gain much
     # levels within 1 m of the band top: only the top (their routes differ by at most 2 m of climbing, and
     # routing three times 0.25 m apart cost a third of the construction)
@@ -228,14 +231,24 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     xy = np.array([(p[0], p[1]) for p in presets], float).reshape(-1, 2)
     floors = air.box_floors(xy, xy)  # = floor_at of every preset, one batched query
     exact = air.point_floors(xy[:, 0], xy[:, 1])
+    # `_lift_preset`'s common case for all presets at once; it sees only those lifted far or unflyable
+    top = air.altitude_max_m - TOP_MARGIN_M
+    wish = np.minimum(np.array([p[2] for p in presets], float).reshape(-1), top)
+    need = np.maximum(np.maximum(wish, air.altitude_min_m + MARGIN_M), np.minimum(floors, exact) + MARGIN_M)
+    simple = need <= np.minimum(top, wish + SIDESTEP_LIFT_M)
     for k, p in enumerate(presets):
+        if simple[k]:
+            sweep.append(np.array([p[0], p[1], need[k]]))
+            kept.append(k)
+            continue
         try:
             sweep.append(_lift_preset(air, p, dev_m, drone_id, k, float(floors[k]), float(exact[k])))
             kept.append(k)
         except NoSafePoint as exc:
             problems.append(str(exc))
     if flat_quantile is not None and sweep:
-        level = float(np.quantile([q[2] for q in sweep], flat_quantile))
+        zs = [q[2] for q in sweep]
+        level = max(zs) if flat_quantile >= 1.0 else float(np.quantile(zs, flat_quantile))
         for q in sweep:
             q[2] = max(q[2], level)
     presets = tuple(presets[k] for k in kept)
@@ -244,7 +257,8 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     fixed: list[bool] = []
 
     def add(p: np.ndarray, preset: tuple[float, float] | None, pin: bool = False) -> None:
-        if pts and float(np.max(np.abs(pts[-1] - p))) <= 1e-9:
+        q = pts[-1] if pts else None
+        if q is not None and abs(q[0] - p[0]) <= 1e-9 and abs(q[1] - p[1]) <= 1e-9 and abs(q[2] - p[2]) <= 1e-9:
             if preset is not None:
                 pre[-1] = preset
             return
