@@ -31,9 +31,12 @@ CORRIDOR_MARGIN_M = 0.05
 MIN_SPEED_FACTOR = 1.05  # legs are kept this much above the verifier's slowest leg speed
 SEP_MARGIN_M = 0.05
 _SQRT3 = math.sqrt(3.0)
-# a step only has to be good enough for the true-merit test: PIQP to 1e-6 with 3 scaling passes takes ~0.8 of
-# the default's time on these problems (the self-check still holds the true constraints to 1e-6)
-_PIQP_STEP: dict[str, float] = {"eps": 1e-6, "preconditioner_iter": 3}
+# a step only has to be good enough for the true-merit test: PIQP to 1e-5 with one scaling pass takes ~0.8 of
+# the time of 1e-6 with 3 passes on these problems (5.9 vs 7.7 ms at 10 drones, the same merit to 4 digits);
+# speed rows keep SPEED_ROW_MARGIN below the true limit, so the solver's residual is not a true violation (the
+# self-check still holds the true constraints to 1e-6)
+_PIQP_STEP: dict[str, float] = {"eps": 1e-5, "preconditioner_iter": 1}
+SPEED_ROW_MARGIN = 1e-4  # relative
 
 
 @dataclass(frozen=True)
@@ -375,7 +378,7 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
     a_idx = fleet.seg_a
     d0 = pts[a_idx + 1] - pts[a_idx]
     cur = np.linalg.norm(d0, axis=1)
-    big_r = fleet.speed_mps * fleet.seg_dt * (1.0 - 1e-6)
+    big_r = fleet.speed_mps * fleet.seg_dt * (1.0 - SPEED_ROW_MARGIN)
     free_seg = ~(fleet.all_fixed[a_idx] & fleet.all_fixed[a_idx + 1])
     need = free_seg & (cur + 2.0 * _SQRT3 * r > big_r)
     # the slowest a leg may be flown (vehicles fly a slower one at their floor and arrive early): e1 . d >= L on
