@@ -19,6 +19,7 @@ from scipy.sparse import csgraph, csr_matrix
 
 from gcs_planner.world.world import World
 
+_TOO_LONG: list[tuple[float, float]] = []  # `_route`'s answer "longer than the caller's bound" (identity)
 _TINY = 1e-9
 
 
@@ -327,25 +328,28 @@ class Airspace:
         lab = self._labels_at(key)
         return bool(_touch(lab, su, sv) & _touch(lab, gu, gv))
 
-    def route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
-              z_m: float) -> list[tuple[float, float]] | None:
+    def route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], z_m: float,
+              longer_than_m: float | None = None) -> list[tuple[float, float]] | None:
         """Shortest 8-connected path through fine cells flyable at z_m, string-pulled; None when disconnected.
 
         Returns intermediate corner points (start and goal excluded) such that every horizontal leg at z_m is
-        clear by `segment_deficit`.
+        clear by `segment_deficit`. longer_than_m: also None when the path is sure to be at least that long (the
+        caller has a shorter way): the grid path then is not string-pulled, the costly part of a route.
         """
         memo = (float(start_xy[0]), float(start_xy[1]), float(goal_xy[0]), float(goal_xy[1]), float(z_m))
         if memo in self._routes:  # a pure query: the constructions of one drone ask some legs more than once
             hit = self._routes[memo]
             return None if hit is None else list(hit)
-        found = self._route(start_xy, goal_xy, z_m)
+        found = self._route(start_xy, goal_xy, z_m, longer_than_m)
+        if found is _TOO_LONG:
+            return None  # not memoised: the answer depends on the caller's bound
         if len(self._routes) > 4096:
             self._routes.clear()
         self._routes[memo] = found
         return None if found is None else list(found)
 
-    def _route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float],
-               z_m: float) -> list[tuple[float, float]] | None:
+    def _route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], z_m: float,
+               longer_than_m: float | None = None) -> list[tuple[float, float]] | None:
         su, sv = self.cell_of(*start_xy)
         gu, gv = self.cell_of(*goal_xy)
         nu, nv = self.shape
@@ -359,6 +363,8 @@ class Airspace:
             return None
         cells = self._route_window(su, sv, gu, gv, key)
         if cells is not None:
+            if longer_than_m is not None and self._surely_longer(cells, longer_than_m):
+                return _TOO_LONG
             return self._pull(cells, start_xy, goal_xy, z_m)
         # the detour leaves the window: the whole raster, first in 2 x 2 groups (a quarter of the nodes; for a
         # long detour the few decimetres that grain costs do not matter), then in fine cells if that fails
@@ -368,6 +374,17 @@ class Airspace:
             if found is not None:
                 return found
         return None
+
+    def _surely_longer(self, cells: list[tuple[int, int]], length_m: float) -> bool:
+        """Whether every string pulling of this 8-connected grid path is at least length_m long.
+
+        A shortest 8-connected path is at most 1/cos(22.5 deg) = 1.0824 x the shortest path through the same
+        free cells, plus a cell at each end (start and goal sit anywhere in their cells).
+        """
+        c = np.asarray(cells, float)
+        steps = np.abs(np.diff(c, axis=0))
+        grid_m = self.h_m * float(np.sum(np.where(steps.min(axis=1) > 0, math.sqrt(2.0), 1.0)))
+        return (grid_m - 2.0 * math.sqrt(2.0) * self.h_m) / 1.0824 >= length_m
 
     def _route_window(self, su: int, sv: int, gu: int, gv: int, key: float) -> list[tuple[int, int]] | None:
         """Dijkstra on a small window around the two cells (cheap to build); None if the path leaves it."""

@@ -155,7 +155,8 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     for level in sorted({low, 0.5 * (low + top), top}) if top - low >= 1.0 else [top]:
         if best is not None and flat + 2 * level - a[2] - b[2] >= best[0]:
             break  # even a straight leg at this level would be longer than the best route found
-        corners = air.route((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), level)
+        bound = None if best is None else best[0] - (2 * level - a[2] - b[2])
+        corners = air.route((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), level, bound)
         if corners is None:
             continue
         route = [np.array([a[0], a[1], level]), *[np.array([cx, cy, level]) for cx, cy in corners],
