@@ -79,3 +79,17 @@ def test_the_climb_beside_a_roof_corner_uses_the_exact_test_or_a_sidestep(tmp_pa
     assert _legs_clear(air, [*pts, target])
     length = np.linalg.norm(np.diff(np.array([*pts, target]), axis=0), axis=1).sum()
     assert length < (climb[2] - target[2]) + np.linalg.norm(target - climb)
+
+
+def test_a_route_gives_up_only_when_it_is_surely_longer_than_the_bound(tmp_path: Path) -> None:
+    air = _walled_block(tmp_path)
+    start, goal = (5.0, 8.5), (25.0, 8.5)
+    full = air.route(start, goal, 40.0)
+    assert full is not None and len(full) >= 1
+    pts = np.array([start, *full, goal])
+    length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    air._routes.clear()
+    assert air.route(start, goal, 40.0, longer_than_m=0.5 * length) is None  # surely longer than half of it
+    assert air.route(start, goal, 40.0) == full  # the bounded give-up was not memoised as "no route"
+    air._routes.clear()
+    assert air.route(start, goal, 40.0, longer_than_m=length + 1.0) == full  # could be shorter: searched
