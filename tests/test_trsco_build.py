@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from trsco_helpers import synthetic_world
 
 from gcs_planner.planning.trsco import build
@@ -93,3 +94,13 @@ def test_a_route_gives_up_only_when_it_is_surely_longer_than_the_bound(tmp_path:
     assert air.route(start, goal, 40.0) == full  # the bounded give-up was not memoised as "no route"
     air._routes.clear()
     assert air.route(start, goal, 40.0, longer_than_m=length + 1.0) == full  # could be shorter: searched
+
+
+def test_the_search_for_a_preset_spot_is_bounded_whatever_the_deviation(tmp_path: Path) -> None:
+    h = np.zeros((N, N))
+    h[10:20, 10:14] = 48.0  # keep-out: a preset inside has to move out of it
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    moved = build._lift_preset(air, (15.0, 12.0, 25.0), 10.0, 0, 0)
+    assert np.hypot(moved[0] - 15.0, moved[1] - 12.0) <= 9.5 and air.point_floor(moved[0], moved[1]) <= moved[2]
+    with pytest.raises(build.NoSafePoint, match="on a 396 m grid out to deviation_m 10000"):
+        build._lift_preset(air, (15.0, 12.0, 25.0), 1e4, 0, 0)  # a 49 x 49 grid, not 76001 x 76001 spots

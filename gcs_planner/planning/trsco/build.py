@@ -68,9 +68,14 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     # lifted far above its wish (beside a wall: a preset exactly clearance_m from one is lifted over its roof by
     # our 2 mm margin) or unflyable: the spot within the deviation that costs least, lift plus sidestep
     reach = 0.95 * dev_m
-    steps = max(2, int(math.ceil(reach / (air.h_m / 2))))
-    g = np.linspace(-reach, reach, 2 * steps + 1)
-    gx, gy = (v.ravel() for v in np.meshgrid(g, g, indexing="ij"))  # includes (0, 0)
+    # spots: half-cell steps out to 24 of them, and, for a wide deviation disc, 49 x 49 over all of it (bounded
+    # work whatever deviation_m is)
+    near = min(reach, 24 * air.h_m / 2)
+    grids = [np.linspace(-near, near, 2 * max(2, int(math.ceil(near / (air.h_m / 2)))) + 1)]
+    if reach > near:
+        grids.append(np.linspace(-reach, reach, 49))
+    meshes = [[v.ravel() for v in np.meshgrid(g, g, indexing="ij")] for g in grids]  # each includes (0, 0)
+    gx, gy = np.concatenate([m[0] for m in meshes]), np.concatenate([m[1] for m in meshes])
     ring = np.array([0.01, 0.02, 0.05, 0.1])  # off a wall by a hair first
     angles = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
     gx = np.concatenate([gx, np.outer(ring, np.cos(angles)).ravel()])
@@ -88,8 +93,11 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
         k = int(ok[np.argmin(need_z[ok] + r[ok])])
         best = (float(r[k]), np.array([px[k], py[k], need_z[k]]))
     if best is None:
+        where = (f"within deviation_m {dev_m:g}" if reach <= near else
+                 f"within {near:g} m (every {air.h_m / 2:g} m) or on a {2 * reach / 48:.3g} m grid out to "
+                 f"deviation_m {dev_m:g}")
         raise NoSafePoint(
-            f"drone {drone}: preset {index} at ({x:.1f}, {y:.1f}) has no safe point within deviation_m {dev_m:g} "
+            f"drone {drone}: preset {index} at ({x:.1f}, {y:.1f}) has no safe point {where} "
             f"(every column there is keep-out, a no-fly zone or outside the area)")
     return best[1]
 
