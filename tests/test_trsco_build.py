@@ -104,3 +104,20 @@ def test_the_search_for_a_preset_spot_is_bounded_whatever_the_deviation(tmp_path
     assert np.hypot(moved[0] - 15.0, moved[1] - 12.0) <= 9.5 and air.point_floor(moved[0], moved[1]) <= moved[2]
     with pytest.raises(build.NoSafePoint, match="on a 396 m grid out to deviation_m 10000"):
         build._lift_preset(air, (15.0, 12.0, 25.0), 1e4, 0, 0)  # a 49 x 49 grid, not 76001 x 76001 spots
+
+
+def test_a_drone_whose_every_preset_is_unflyable_gets_a_certificate_not_a_crash(tmp_path: Path) -> None:
+    h = np.zeros((N, N))
+    h[8:22, 8:22] = 48.0  # every spot within deviation_m of (15, 15) is keep-out
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    with pytest.raises(build.NoSafePoint, match="none of its 1 presets has a safe point; first: drone 0: preset 0"):
+        build.build_path(air, 0, (-5.0, 5.0), ((15.0, 15.0, 25.0),), 3.0, 1.0)
+
+
+def test_exact_floors_of_finite_points_ignore_a_nan_beside_them(tmp_path: Path) -> None:
+    h = np.zeros((N, N))
+    h[10:20, 10:14] = 40.0
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    both = air.point_floors(np.array([15.0, np.nan]), np.array([16.0, 16.0]))
+    assert both[0] == air.point_floor(15.0, 16.0) > 40.0
+    assert both[1] == np.inf  # a non-finite point is nowhere flyable

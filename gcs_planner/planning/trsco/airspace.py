@@ -171,7 +171,8 @@ class Airspace:
         lo, hi = self._boxes()
         c2 = (self.clearance_m + 2e-3) ** 2
         out = np.zeros(x.shape)
-        if lo.shape[0] and x.size:  # only boxes within clearance of the points' bounding box can matter
+        if lo.shape[0] and x.size and np.isfinite(x).all() and np.isfinite(y).all():
+            # only boxes within clearance of the points' bounding box can matter
             reach = self.clearance_m + 3e-3
             near = ((lo[:, 0] <= x.max() + reach) & (hi[:, 0] >= x.min() - reach)
                     & (lo[:, 1] <= y.max() + reach) & (hi[:, 1] >= y.min() - reach))
@@ -187,8 +188,9 @@ class Airspace:
     def _blocked_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         ox, oy = self.origin_m
         nu, nv = self.shape
-        u = np.floor((x - ox) / self.h_m).astype(np.int64)
-        v = np.floor((y - oy) / self.h_m).astype(np.int64)
+        finite = np.isfinite(x) & np.isfinite(y)  # a non-finite point is blocked
+        u = np.floor((np.where(finite, x, ox - 1.0) - ox) / self.h_m).astype(np.int64)
+        v = np.floor((np.where(finite, y, oy - 1.0) - oy) / self.h_m).astype(np.int64)
         ok = (u >= 0) & (v >= 0) & (u < nu) & (v < nv)
         res = np.ones(x.shape, bool)
         res[ok] = np.isinf(self.blocked_m[u[ok], v[ok]])

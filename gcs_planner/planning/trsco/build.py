@@ -63,7 +63,7 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     raster = (air.floor_at(x, y) if floor_m is None else floor_m) + MARGIN_M
     exact = (air.point_floor(x, y) if exact_m is None else exact_m) + MARGIN_M
     need = max(z, low, min(raster, exact))
-    if need <= min(top, z + SIDESTEP_LIFT_M):
+    if need <= min(top, max(z, low) + SIDESTEP_LIFT_M):
         return np.array([x, y, need])
     # lifted far above its wish (beside a wall: a preset exactly clearance_m from one is lifted over its roof by
     # our 2 mm margin) or unflyable: the spot within the deviation that costs least, lift plus sidestep
@@ -88,18 +88,15 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     floor = np.minimum(raster, air.point_floors(px, py))
     need_z = np.maximum(np.maximum(z, low), floor + MARGIN_M)
     ok = np.flatnonzero(need_z <= top)
-    best: tuple[float, np.ndarray] | None = None
-    if ok.size:
-        k = int(ok[np.argmin(need_z[ok] + r[ok])])
-        best = (float(r[k]), np.array([px[k], py[k], need_z[k]]))
-    if best is None:
+    if not ok.size:
         where = (f"within deviation_m {dev_m:g}" if reach <= near else
                  f"within {near:g} m (every {air.h_m / 2:g} m) or on a {2 * reach / 48:.3g} m grid out to "
                  f"deviation_m {dev_m:g}")
         raise NoSafePoint(
             f"drone {drone}: preset {index} at ({x:.1f}, {y:.1f}) has no safe point {where} "
             f"(every column there is keep-out, a no-fly zone or outside the area)")
-    return best[1]
+    k = int(ok[np.argmin(need_z[ok] + r[ok])])
+    return np.array([px[k], py[k], need_z[k]])
 
 
 def _horizontal_needs(air: Airspace, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -144,7 +141,8 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     else:  # exact tests of every candidate, batched
         ok = air.clear_many(starts, ends, dfc)
     raised: int | None = None
-    if ok.any():  # the raise that adds least length (a raised end costs its lift once more on its other leg)
+    if ok.any():  # the raise that adds least length; a raised end is charged its lift once more for its other
+        # leg (an upper bound: a long sloped neighbour grows by less), so a detour must beat it clearly
         cost = (starts[:, 2] - a[2]) + np.linalg.norm(ends - starts, axis=1) + (ends[:, 2] - b[2])
         raised = int(min(np.flatnonzero(ok), key=lambda i: cost[i]))
         if cost[raised] <= cost[0] + DETOUR_WORTH_M:
@@ -196,7 +194,8 @@ def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray, low: float, top: fl
     offsets = np.concatenate([offsets, -offsets])
     fracs = np.array([0.25, 0.5, 0.75])
     corners = ((a[:2] + fracs[:, None, None] * d) + offsets[None, :, None] * normal[None, None, :]).reshape(-1, 2)
-    # a corner in a cell blocked at the band top cannot work: drop those before the (costly) leg tests
+    # corners in a cell the raster blocks at the band top are dropped before the (costly) leg tests (with
+    # `exact`, a few the exact test would clear are lost: fewer options, never an unsafe one)
     corners = corners[air.box_floors(corners, corners) <= top]
     k = len(corners)
     if k == 0:
@@ -244,7 +243,7 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     top = air.altitude_max_m - TOP_MARGIN_M
     wish = np.minimum(np.array([p[2] for p in presets], float).reshape(-1), top)
     need = np.maximum(np.maximum(wish, air.altitude_min_m + MARGIN_M), np.minimum(floors, exact) + MARGIN_M)
-    simple = need <= np.minimum(top, wish + SIDESTEP_LIFT_M)
+    simple = need <= np.minimum(top, np.maximum(wish, air.altitude_min_m + MARGIN_M) + SIDESTEP_LIFT_M)
     for k, p in enumerate(presets):
         if simple[k]:
             sweep.append(np.array([p[0], p[1], need[k]]))
@@ -275,6 +274,9 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
         pre.append(preset)
         fixed.append(pin)
 
+    if not sweep:
+        raise NoSafePoint(f"drone {drone_id}: none of its {len(problems)} presets has a safe point; "
+                          f"first: {problems[0] if problems else 'it has no presets'}")
     ground = np.array([pad[0], pad[1], 0.0])
     climb, *lead = _pad_leg(air, pad, sweep[0])
     add(ground, None, True)
@@ -338,9 +340,10 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
 def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> list[np.ndarray]:
     """The top of the vertical climb above the pad, then the points flown to just before `target`, if any.
 
-    The lowest climb from which the straight leg is clear, unless a one-corner detour at the target's own level
-    is shorter (a roof corner beside the pad: climbing over it costs twice its height, side-stepping it a few
-    metres). When no climb makes the straight leg clear, that climb alone: the caller connects it (`_connect`).
+    The lowest climb from which the straight leg is clear, unless a one-corner detour is shorter, flown at the
+    target's own level or the lowest its corner needs (a roof corner beside the pad: climbing over it costs twice
+    its height, side-stepping it a few metres). When no climb makes the straight leg clear, that climb alone: the
+    caller connects it (`_connect`).
     """
     climb, clear = _climb_point(air, pad, target)
     z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), air.altitude_max_m - TOP_MARGIN_M)
@@ -350,10 +353,11 @@ def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> lis
     corner = _one_corner(air, low, target, z0, air.altitude_max_m - TOP_MARGIN_M, exact=True)
     if corner is None:
         return [climb]
-    if not clear or corner[0] >= climb[2] - z0 + float(np.linalg.norm(target - climb)):
+    if corner[0] >= climb[2] - z0 + float(np.linalg.norm(target - climb)):
         return [climb]
-    top = corner[1][0] if abs(corner[1][0][0] - pad[0]) + abs(corner[1][0][1] - pad[1]) <= 1e-9 else low
-    return [top, *_not_at_ends(corner[1], top, target)]
+    level = float(corner[1][-1][2])  # every point of a one-corner detour is at its level
+    above_pad = np.array([pad[0], pad[1], level])
+    return [above_pad, *_not_at_ends(corner[1], above_pad, target)]
 
 
 def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> tuple[np.ndarray, bool]:

@@ -33,8 +33,9 @@ SEP_MARGIN_M = 0.05
 _SQRT3 = math.sqrt(3.0)
 # a step only has to be good enough for the true-merit test: PIQP to 1e-5 with one scaling pass takes ~0.8 of
 # the time of 1e-6 with 3 passes on these problems (5.9 vs 7.7 ms at 10 drones, the same merit to 4 digits);
-# speed rows keep SPEED_ROW_MARGIN below the true limit, so the solver's residual is not a true violation (the
-# self-check still holds the true constraints to 1e-6)
+# speed rows keep SPEED_ROW_MARGIN below the true limit, so that the solver's residual does not show up as a true
+# violation (measured: the closest leg stayed 2.4 mm under the limit over 40 steps; not guaranteed on very short
+# legs, where the self-check holds the true constraints to 1e-6 and falls back to the construction)
 _PIQP_STEP: dict[str, float] = {"eps": 1e-5, "preconditioner_iter": 1}
 SPEED_ROW_MARGIN = 1e-4  # relative
 
