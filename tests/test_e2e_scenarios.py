@@ -27,7 +27,9 @@ def _plan(name: str) -> Plan:
 def test_scenario_flown_end_to_end(tmp_path: Path, scenario: str, profile: str) -> None:
     plan = _plan(scenario)
     assert plan.metrics is not None and plan.metrics.verified, "the planner's plan must pass the verifier"
-    rep = fly(plan=plan, out_dir=tmp_path, profile=profile, speedup=200.0, options=FAST,
+    # 100x as in test_e2e_fleet: at 200x a stall of a few ms in either process (a busy 2-core CI machine) is half
+    # a second of flight, and paper-5 was once flown 4.32 m apart against 6.54 m planned; 100x halves that
+    rep = fly(plan=plan, out_dir=tmp_path, profile=profile, speedup=100.0, options=FAST,
               stub={"no_space_s": 0.3}, flight_timeout_s=30.0)
     n = len(plan.drones)
     assert len(rep.fleet.vehicles) == n
