@@ -24,7 +24,7 @@ from gcs_planner.planning.trsco.airspace import Airspace, build_airspace
 from gcs_planner.planning.trsco.build import NoSafePoint, Path, build_path
 from gcs_planner.planning.trsco.region import RegionSettings, trust_region
 from gcs_planner.planning.trsco.schedule import schedule
-from gcs_planner.planning.trsco.scp import Fleet, Weights, make_fleet, merit, objective, solve_step, violation
+from gcs_planner.planning.trsco.scp import Fleet, Weights, make_fleet, objective, solve_step, violation
 from gcs_planner.world.allocation import Allocation, DroneTask
 from gcs_planner.world.world import World
 
@@ -114,19 +114,27 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     marks["schedule_s"] = setup_s
     x = x0
     iterations, iter_times, status = 0, (), "constructed"
+    memo: dict[bytes, tuple[float, float]] = {}
+
+    def known(xx: np.ndarray) -> tuple[float, float]:
+        """(objective, violation) of an iterate: the loop's merit, history and convergence test, the self-check
+        and the reported merits all ask about the same two or three iterates."""
+        key = xx.tobytes()
+        if key not in memo:
+            if len(memo) > 8:
+                memo.clear()
+            memo[key] = (objective(fleet, xx), violation(fleet, xx))
+        return memo[key]
+
+    def violation_of(xx: np.ndarray) -> float:
+        return known(xx)[1]
+
+    def true_merit(xx: np.ndarray) -> float:
+        f, v = known(xx)
+        return f + settings.weights.penalty * v
+
     if settings.optimise:
-        memo: dict[bytes, float] = {}
-
-        def viol(xx: np.ndarray) -> float:  # merit, history and convergence test all ask for it
-            key = xx.tobytes()
-            if key not in memo:
-                if len(memo) > 8:
-                    memo.clear()
-                memo[key] = violation(fleet, xx)
-            return memo[key]
-
-        res = trust_region(x0, lambda xx, r: solve_step(fleet, xx, r, settings.solver),
-                           lambda xx: objective(fleet, xx) + settings.weights.penalty * viol(xx), viol,
+        res = trust_region(x0, lambda xx, r: solve_step(fleet, xx, r, settings.solver), true_merit, violation_of,
                            settings.region, progress)
         x, iterations, iter_times, status = res.x, res.iterations, res.iteration_times_s, res.status
     marks["scp_s"] = time.perf_counter() - started
@@ -134,7 +142,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     reason = ""
 
     def problems(xx: np.ndarray) -> tuple[float, float]:
-        return violation(fleet, xx), max(_building_deficit(air, p, b)
+        return violation_of(xx), max(_building_deficit(air, p, b)
                                          for p, b in zip(fleet.split(xx), fleet.split(x0), strict=True))
 
     viol, deficit = problems(x)
@@ -169,7 +177,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     return MethodResult(tuple(drones), status, iterations, tuple(iter_times), reason,
                         extra={"setup_time_s": setup_s, "delays_s": delays, "marks_s": marks,
                                "dropped_presets": sum(p.dropped_presets for p in paths), "solver": settings.solver,
-                               "constructed_merit": merit(fleet, x0), "merit": merit(fleet, x)})
+                               "constructed_merit": true_merit(x0), "merit": true_merit(x)})
 
 
 __all__ = ["TrscoSettings", "plan"]
