@@ -121,3 +121,18 @@ def test_exact_floors_of_finite_points_ignore_a_nan_beside_them(tmp_path: Path) 
     both = air.point_floors(np.array([15.0, np.nan]), np.array([16.0, 16.0]))
     assert both[0] == air.point_floor(15.0, 16.0) > 40.0
     assert both[1] == np.inf  # a non-finite point is nowhere flyable
+
+
+def test_the_lowest_connected_level_is_where_a_walled_yard_opens(tmp_path: Path) -> None:
+    h = np.zeros((N, N))
+    h[10:20, 10] = h[10:20, 19] = h[10, 10:20] = h[19, 10:20] = 30.0  # a closed 30 m wall round a yard
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    start, goal = (2.0, 2.0), (15.0, 15.0)  # outside, and the yard's centre
+    level = air.lowest_connected_level(start, goal, 22.0, 49.0)
+    assert level is not None and 35.0 <= level <= 37.5  # over the wall: roof + clearance, on the 2.5 m steps
+    assert air.route(start, goal, 22.0) is None
+    corners = air.route(start, goal, level)
+    assert corners is not None
+    assert _legs_clear(air, [[*p, level] for p in [start, *corners, goal]])
+    assert air.lowest_connected_level(start, goal, 22.0, 30.0) is None  # not below 30 m
+    assert air.lowest_connected_level(start, (3.0, 3.0), 22.0, 49.0) == 22.0

@@ -330,6 +330,24 @@ class Airspace:
         lab = self._labels_at(key)
         return bool(_touch(lab, su, sv) & _touch(lab, gu, gv))
 
+    def lowest_connected_level(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], low_m: float,
+                               below_m: float) -> float | None:
+        """The lowest routing level from low_m up (low_m itself, then the 2.5 m steps `route` quantises to) at
+        which the two points' cells are joined through free cells, if one lies below below_m (component labels,
+        cached per level: no path search)."""
+        su, sv = self.cell_of(*start_xy)
+        gu, gv = self.cell_of(*goal_xy)
+        nu, nv = self.shape
+        if not (0 <= su < nu and 0 <= sv < nv and 0 <= gu < nu and 0 <= gv < nv):
+            return None
+        z = low_m
+        while z < below_m:
+            key = math.floor(z / 2.5) * 2.5
+            if self._connected(su, sv, gu, gv, key):
+                return z
+            z = key + 2.5
+        return None
+
     def route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], z_m: float,
               longer_than_m: float | None = None) -> list[tuple[float, float]] | None:
         """Shortest 8-connected path through fine cells flyable at z_m, string-pulled; None when disconnected.

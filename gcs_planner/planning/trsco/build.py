@@ -156,9 +156,16 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     flat = float(np.hypot(b[0] - a[0], b[1] - a[1]))
     if best is not None and best[0] <= flat + 2 * low - a[2] - b[2] + max(ROUTE_WORTH_M, ROUTE_WORTH_SHARE * flat):
         return best[1]  # within a few metres of the straight leg at its level: a route cannot gain much
-    # levels within 1 m of the band top: only the top (their routes differ by at most 2 m of climbing, and
-    # routing three times 0.25 m apart cost a third of the construction)
-    for level in sorted({low, 0.5 * (low + top), top}) if top - low >= 1.0 else [top]:
+    # levels: the leg's own, the lowest at which its ends are joined at all (component labels, no search), the
+    # band top; within 1 m of the top only the top (their routes differ by at most 2 m of climbing). Was: the
+    # leg's level, half way up and the top (the fixed middle was often still cut off, or higher than needed)
+    levels = {top}
+    if top - low >= 1.0:
+        levels.add(low)
+        joined = air.lowest_connected_level((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), low, top - 1.0)
+        if joined is not None:
+            levels.add(joined)
+    for level in sorted(levels):
         if best is not None and flat + 2 * level - a[2] - b[2] >= best[0]:
             break  # even a straight leg at this level would be longer than the best route found
         bound = None if best is None else best[0] - (2 * level - a[2] - b[2])
