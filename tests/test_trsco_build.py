@@ -136,3 +136,21 @@ def test_the_lowest_connected_level_is_where_a_walled_yard_opens(tmp_path: Path)
     assert _legs_clear(air, [[*p, level] for p in [start, *corners, goal]])
     assert air.lowest_connected_level(start, goal, 22.0, 30.0) is None  # not below 30 m
     assert air.lowest_connected_level(start, (3.0, 3.0), 22.0, 49.0) == 22.0
+
+
+def test_the_shortcut_pass_drops_only_unneeded_free_corners(tmp_path: Path) -> None:
+    air = _walled_block(tmp_path)  # the 48 m block: x 14..17, y 6..11
+    pts = [np.array(p, float) for p in [(-5, 8.5, 0), (-5, 8.5, 45), (5, 8.5, 45), (15.5, 22, 45), (25, 8.5, 45),
+                                        (25, 9.5, 45), (25, 9.5, 0)]]
+    pre: list[tuple[float, float] | None] = [None, None, None, None, (25.0, 8.5), None, None]
+    fixed = [True, True, False, False, False, False, True]
+    assert _legs_clear(air, pts[1:-1])
+    build._shortcut(air, pts, pre, fixed)
+    kept = [tuple(float(c) for c in p) for p in pts]
+    assert (5.0, 8.5, 45.0) not in kept  # on the way to the next corner anyway: dropped
+    assert (15.5, 22.0, 45.0) in kept  # round the block: the leg without it would cross the keep-out
+    assert (25.0, 8.5, 45.0) in kept  # a preset stays
+    assert (25.0, 9.5, 45.0) in kept  # the last point before the pinned descent is never dropped
+    assert kept[:2] == [(-5.0, 8.5, 0.0), (-5.0, 8.5, 45.0)] and kept[-1] == (25.0, 9.5, 0.0)
+    assert len(pts) == len(pre) == len(fixed) == 6
+    assert _legs_clear(air, pts[1:-1])

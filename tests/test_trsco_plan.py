@@ -142,8 +142,17 @@ def test_a_drone_with_no_way_home_on_the_raster_flies_back_the_way_it_came(
     pts = path.points_m
     first = next(i for i, m in enumerate(path.presets_m) if m is not None)
     last = max(i for i, m in enumerate(path.presets_m) if m is not None)
-    # after the last preset: the outbound points in reverse, down to the climb column, then the pad
-    np.testing.assert_allclose(pts[last + 1:-1], pts[1:last][::-1])
+    # after the last preset: outbound points in reverse order (those the final shortcut pass keeps), down to the
+    # climb column, then the pad; every leg of it clear
+    back, out = pts[last + 1:-1], pts[1:last][::-1]
+    k = 0
+    for q in back:
+        while k < len(out) and not np.allclose(out[k], q):
+            k += 1
+        assert k < len(out), f"{q} is not an outbound point (in reverse order)"
+    np.testing.assert_allclose(back[-1], pts[1])  # the climb column above the pad
+    air = build_airspace(world)
+    assert air.clear_many(pts[last:-2], pts[last + 1:-1]).all()
     assert path.fixed[-2] and path.fixed[-1] and first >= 2
     np.testing.assert_allclose(pts[-1], [-5.0, 15.0, 0.0])
     p, _ = _plan(world, [DroneTask(0, (-5.0, 15.0), (), presets)])

@@ -341,7 +341,25 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
             add(p, None)
         fixed[-1] = True  # the climb column above the pad, as a constructed return would end
     add(ground, None, True)
+    _shortcut(air, pts, pre, fixed)
     return Path(drone_id, pad, np.array(pts), tuple(pre), tuple(fixed), len(problems), tuple(problems))
+
+
+def _shortcut(air: Airspace, pts: list[np.ndarray], pre: list[tuple[float, float] | None],
+              fixed: list[bool]) -> None:
+    """Drop constructed corners (not presets, not pinned) whose neighbours see each other, in place.
+
+    Legs are repaired one at a time: a corner placed for one leg often turns out unneeded once the next leg is
+    placed (a detour that ends where the next one starts, a route back past the last preset). Each removal is
+    a clear-tested leg, so the flight stays safe.
+    """
+    i = 1  # never a leg from or to the ground points (the pad columns are flown vertically)
+    while i < len(pts) - 3:
+        j = i + 1
+        if pre[j] is None and not fixed[j] and air.clear_many(pts[i][None, :], pts[j + 1][None, :])[0]:
+            del pts[j], pre[j], fixed[j]
+        else:
+            i += 1
 
 
 def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> list[np.ndarray]:
