@@ -23,6 +23,7 @@ ROUTE_WORTH_M = 5.0  # a one-corner detour longer than this over the straight le
 ROUTE_WORTH_SHARE = 0.1  # (or this share of it) is compared with routes around keep-out
 DETOUR_WORTH_M = 1.0  # a raise adding less length than this is taken without looking for a detour
 SIDESTEP_LIFT_M = 0.5  # a preset lifted more than this above its wish looks for a cheaper spot beside it
+SHORTCUT_EXACT_M = 4.0  # the shortcut pass tests exactly only legs the raster misses by at most this much
 CLIMB_STEP_M = 1.0  # the climb above the pad is tried at every metre from the target's altitude up
 
 
@@ -353,13 +354,26 @@ def _shortcut(air: Airspace, pts: list[np.ndarray], pre: list[tuple[float, float
     placed (a detour that ends where the next one starts, a route back past the last preset). Each removal is
     a clear-tested leg, so the flight stays safe.
     """
-    i = 1  # never a leg from or to the ground points (the pad columns are flown vertically)
-    while i < len(pts) - 3:
-        j = i + 1
-        if pre[j] is None and not fixed[j] and air.clear_many(pts[i][None, :], pts[j + 1][None, :])[0]:
+    while True:  # rounds of one batched test; never a leg from or to the ground points (the pad columns)
+        cand = [j for j in range(2, len(pts) - 2) if pre[j] is None and not fixed[j]]
+        if not cand:
+            return
+        a, b = np.array([pts[j - 1] for j in cand]), np.array([pts[j + 1] for j in cand])
+        dfc = air.deficits(a, b)
+        ok = dfc <= 0.0
+        # within the raster's slack beside walls the exact test decides (beyond SHORTCUT_EXACT_M it never passed
+        # on the paper class: the same worst-drone medians at 10/20/50 drones as testing every leg exactly)
+        near = np.flatnonzero(~ok & (dfc <= SHORTCUT_EXACT_M))
+        if near.size:
+            ok[near] = air.clear_many(a[near], b[near], dfc[near])
+        drop: list[int] = []
+        for j, good in zip(cand, ok, strict=True):
+            if good and (not drop or j > drop[-1] + 1):  # two neighbours: only one per round (one leg tested)
+                drop.append(j)
+        if not drop:
+            return
+        for j in reversed(drop):
             del pts[j], pre[j], fixed[j]
-        else:
-            i += 1
 
 
 def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> list[np.ndarray]:
