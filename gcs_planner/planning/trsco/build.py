@@ -126,7 +126,7 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
         return []
     top = air.altitude_max_m - TOP_MARGIN_M
     need = min(float(_horizontal_needs(air, a, b)[0]) if need_m is None else need_m, top)
-    # candidates, cheapest in length first: direct; b raised; both raised to the needed level; both to the top
+    # candidates: direct; b raised; both raised to the needed level; both to the top
     cands = [(a[2], b[2])]
     cands += [(a[2], float(z)) for z in np.unique(np.linspace(b[2], max(need, b[2]), 4)[1:])]
     cands += [(max(a[2], lv), max(b[2], lv)) for lv in ((need, top) if need < top else (top,))]
@@ -158,8 +158,7 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     if best is not None and best[0] <= flat + 2 * low - a[2] - b[2] + max(ROUTE_WORTH_M, ROUTE_WORTH_SHARE * flat):
         return best[1]  # within a few metres of the straight leg at its level: a route cannot gain much
     # levels: the leg's own, the lowest at which its ends are joined at all (component labels, no search), the
-    # band top; within 1 m of the top only the top (their routes differ by at most 2 m of climbing). Was: the
-    # leg's level, half way up and the top (the fixed middle was often still cut off, or higher than needed)
+    # band top; within 1 m of the top only the top (their routes differ by at most 2 m of climbing)
     levels = {top}
     if top - low >= 1.0:
         levels.add(low)
