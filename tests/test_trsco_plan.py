@@ -216,7 +216,7 @@ def test_objective_on_the_fixed_pattern_equals_the_sparse_products(tmp_path: Pat
 
 @pytest.mark.parametrize(("factor", "pads"), [(2, (20, 20, 20, 20)), (2, (3, 0, 7, 1)), (4, (9, 5, 0, 13))])
 def test_floor_dilation_on_the_city_grid_equals_the_fine_grid_form(factor: int, pads: tuple[int, ...]) -> None:
-    from gcs_planner.planning.trsco.airspace import _dilated_floor, _fine_dilation
+    from gcs_planner.world.floors import dilated_floor, fine_dilation
 
     rng = np.random.default_rng(factor + sum(pads))
     heights = np.where(rng.random((17, 13)) < 0.3, rng.uniform(10.0, 50.0, (17, 13)), 0.0)
@@ -224,8 +224,8 @@ def test_floor_dilation_on_the_city_grid_equals_the_fine_grid_form(factor: int, 
     fine = np.kron(heights, np.ones((factor, factor)))
     fine = np.pad(np.where(fine > 0, fine, -np.inf), ((pads[0], pads[1]), (pads[2], pads[3])),
                   constant_values=-np.inf)
-    direct = _fine_dilation(fine, h, 5.0)
-    fast = _dilated_floor(heights, factor, h, 5.0, pads)
+    direct = fine_dilation(fine, h, 5.0)
+    fast = dilated_floor(heights, factor, h, 5.0, pads)
     assert fast.shape == direct.shape and np.array_equal(fast, direct)
     assert np.isfinite(direct).sum() > fine.size // 4  # buildings do reach their surroundings
 

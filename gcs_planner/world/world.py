@@ -24,6 +24,7 @@ from shapely.ops import unary_union
 
 from gcs_planner.errors import ScenarioError
 from gcs_planner.world.city import City, generate_city
+from gcs_planner.world.floors import dilated_floor
 from gcs_planner.world.scenario import Scenario
 
 Point2 = tuple[float, float]
@@ -194,16 +195,8 @@ def _clearance_floor(city: City, clearance_m: float, x: np.ndarray, y: np.ndarra
 def _floor_bound_raster(city: City, clearance_m: float) -> tuple[np.ndarray, int]:
     """Per cell of the city grid padded by k cells: the largest clearance floor over the closed cell (see
     `World.clearance_floor_bound_m`); beyond the padding no building is within clearance_m."""
-    cell = city.cell_m
-    k = int(math.ceil(clearance_m / cell)) + 1
-    a = np.arange(-k, k + 1)
-    gap = cell * np.hypot(np.maximum(np.abs(a)[:, None] - 1, 0), np.maximum(np.abs(a)[None, :] - 1, 0))
-    footprint = gap < clearance_m
-    structure = np.where(footprint, np.sqrt(np.maximum(clearance_m ** 2 - gap ** 2, 0.0)), 0.0)
-    roofs = np.pad(np.where(city.heights_m > 0, city.heights_m, -np.inf), k, constant_values=-np.inf)
-    # symmetric footprint and structure: grey_dilation's reflection does not matter
-    out = ndimage.grey_dilation(roofs, footprint=footprint, structure=structure, mode="constant", cval=-np.inf)
-    return np.maximum(out, 0.0), k
+    k = int(math.ceil(clearance_m / city.cell_m)) + 1
+    return np.maximum(dilated_floor(city.heights_m, 1, city.cell_m, clearance_m, (k, k, k, k)), 0.0), k
 
 
 def _clearance_floor_by_offset(city: City, clearance_m: float, x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
