@@ -31,9 +31,8 @@ def _walled_block(tmp_path: Path) -> Airspace:
 def test_a_one_corner_detour_climbs_only_as_high_as_its_corner_needs(tmp_path: Path) -> None:
     air = _walled_block(tmp_path)
     a, b = np.array([5.0, 8.5, 25.0]), np.array([25.0, 8.5, 25.0])
-    top = air.altitude_max_m - build.TOP_MARGIN_M
     assert not air.clear_many(a[None], b[None])[0]
-    found = build._one_corner(air, a, b, 25.0, top)
+    found = build._one_corner(air, a, b, 25.0)
     assert found is not None
     _, pts = found
     z = pts[0][2]

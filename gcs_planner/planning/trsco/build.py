@@ -48,6 +48,22 @@ class NoSafePoint(Exception):
     """A preset or leg of one drone has no safe point within reach (carries the certificate text)."""
 
 
+def _band(air: Airspace) -> tuple[float, float]:
+    """The altitudes constructed points keep to: MARGIN_M above the band's floor, TOP_MARGIN_M below its top."""
+    return air.altitude_min_m + MARGIN_M, air.altitude_max_m - TOP_MARGIN_M
+
+
+def _lift_needs(air: Airspace, wish: np.ndarray, raster: np.ndarray,
+                exact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per preset where it stands: the altitude it needs (its wish kept in the band, MARGIN_M over the lower of
+    the raster's and the exact floor), and whether that stands (in the band, at most SIDESTEP_LIFT_M over the
+    wish); where not, `_lift_preset` looks beside it."""
+    low, top = _band(air)
+    base = np.clip(wish, low, top)
+    need = np.maximum(base, np.minimum(raster, exact) + MARGIN_M)
+    return need, need <= np.minimum(top, base + SIDESTEP_LIFT_M)
+
+
 def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float, drone: int,
                  index: int, floor_m: float | None = None, exact_m: float | None = None) -> np.ndarray:
     """The preset at a safe altitude; if its column is unflyable or far above its wish there, the spot within the
@@ -57,15 +73,14 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     The exact floor decides: the raster's can be tens of metres higher beside a tall building (its cells are
     judged by their nearest point), and one high preset lifts a whole flat sweep.
     """
-    top = air.altitude_max_m - TOP_MARGIN_M
-    low = air.altitude_min_m + MARGIN_M
+    low, top = _band(air)
     x, y, z = preset
     z = min(z, top)  # the allocation's altitude is a wish; the band top with our margin wins
-    raster = (air.floor_at(x, y) if floor_m is None else floor_m) + MARGIN_M
-    exact = (air.point_floor(x, y) if exact_m is None else exact_m) + MARGIN_M
-    need = max(z, low, min(raster, exact))
-    if need <= min(top, max(z, low) + SIDESTEP_LIFT_M):
-        return np.array([x, y, need])
+    raster = air.floor_at(x, y) if floor_m is None else floor_m
+    exact = air.point_floor(x, y) if exact_m is None else exact_m
+    need, stands = _lift_needs(air, np.array([z]), np.array([raster]), np.array([exact]))
+    if stands[0]:
+        return np.array([x, y, need[0]])
     # lifted far above its wish (beside a wall: a preset exactly clearance_m from one is lifted over its roof by
     # our 2 mm margin) or unflyable: the spot within the deviation that costs least, lift plus sidestep
     reach = 0.95 * dev_m
@@ -124,7 +139,7 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     """
     if known_clear:
         return []
-    top = air.altitude_max_m - TOP_MARGIN_M
+    top = _band(air)[1]
     need = min(float(_horizontal_needs(air, a, b)[0]) if need_m is None else need_m, top)
     # candidates: direct; b raised; both raised to the needed level; both to the top
     cands = [(a[2], b[2])]
@@ -150,7 +165,7 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
             a[2], b[2] = cands[raised]
             return []
     low = max(a[2], b[2])
-    best: tuple[float, list[np.ndarray]] | None = _one_corner(air, a, b, low, top, exact_corners)
+    best: tuple[float, list[np.ndarray]] | None = _one_corner(air, a, b, low, exact_corners)
     if raised is not None and (best is None or best[0] >= cost[raised]):
         a[2], b[2] = cands[raised]
         return []
@@ -184,14 +199,15 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     return _not_at_ends(best[1], a, b)
 
 
-def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray, low: float, top: float,
+def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray, low: float,
                 exact: bool = False) -> tuple[float, list[np.ndarray]] | None:
     """The shortest detour over ONE corner point beside the leg, each corner flown at the level it needs, or None.
 
     Most legs that cross keep-out only clip one building; this avoids a graph search for them. A corner's level
-    is the lowest at which both its horizontal legs are clear (at least `low`, at most `top`): a detour beside a
+    is the lowest at which both its horizontal legs are clear (at least `low`, at most the band top): a detour beside a
     tall building that must pass over a lower one climbs just over that one, not to the band top.
     """
+    top = _band(air)[1]
     d = b[:2] - a[:2]
     length = float(np.hypot(*d))
     if length < 1e-9:
@@ -247,10 +263,7 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     floors = air.box_floors(xy, xy)  # = floor_at of every preset, one batched query
     exact = air.point_floors(xy[:, 0], xy[:, 1])
     # `_lift_preset`'s common case for all presets at once; it sees only those lifted far or unflyable
-    top = air.altitude_max_m - TOP_MARGIN_M
-    wish = np.minimum(np.array([p[2] for p in presets], float).reshape(-1), top)
-    need = np.maximum(np.maximum(wish, air.altitude_min_m + MARGIN_M), np.minimum(floors, exact) + MARGIN_M)
-    simple = need <= np.minimum(top, np.maximum(wish, air.altitude_min_m + MARGIN_M) + SIDESTEP_LIFT_M)
+    need, simple = _lift_needs(air, np.array([p[2] for p in presets], float).reshape(-1), floors, exact)
     for k, p in enumerate(presets):
         if simple[k]:
             sweep.append(np.array([p[0], p[1], need[k]]))
@@ -384,11 +397,11 @@ def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> lis
     caller connects it (`_connect`).
     """
     climb, clear = _climb_point(air, pad, target)
-    z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), air.altitude_max_m - TOP_MARGIN_M)
+    z0 = float(np.clip(target[2], *_band(air)))
     if not clear or climb[2] <= z0 + 1e-9:
         return [climb]
     low = np.array([pad[0], pad[1], z0])
-    corner = _one_corner(air, low, target, z0, air.altitude_max_m - TOP_MARGIN_M, exact=True)
+    corner = _one_corner(air, low, target, z0, exact=True)
     if corner is None:
         return [climb]
     if corner[0] >= climb[2] - z0 + float(np.linalg.norm(target - climb)):
@@ -401,8 +414,8 @@ def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> lis
 def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> tuple[np.ndarray, bool]:
     """Top of the vertical climb above the pad: the target's altitude, or higher if that makes the leg clear;
     and whether some height did (else the target's altitude)."""
-    top = air.altitude_max_m - TOP_MARGIN_M
-    z0 = min(max(float(target[2]), air.altitude_min_m + MARGIN_M), top)
+    low, top = _band(air)
+    z0 = float(np.clip(target[2], low, top))
     zs = np.unique(np.concatenate([np.arange(z0, top, CLIMB_STEP_M), [top]]))  # one batched test of them all
     starts = np.column_stack([np.full(len(zs), pad[0]), np.full(len(zs), pad[1]), zs])
     ends = np.repeat(target[None, :], len(zs), axis=0)
