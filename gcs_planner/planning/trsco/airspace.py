@@ -333,21 +333,37 @@ class Airspace:
 
     def lowest_connected_level(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], low_m: float,
                                below_m: float) -> float | None:
-        """The lowest routing level from low_m up (low_m itself, then the 2.5 m steps `route` quantises to) at
+        """The lowest routing level from low_m up (low_m itself, then the 2.5 m steps of `_level_key`) at
         which the two points' cells are joined through free cells, if one lies below below_m (component labels,
         cached per level: no path search)."""
+        ends = self._end_cells(start_xy, goal_xy)
+        if ends is None:
+            return None
+        z = low_m
+        while z < below_m:
+            key = self._level_key(z)
+            if self._connected(*ends, key):
+                return z
+            z = key + 2.5
+        return None
+
+    def _end_cells(self, start_xy: tuple[float, float],
+                   goal_xy: tuple[float, float]) -> tuple[int, int, int, int] | None:
+        """The fine cells (su, sv, gu, gv) of a leg's two ends, or None when either is off the raster."""
         su, sv = self.cell_of(*start_xy)
         gu, gv = self.cell_of(*goal_xy)
         nu, nv = self.shape
         if not (0 <= su < nu and 0 <= sv < nv and 0 <= gu < nu and 0 <= gv < nv):
             return None
-        z = low_m
-        while z < below_m:
-            key = math.floor(z / 2.5) * 2.5
-            if self._connected(su, sv, gu, gv, key):
-                return z
-            z = key + 2.5
-        return None
+        return su, sv, gu, gv
+
+    def _level_key(self, z_m: float) -> float:
+        """The routing level z_m is quantised DOWN to: 2.5 m steps, 0.25 m within 1 m of the band top. Graphs and
+        component labels are built once per level and cached; what is free at the quantised level is free at z_m
+        too."""
+        if z_m > self.altitude_max_m - 1.0:
+            return math.floor(z_m * 4.0) / 4.0
+        return math.floor(z_m / 2.5) * 2.5
 
     def route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], z_m: float,
               longer_than_m: float | None = None) -> list[tuple[float, float]] | None:
@@ -371,15 +387,11 @@ class Airspace:
 
     def _route(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], z_m: float,
                longer_than_m: float | None = None) -> list[tuple[float, float]] | None:
-        su, sv = self.cell_of(*start_xy)
-        gu, gv = self.cell_of(*goal_xy)
-        nu, nv = self.shape
-        if not (0 <= su < nu and 0 <= sv < nv and 0 <= gu < nu and 0 <= gv < nv):
+        ends = self._end_cells(start_xy, goal_xy)
+        if ends is None:
             return None
-        # the graph is that of a level quantised DOWN (2.5 m steps; 0.25 m at the band top), built once per
-        # level and cached: what is free at the quantised level is free at z_m too
-        top = self.altitude_max_m
-        key = math.floor(z_m * 4.0) / 4.0 if z_m > top - 1.0 else math.floor(z_m / 2.5) * 2.5
+        su, sv, gu, gv = ends
+        key = self._level_key(z_m)
         if not self._connected(su, sv, gu, gv, key):
             return None
         cells = self._route_window(su, sv, gu, gv, key)
