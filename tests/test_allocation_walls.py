@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import shapely
 
-from gcs_planner.world.allocation import allocate
+from gcs_planner.world.allocation import Allocation, allocate
 from gcs_planner.world.scenario import parse_scenario
 from gcs_planner.world.world import World, build_world
 
@@ -30,6 +30,16 @@ def _city(tmp_path: Path, heights: np.ndarray, drones: int) -> World:
         "camera": {"fov_deg": 20.0},
     }
     return build_world(parse_scenario(data, tmp_path))
+
+
+def _wall_across(tmp_path: Path, drones: int) -> tuple[World, Allocation]:
+    """A 50 m tall wall across the whole city at y 24..26 (keep-out), allocated and checked."""
+    h = np.zeros((N, N))
+    h[:, 24:26] = 50.0
+    world = _city(tmp_path, h, drones)
+    alloc = allocate(world)
+    _check(world, alloc)
+    return world, alloc
 
 
 def _check(world: World, alloc) -> None:
@@ -62,11 +72,7 @@ def _blocked_legs(world: World, task, pads: bool = True) -> int:
 def test_shares_are_cut_along_a_wall_across_the_city(tmp_path: Path) -> None:
     # a 50 m tall wall across the whole city at y 24..26: the plain cut (across x, the square's first side)
     # would give both drones presets north and south of it, each crossing the wall on every lane
-    h = np.zeros((N, N))
-    h[:, 24:26] = 50.0
-    world = _city(tmp_path, h, 2)
-    alloc = allocate(world)
-    _check(world, alloc)
+    world, alloc = _wall_across(tmp_path, 2)
     for task in alloc.tasks:
         ys = np.array([p[1] for p in task.presets_m])
         assert np.all(ys < 24) or np.all(ys > 26), f"drone {task.id} has presets on both sides of the wall"
@@ -78,11 +84,7 @@ def test_shares_are_cut_along_a_wall_across_the_city(tmp_path: Path) -> None:
 def test_shares_are_cut_along_walls_with_more_drones(tmp_path: Path) -> None:
     # the same wall, 6 drones: three shares south of it, three north, none straddling it (cutting across x
     # first, as the plain bisection does, leaves 3 drones per half and one pair of them across the wall)
-    h = np.zeros((N, N))
-    h[:, 24:26] = 50.0
-    world = _city(tmp_path, h, 6)
-    alloc = allocate(world)
-    _check(world, alloc)
+    _, alloc = _wall_across(tmp_path, 6)
     for task in alloc.tasks:
         cells = np.asarray(task.share_cells)
         assert np.all(cells[:, 1] < 24) or np.all(cells[:, 1] >= 26), task.id

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from trsco_helpers import synthetic_world
+from trsco_helpers import random_airspace, synthetic_world
 
 from gcs_planner.planning.qp import solve
 from gcs_planner.planning.trajectories import Plan
@@ -61,9 +61,7 @@ def test_segment_clipping_a_corner_is_caught_and_repaired(tmp_path: Path) -> Non
 
 
 def test_raster_deficits_match_the_scalar_test_and_are_conservative(tmp_path: Path) -> None:
-    rng = np.random.default_rng(5)
-    h = np.where(rng.random((N, N)) < 0.25, rng.uniform(10.0, 50.0, (N, N)), 0.0)
-    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    rng, air = random_airspace(tmp_path, 5, 0.25, N)
     a = np.column_stack([rng.uniform(-15.0, 45.0, (400, 2)), rng.uniform(15.0, 55.0, 400)])
     b = np.column_stack([a[:, :2] + rng.uniform(-15.0, 15.0, (400, 2)), rng.uniform(15.0, 55.0, 400)])
     b[:40, :2] = a[:40, :2]  # vertical legs
@@ -82,9 +80,7 @@ def test_raster_deficits_match_the_scalar_test_and_are_conservative(tmp_path: Pa
 
 
 def test_box_floors_from_the_sparse_table_equal_the_brute_force_max(tmp_path: Path) -> None:
-    rng = np.random.default_rng(7)
-    h = np.where(rng.random((N, N)) < 0.25, rng.uniform(10.0, 50.0, (N, N)), 0.0)
-    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    rng, air = random_airspace(tmp_path, 7, 0.25, N)
     lo = rng.uniform(-12.0, 42.0, (300, 2))
     hi = lo + rng.uniform(0.0, 20.0, (300, 2)) * (rng.random((300, 1)) < 0.9)  # some boxes are points
     got = air.box_floors(lo, hi)
@@ -110,9 +106,7 @@ def test_building_boxes_cover_every_built_cell_once_at_its_height() -> None:
 
 
 def test_batched_clearance_tests_agree_with_the_single_ones(tmp_path: Path) -> None:
-    rng = np.random.default_rng(3)
-    h = np.where(rng.random((N, N)) < 0.2, rng.uniform(10.0, 50.0, (N, N)), 0.0)
-    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    rng, air = random_airspace(tmp_path, 3, 0.2, N)
     a = np.column_stack([rng.uniform(-5.0, 35.0, (200, 2)), rng.uniform(20.0, 50.0, 200)])
     b = np.column_stack([a[:, :2] + rng.uniform(-12.0, 12.0, (200, 2)), rng.uniform(20.0, 50.0, 200)])
     single = np.array([air.exact_distance(p, q) for p, q in zip(a, b, strict=True)])

@@ -1,4 +1,4 @@
-"""A synthetic world for trsco tests: a given height map (1 m cells) with the paper's limits and given pads."""
+"""Synthetic worlds for trsco tests: a given height map (1 m cells) with the paper's limits and given pads."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcs_planner.planning.trsco.airspace import Airspace, build_airspace
 from gcs_planner.world.city import write_heights_csv
 from gcs_planner.world.scenario import parse_scenario
 from gcs_planner.world.world import World, build_world
@@ -22,3 +23,11 @@ def synthetic_world(tmp_path: Path, heights: np.ndarray, drones: int, pads: list
                    "deviation_m": 3.0, "max_path_m": 2000.0},
     })
     return build_world(scen)
+
+
+def random_airspace(tmp_path: Path, seed: int, density: float, n: int = 30) -> tuple[np.random.Generator, Airspace]:
+    """The airspace of an n x n random city (buildings 10-50 m on `density` of the cells, one pad at (-5, 5)) and
+    the generator that made it, for the test's further draws."""
+    rng = np.random.default_rng(seed)
+    h = np.where(rng.random((n, n)) < density, rng.uniform(10.0, 50.0, (n, n)), 0.0)
+    return rng, build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
