@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import shapely
 
-from gcs_planner.world.allocation import Allocation, allocate
+from gcs_planner.world.allocation import WALL_SHARE, Allocation, _hand_over_pockets, allocate
 from gcs_planner.world.scenario import parse_scenario
 from gcs_planner.world.world import World, build_world
 
@@ -133,5 +133,55 @@ def test_paper_class_keeps_the_partition_properties(drones: int) -> None:
             p = np.asarray(task.presets_m)
             assert len(p) >= 1 and world.flyable_mask(p[:, 0], p[:, 1], p[:, 2]).all()
         assert np.all((owner >= 0) == world.street_mask)
-        sizes = [len(t.share_cells) for t in alloc.tasks]
-        assert max(sizes) - min(sizes) <= 2, sizes
+        # balanced to rounding, but for pockets (at most WALL_SHARE of a share each) handed to a neighbour
+        sizes = np.array([len(t.share_cells) for t in alloc.tasks])
+        assert sizes.max() - sizes.min() <= 2 + 2 * WALL_SHARE * sizes.mean(), sizes
+
+
+def _owner(groups: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
+    owner = np.full(shape, -1)
+    for k, g in enumerate(groups):
+        owner[g[:, 0], g[:, 1]] = k
+    return owner
+
+
+def test_a_pocket_beyond_a_wall_goes_to_the_share_across_it() -> None:
+    # share 0: x 0..4 and two cells at x 6 beyond a keep-out wall at x 5 (all street); share 1: x 6..9 but those
+    # two. Share 0's drone would fly round the wall to its two cells; share 1's reaches them without crossing it.
+    cells = np.argwhere(np.ones((10, 10), bool))
+    pocket = (cells[:, 0] == 6) & (cells[:, 1] < 2)
+    groups = [cells[(cells[:, 0] <= 5) | pocket], cells[(cells[:, 0] > 5) & ~pocket]]
+    passable = np.ones((10, 10), bool)
+    passable[5, :] = False
+    out = _owner(_hand_over_pockets(groups, passable), (10, 10))
+    assert np.all(out[6:, :] == 1) and np.all(out[:6, :] == 0)
+
+
+def test_walled_in_and_large_pockets_stay() -> None:
+    cells = np.argwhere(np.ones((12, 12), bool))
+    passable = np.ones((12, 12), bool)
+    passable[6, :] = False  # a wall at x 6
+    passable[1:4, 1:4] = False  # a ring of keep-out round cell (2, 2)
+    passable[2, 2] = True
+    big = (cells[:, 0] >= 7) & (cells[:, 1] < 6)  # 30 cells beyond the wall: more than WALL_SHARE of share 0
+    groups = [cells[(cells[:, 0] <= 6) | big], cells[(cells[:, 0] > 6) & ~big]]
+    assert 30 > WALL_SHARE * len(groups[0])
+    out = _owner(_hand_over_pockets(groups, passable), (12, 12))
+    assert out[2, 2] == 0  # the ringed cell touches no other share's passable cell: it stays
+    assert np.all(out[7:, :6] == 0) and np.all(out[7:, 6:] == 1)  # the large pocket stays too
+
+
+def test_a_courtyard_walled_in_by_keep_out_gets_no_preset(tmp_path: Path) -> None:
+    # a closed ring of 50 m buildings (keep-out) round a 20 x 20 m courtyard: flyable spots inside (more than
+    # clearance_m from the ring), but no way in. The presets are all outside, where the drone can reach them.
+    h = np.zeros((N, N))
+    h[14:38, 14:38] = 50.0
+    h[16:36, 16:36] = 0.0
+    world = _city(tmp_path, h, 1)
+    inside = np.array([[26.0, 26.0]])
+    assert world.flyable_mask(inside[:, 0], inside[:, 1], np.array([30.0])).all()
+    alloc = allocate(world)
+    _check(world, alloc)
+    (task,) = alloc.tasks
+    p = np.asarray(task.presets_m)
+    assert not np.any((p[:, 0] > 16) & (p[:, 0] < 36) & (p[:, 1] > 16) & (p[:, 1] < 36))

@@ -11,7 +11,7 @@ import pytest
 import shapely
 
 from gcs_planner.errors import PlanningError
-from gcs_planner.world.allocation import allocate, reference_flight
+from gcs_planner.world.allocation import WALL_SHARE, allocate, reference_flight
 from gcs_planner.world.scenario import parse_scenario
 from gcs_planner.world.world import World, build_world
 
@@ -45,8 +45,10 @@ def test_allocation_partitions_streets_and_presets_are_flyable(name: str) -> Non
     alloc = allocate(world)
     assert [t.id for t in alloc.tasks] == list(range(world.scenario.fleet.drones))
     _check_partition(world, alloc)
-    sizes = [len(t.share_cells) for t in alloc.tasks]
-    assert max(sizes) - min(sizes) <= 2  # uniform weights: balanced to rounding at each cut
+    sizes = np.array([len(t.share_cells) for t in alloc.tasks])
+    # uniform weights: balanced to rounding at each cut, but for pockets (each at most WALL_SHARE of a share)
+    # handed to a neighbour
+    assert sizes.max() - sizes.min() <= 2 + 2 * WALL_SHARE * sizes.mean(), sizes
     for task in alloc.tasks:
         assert task.pad_m == world.pads_m[task.id]
         p = np.asarray(task.presets_m)

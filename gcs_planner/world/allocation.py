@@ -14,6 +14,10 @@ Choices (documented in README "Allocation"):
   so shares are cut along walls where a balanced cut can follow them. A share none of whose cells can be
   screened from a flyable spot (keep-out, no-fly zone) is merged with a neighbour and the pair is split again by
   screenable weight, so every share has something to screen.
+  Pockets: a share's territory is its street cells and the building cells nearest them; its pieces are the
+  8-connected parts of the territory whose cell centres are free (a low building is flown over). A piece other
+  than the largest (a pocket) of at most WALL_SHARE of the share's cells, bordered by another share's piece,
+  goes to the share bordering it most: that drone reaches it without flying round keep-out.
 * Pads: shares are matched to the drones' pads by a minimum-total-cost assignment: distance pad -> share
   centroid, + 3 x the keep-out length on the straight line from the pad to the share's nearest free cell.
 * Sweep layer: each drone gets a sweep altitude ``layer_z_m`` = altitude_min + 1 m + k (separation_m + 1 m), k in
@@ -24,6 +28,8 @@ Choices (documented in README "Allocation"):
   floor + 0.5 m) and are kept only if flyable (in band, in area, outside keep-out and no-fly zones). fleet.waypoints
   of them are picked evenly by arc length; a share with fewer flyable candidates gets fewer presets. When the lane
   centre lines miss every flyable spot, the share's flyable cell centres (boustrophedon order) are the candidates.
+  Candidates off the share's largest piece (grown by one cell) are dropped when others remain: slivers between
+  keep-out rings and walled-in pockets are reached only by flying out of the share and round, if at all.
 * Preset order (the order the reference flight pad -> presets -> pad and the planner visit them): the picked
   presets fall into *runs*, stretches of consecutive flyable candidates of the sweep; between two runs the sweep
   crossed keep-out or a no-fly zone. If every jump between runs and both pad legs are clear straight lines (on a
@@ -152,6 +158,64 @@ def _bisect(cells: np.ndarray, weights: np.ndarray, n: int, free: np.ndarray | N
     return _bisect(cells[lo], weights[lo], n1, f_lo) + _bisect(cells[hi], weights[hi], n - n1, f_hi)
 
 
+_RING = np.ones((3, 3), bool)  # 8-connectivity
+
+
+def _box(cells: np.ndarray, shape: tuple[int, ...], grow: int) -> tuple[slice, slice]:
+    """The cells' bounding box in the grid, grown by `grow` cells (clipped)."""
+    lo = np.maximum(cells.min(axis=0) - grow, 0)
+    hi = np.minimum(cells.max(axis=0) + 1 + grow, shape)
+    return slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1]))
+
+
+def _territory(owner: np.ndarray) -> np.ndarray:
+    """The share grid with every building cell (-1) given to the share of its nearest street cell."""
+    if not np.any(owner < 0):
+        return owner
+    _, (ni, nj) = ndimage.distance_transform_edt(owner < 0, return_indices=True)
+    return owner[ni, nj]
+
+
+def _pieces(passable: np.ndarray, territory: np.ndarray, k: int, box: tuple[slice, slice]) -> np.ndarray:
+    """Labels (0 = none) of share k's 8-connected passable pieces of territory within `box`."""
+    return ndimage.label(passable[box] & (territory[box] == k), structure=_RING)[0]
+
+
+def _hand_over_pockets(groups: list[np.ndarray], passable: np.ndarray) -> list[np.ndarray]:
+    """Give each share's pockets to the share they open onto.
+
+    `passable`: per grid cell, its centre is outside keep-out and no-fly zones (a low building's cell is
+    passable: it is flown over). A share's territory is its street cells and the building cells nearest them;
+    its pieces are the 8-connected passable parts of it, and a pocket is a piece other than the largest. When
+    another share's passable territory borders a pocket, the pocket's street cells go to the share bordering it
+    most: its drone reaches them without crossing keep-out, where their own drone would fly round the keep-out
+    to them and back. A pocket walled in by keep-out stays.
+    """
+    owner = np.full(passable.shape, -1)
+    for k, g in enumerate(groups):
+        owner[g[:, 0], g[:, 1]] = k
+    territory = _territory(owner)
+    moved = False
+    for k, g in enumerate(groups):
+        box = _box(g, passable.shape, 1)
+        lab = _pieces(passable, territory, k, box)
+        sizes = np.bincount(lab.ravel())[1:]
+        if len(sizes) <= 1:
+            continue
+        t, o = territory[box], owner[box]  # views: the moves below change territory and owner
+        open_ = passable[box] & (t != k)
+        for c in np.argsort(-sizes, kind="stable")[1:] + 1:
+            pocket = lab == c
+            border = ndimage.binary_dilation(pocket, structure=_RING) & open_
+            if border.any() and int((pocket & (o == k)).sum()) <= WALL_SHARE * len(g):
+                m = np.bincount(t[border]).argmax()
+                t[pocket] = m
+                o[pocket & (o == k)] = m
+                moved = True
+    if not moved:
+        return groups
+    return [np.argwhere(owner == k) for k in range(len(groups))]
+
 def _layers(world: World) -> list[float]:
     """Up to three sweep altitudes, separation_m + 1 m apart, from altitude_min + 1 m, all below altitude_max - 1 m."""
     lim = world.scenario.limits
@@ -161,11 +225,11 @@ def _layers(world: World) -> list[float]:
 
 
 def _colour(owner: np.ndarray, n: int, colours: int) -> list[int]:
-    """Greedy colouring of the share adjacency graph (8-neighbour cells of different owners)."""
+    """Greedy colouring of the share adjacency graph (8-neighbour cells of different owners).
+
+    `owner`: the territory (`_territory`), so shares across a building touch.
+    """
     adj: list[set[int]] = [set() for _ in range(n)]
-    if np.any(owner < 0):  # building cells join their nearest share, so shares across a building touch
-        _, (ni, nj) = ndimage.distance_transform_edt(owner < 0, return_indices=True)
-        owner = owner[ni, nj]
     h, w = owner.shape
     padded = np.pad(owner, 1, constant_values=-1)
     for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
@@ -484,8 +548,19 @@ def _pick_by_arc(a: np.ndarray, count: int) -> np.ndarray:
     return np.minimum(np.maximum.accumulate(nearest - k), len(a) - count) + k
 
 
+def _reach(passable: np.ndarray, territory: np.ndarray, k: int, cells: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """Where share k's presets may be: its largest passable piece of territory grown by one cell (a flyable spot
+    beside it is reached without crossing keep-out); a mask over a box of the grid and the box's first (i, j)."""
+    box = _box(cells, passable.shape, 1)
+    lab = _pieces(passable, territory, k, box)
+    sizes = np.bincount(lab.ravel())[1:]
+    main = lab > 0 if len(sizes) <= 1 else lab == sizes.argmax() + 1
+    return ndimage.binary_dilation(main, structure=_RING), box[0].start, box[1].start
+
+
 def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: Point2 | None = None,
-             blocked: _Blocked | None = None) -> tuple[tuple[Point3, ...], float]:
+             blocked: _Blocked | None = None,
+             reach: tuple[np.ndarray, int, int] | None = None) -> tuple[tuple[Point3, ...], float]:
     tan_half = math.tan(math.radians(world.scenario.fov_deg) / 2)
     lane = max(2.0 * layer_z * tan_half, world.city.cell_m)
     poly = _sweep_polyline(world, cells, lane)
@@ -497,6 +572,16 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: P
         # fall back to the share's flyable cell centres, visited lane by lane in boustrophedon order
         pts = _cell_order(world, cells, lane)
         ok = _flyable(world, pts, layer_z)
+    if reach is not None and ok.any():
+        # flyable spots off the share's main piece (slivers between keep-out rings, pockets) are dropped when
+        # others remain: reaching them means flying round keep-out, out of the share and back
+        mask, i0, j0 = reach
+        ij = np.floor(pts / world.city.cell_m).astype(np.int64) - (i0, j0)
+        inside = (ij[:, 0] >= 0) & (ij[:, 0] < mask.shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < mask.shape[1])
+        near = np.zeros(len(pts), bool)
+        near[inside] = mask[ij[inside, 0], ij[inside, 1]]
+        if (ok & near).any():
+            ok &= near
     idx = np.nonzero(ok)[0]
     if len(idx) == 0:
         return (), lane
@@ -517,7 +602,8 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: P
     return tuple((float(pts[m, 0]), float(pts[m, 1]), float(zm)) for m, zm in zip(pick, z, strict=True)), lane
 
 
-def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None) -> list[DroneTask] | int:
+def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None,
+           passable: np.ndarray | None) -> list[DroneTask] | int:
     """Match shares to pads, colour layers, place presets; the id of a drone left without presets instead."""
     n = len(groups)
     c = world.city.cell_m
@@ -531,14 +617,16 @@ def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None) -> 
     for k in range(n):
         g = groups[share_of[k]]
         owner[g[:, 0], g[:, 1]] = k
+    territory = _territory(owner)
     layers = _layers(world)
-    colour = _colour(owner, n, len(layers))
+    colour = _colour(territory, n, len(layers))
     tasks = []
     for k in range(n):
         g = groups[share_of[k]]
         g = g[np.lexsort((g[:, 1], g[:, 0]))]
         layer = layers[colour[k]]
-        presets, lane = _presets(world, g, layer, world.scenario.fleet.waypoints, world.pads_m[k], blocked)
+        reach = None if passable is None else _reach(passable, territory, k, g)
+        presets, lane = _presets(world, g, layer, world.scenario.fleet.waypoints, world.pads_m[k], blocked, reach)
         if not presets:
             return k
         tasks.append(DroneTask(k, world.pads_m[k], tuple(map(tuple, g.tolist())), presets, layer, lane))
@@ -561,14 +649,18 @@ def allocate(world: World, *, pedestrian_seed: int | None = None) -> Allocation:
         dens = pedestrian_density(world, pedestrian_seed)
         weights = dens[cells[:, 0], cells[:, 1]]
     blocked = _blocked_raster(world)
-    free = None
+    free = passable = None
     if blocked is not None:
-        free = ~blocked.mask[_raster_index(blocked, (cells + 0.5) * world.city.cell_m)]
+        ij = np.indices(street.shape).reshape(2, -1).T
+        passable = ~blocked.mask[_raster_index(blocked, (ij + 0.5) * world.city.cell_m)].reshape(street.shape)
+        free = passable[cells[:, 0], cells[:, 1]]
     groups = _bisect(cells, weights, n, free)
-    tasks = _tasks(world, groups, blocked)
+    if passable is not None:
+        groups = _hand_over_pockets(groups, passable)
+    tasks = _tasks(world, groups, blocked, passable)
     if isinstance(tasks, int):  # some share has nothing flyable to screen: re-split it with a neighbour, once
         # (only then: the screenability of every street cell costs as much as the whole allocation)
-        tasks = _tasks(world, _give_flyable_screening(world, groups, weights, cells), blocked)
+        tasks = _tasks(world, _give_flyable_screening(world, groups, weights, cells), blocked, passable)
     if isinstance(tasks, int):
         raise PlanningError(
             f"allocation: drone {tasks}'s share has no flyable preset: every candidate is in keep-out, a no-fly "
