@@ -153,3 +153,19 @@ def test_the_shortcut_pass_drops_only_unneeded_free_corners(tmp_path: Path) -> N
     assert kept[:2] == [(-5.0, 8.5, 0.0), (-5.0, 8.5, 45.0)] and kept[-1] == (25.0, 9.5, 0.0)
     assert len(pts) == len(pre) == len(fixed) == 6
     assert _legs_clear(air, pts[1:-1])
+
+
+def test_a_leg_along_a_long_low_roof_is_routed_round_it_not_raised_over_it(tmp_path: Path) -> None:
+    # a 33 m roof (floor 38 m) 100 m long beside the leg y = 12.5 at 30 m: no single corner within reach clears
+    # it, so the first answer is climbing over it (+2 x 8 m); a route hugging its clearance ring adds ~1 m
+    h = np.zeros((120, 120))  # (the city grid is square)
+    h[10:110, 0:10] = 33.0
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 12.5]]))
+    a, b = np.array([4.5, 12.5, 30.0]), np.array([115.5, 12.5, 30.0])
+    assert not air.clear(a, b)
+    mid = build._connect(air, a, b, 0, "test leg")
+    assert a[2] == 30.0 and b[2] == 30.0  # not raised
+    path = [a, *mid, b]
+    assert mid and _legs_clear(air, path)
+    length = sum(float(np.linalg.norm(q - p)) for p, q in zip(path, path[1:], strict=False))
+    assert length < 111.0 + 3.0 < 111.0 + 2 * (38.0 - 30.0)

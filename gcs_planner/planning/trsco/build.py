@@ -165,12 +165,15 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
             a[2], b[2] = cands[raised]
             return []
     low = max(a[2], b[2])
-    best: tuple[float, list[np.ndarray]] | None = _one_corner(air, a, b, low, exact_corners)
-    if raised is not None and (best is None or best[0] >= cost[raised]):
-        a[2], b[2] = cands[raised]
-        return []
+    best: tuple[float, list[np.ndarray] | None] | None = _one_corner(air, a, b, low, exact_corners)
     flat = float(np.hypot(b[0] - a[0], b[1] - a[1]))
-    if best is not None and best[0] <= flat + 2 * low - a[2] - b[2] + max(ROUTE_WORTH_M, ROUTE_WORTH_SHARE * flat):
+    worth = flat + 2 * low - a[2] - b[2] + max(ROUTE_WORTH_M, ROUTE_WORTH_SHARE * flat)
+    if raised is not None and (best is None or best[0] >= cost[raised]):
+        if cost[raised] <= worth:
+            a[2], b[2] = cands[raised]
+            return []
+        best = (float(cost[raised]), None)  # a climb over what the leg clips: a route round it may be shorter
+    if best is not None and best[0] <= worth and best[1] is not None:
         return best[1]  # within a few metres of the straight leg at its level: a route cannot gain much
     # levels: the leg's own, the lowest at which its ends are joined at all (component labels, no search), the
     # band top; within 1 m of the top only the top (their routes differ by at most 2 m of climbing)
@@ -196,6 +199,9 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     if best is None:
         raise NoSafePoint(f"drone {drone}: {what} from ({a[0]:.1f}, {a[1]:.1f}) to ({b[0]:.1f}, {b[1]:.1f}) is cut "
                           f"off by keep-out (tall buildings, no-fly zones or the area edge) at every altitude")
+    if best[1] is None:  # no route beat the raise
+        a[2], b[2] = cands[raised]  # type: ignore[index]
+        return []
     return _not_at_ends(best[1], a, b)
 
 
