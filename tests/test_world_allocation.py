@@ -11,7 +11,7 @@ import pytest
 import shapely
 
 from gcs_planner.errors import PlanningError
-from gcs_planner.world.allocation import WALL_SHARE, allocate, reference_flight
+from gcs_planner.world.allocation import WALL_SHARE, _sweep_polyline, allocate, reference_flight
 from gcs_planner.world.scenario import parse_scenario
 from gcs_planner.world.world import World, build_world
 
@@ -183,3 +183,16 @@ def test_presets_are_picked_by_arc_length_as_the_greedy_rule_says() -> None:
             continue
         count = int(rng.integers(2, len(a)))
         assert _pick_by_arc(a, count).tolist() == greedy(a, count)
+
+
+def test_the_sweep_starts_and_ends_at_the_lane_ends_nearest_the_pad() -> None:
+    # a 20 x 8 cell share, two lanes along x: flown from x = 0.5 it starts and ends at the west side; with the
+    # pad east of the share it is flown from the east side (both pad legs ~6 m instead of ~25 m)
+    world = _world("paper-5")
+    c = world.city.cell_m
+    cells = np.argwhere(np.ones((20, 8), bool))
+    plain = _sweep_polyline(world, cells, 4.0 * c)
+    assert plain[0, 0] == plain[-1, 0] == 0.5 * c
+    east = _sweep_polyline(world, cells, 4.0 * c, pad=(25.0 * c, 4.0 * c))
+    assert east[0, 0] == east[-1, 0] == 19.5 * c
+    assert sorted(map(tuple, east.tolist())) == sorted(map(tuple, plain.tolist()))  # the same lanes

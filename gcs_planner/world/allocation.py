@@ -24,10 +24,11 @@ Choices (documented in README "Allocation"):
   0..L-1 (L <= 3, as many as fit under altitude_max - 1 m); neighbouring shares get different layers (greedy
   colouring) so drones working side by side are vertically apart.
 * Presets: a boustrophedon sweep over the share with lanes along its longer side, lane spacing = camera footprint
-  width 2 * layer_z * tan(fov / 2). Candidate points every cell_m / 2 along the sweep get z = max(layer, clearance
-  floor + 0.5 m) and are kept only if flyable (in band, in area, outside keep-out and no-fly zones). fleet.waypoints
-  of them are picked evenly by arc length; a share with fewer flyable candidates gets fewer presets. When the lane
-  centre lines miss every flyable spot, the share's flyable cell centres (boustrophedon order) are the candidates.
+  width 2 * layer_z * tan(fov / 2), started where its pad legs cost least (of four starts). Candidate points
+  every cell_m / 2 along the sweep get z = max(layer, clearance floor + 0.5 m) and are kept only if flyable
+  (in band, in area, outside keep-out and no-fly zones). fleet.waypoints of them are picked evenly by arc
+  length; a share with fewer flyable candidates gets fewer presets. When the lane centre lines miss every
+  flyable spot, the share's flyable cell centres (boustrophedon order) are the candidates.
   Candidates off the share's largest piece (grown by one cell) are dropped when others remain: slivers between
   keep-out rings and walled-in pockets are reached only by flying out of the share and round, if at all.
 * Preset order (the order the reference flight pad -> presets -> pad and the planner visit them): the picked
@@ -250,8 +251,13 @@ def _colour(owner: np.ndarray, n: int, colours: int) -> list[int]:
     return colour
 
 
-def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float) -> np.ndarray:
-    """Boustrophedon polyline (x, y) over the share's cells, lanes along the longer side of its bounding box."""
+def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float, pad: Point2 | None = None,
+                    blocked: _Blocked | None = None) -> np.ndarray:
+    """Boustrophedon polyline (x, y) over the share's cells, lanes along the longer side of its bounding box.
+
+    With a pad, of the four ways to start it (first lane at either side, flown either way) the one whose pad
+    legs (pad -> start, end -> pad) cost least: their length + 3 x the keep-out length on them.
+    """
     c = world.city.cell_m
     centers = (cells + 0.5) * c
     lo, hi = centers.min(axis=0), centers.max(axis=0)
@@ -260,23 +266,33 @@ def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float) -> np.ndarra
     width = hi[across] - lo[across] + c
     n_lanes = max(1, math.ceil(width / lane_m - 1e-9))
     start = lo[across] - c / 2
-    pts: list[tuple[float, float]] = []
-    forward = True
+    lanes: list[tuple[float, float, float]] = []  # (across position, along from, along to)
     for k in range(n_lanes):
         band_lo = start + k * width / n_lanes
         band_hi = start + (k + 1) * width / n_lanes
-        pos = (band_lo + band_hi) / 2
         in_band = (centers[:, across] >= band_lo - 1e-9) & (centers[:, across] < band_hi + 1e-9)
-        if not np.any(in_band):
-            continue
-        a0, a1 = centers[in_band, along].min(), centers[in_band, along].max()
-        ends = (a0, a1) if forward else (a1, a0)
-        for a in ends:
-            p = [0.0, 0.0]
-            p[along], p[across] = a, pos
-            pts.append((p[0], p[1]))
-        forward = not forward
-    return np.asarray(pts, float)
+        if np.any(in_band):
+            lanes.append(((band_lo + band_hi) / 2, centers[in_band, along].min(), centers[in_band, along].max()))
+
+    def poly(order: list[tuple[float, float, float]], forward: bool) -> np.ndarray:
+        pts = np.empty((2 * len(order), 2))
+        for k, (pos, a0, a1) in enumerate(order):
+            ends = (a0, a1) if forward == (k % 2 == 0) else (a1, a0)
+            pts[2 * k:2 * k + 2, along] = ends
+            pts[2 * k:2 * k + 2, across] = pos
+        return pts
+
+    variants = [poly(lanes, True), poly(lanes, False), poly(lanes[::-1], True), poly(lanes[::-1], False)]
+    if pad is None or len(lanes) * 2 < 2:
+        return variants[0]
+    p = np.asarray(pad, float)
+    a = np.array([p] * 4 + [v[-1] for v in variants])
+    b = np.array([v[0] for v in variants] + [p] * 4)
+    legs = np.linalg.norm(b - a, axis=1)
+    if blocked is not None:
+        legs = legs + 3.0 * _blocked_length(blocked, a, b)
+    cost = legs[:4] + legs[4:]
+    return variants[int(np.argmin(cost - 1e-9 * (np.arange(4) == 0)))]
 
 
 def _preset_z(world: World, pts: np.ndarray, layer_z: float) -> np.ndarray:
@@ -563,7 +579,7 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: P
              reach: tuple[np.ndarray, int, int] | None = None) -> tuple[tuple[Point3, ...], float]:
     tan_half = math.tan(math.radians(world.scenario.fov_deg) / 2)
     lane = max(2.0 * layer_z * tan_half, world.city.cell_m)
-    poly = _sweep_polyline(world, cells, lane)
+    poly = _sweep_polyline(world, cells, lane, pad, blocked)
     step = world.city.cell_m / 2
     pts = _samples(poly, step)
     ok = _flyable(world, pts, layer_z)
