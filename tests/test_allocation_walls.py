@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+from allocation_helpers import assert_balanced
 
 from gcs_planner.world.allocation import WALL_SHARE, Allocation, _hand_over_pockets, allocate
 from gcs_planner.world.scenario import parse_scenario
@@ -43,7 +44,8 @@ def _wall_across(tmp_path: Path, drones: int) -> tuple[World, Allocation]:
 
 
 def _check(world: World, alloc) -> None:
-    """Every street cell in exactly one share, shares balanced to rounding, presets flyable and clear of keep-out."""
+    """Every street cell in exactly one share, shares balanced (`assert_balanced`), presets flyable and clear of
+    keep-out."""
     owner = np.full(world.street_mask.shape, -1)
     for task in alloc.tasks:
         for i, j in task.share_cells:
@@ -55,8 +57,7 @@ def _check(world: World, alloc) -> None:
         assert not np.any(shapely.intersects_xy(world.forbidden, p[:, 0], p[:, 1]))
         assert task.pad_m == world.pads_m[task.id]
     assert np.all((owner >= 0) == world.street_mask)
-    sizes = [len(t.share_cells) for t in alloc.tasks]
-    assert max(sizes) - min(sizes) <= 2, sizes
+    assert_balanced(world, alloc)
 
 
 def _blocked_legs(world: World, task, pads: bool = True) -> int:
@@ -133,9 +134,7 @@ def test_paper_class_keeps_the_partition_properties(drones: int) -> None:
             p = np.asarray(task.presets_m)
             assert len(p) >= 1 and world.flyable_mask(p[:, 0], p[:, 1], p[:, 2]).all()
         assert np.all((owner >= 0) == world.street_mask)
-        # balanced to rounding, but for pockets (at most WALL_SHARE of a share each) handed to a neighbour
-        sizes = np.array([len(t.share_cells) for t in alloc.tasks])
-        assert sizes.max() - sizes.min() <= 2 + 2 * WALL_SHARE * sizes.mean(), sizes
+        assert_balanced(world, alloc)
 
 
 def _owner(groups: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
@@ -185,3 +184,20 @@ def test_a_courtyard_walled_in_by_keep_out_gets_no_preset(tmp_path: Path) -> Non
     (task,) = alloc.tasks
     p = np.asarray(task.presets_m)
     assert not np.any((p[:, 0] > 16) & (p[:, 0] < 36) & (p[:, 1] > 16) & (p[:, 1] < 36))
+
+
+def test_streets_among_tall_pillars_weigh_less_so_flyable_work_is_shared(tmp_path: Path) -> None:
+    # 50 m pillars every 6 m over the west half: its streets are keep-out (seen only from beside them). Split by
+    # street cells, the west drone would get almost nothing it can fly over; weighted, both get flyable work.
+    h = np.zeros((N, N))
+    h[0:24:6, 0:N:6] = 50.0
+    world = _city(tmp_path, h, 2)
+    alloc = allocate(world)
+    _check(world, alloc)
+    free = []
+    for task in alloc.tasks:
+        c = (np.asarray(task.share_cells, float) + 0.5) * world.city.cell_m
+        free.append(int(np.sum(~np.asarray(shapely.intersects_xy(world.forbidden, c[:, 0], c[:, 1]), bool))))
+    west_streets = world.street_mask[:25].sum()
+    assert np.mean(shapely.intersects_xy(world.forbidden, *((np.argwhere(world.street_mask[:25]) + 0.5).T))) > 0.8
+    assert min(free) >= 0.5 * max(free), (free, west_streets)

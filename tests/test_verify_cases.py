@@ -194,7 +194,8 @@ def test_fast_enough_for_benchmarks() -> None:
     alloc = allocate(world)
     s = world.scenario
     drones = tuple(reference_flight(world, t) for t in alloc.tasks)
-    assert all(len(d.waypoints_m) == 50 for d in drones)
+    # (a share with fewer flyable spots than that gets fewer presets)
+    assert all(len(d.waypoints_m) <= 50 for d in drones) and sum(len(d.waypoints_m) for d in drones) >= 480
     p = Plan(s.name, "reference", s.origin, world.city.cell_m, world.city.heights_m, s.limits, s.fleet.speed_mps,
              s.area_m, s.no_fly_zones, drones)
     verify_plan(p)

@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+from allocation_helpers import assert_balanced
 
 from gcs_planner.errors import PlanningError
-from gcs_planner.world.allocation import WALL_SHARE, _sweep_polyline, allocate, reference_flight
+from gcs_planner.world.allocation import _sweep_polyline, allocate, reference_flight
 from gcs_planner.world.scenario import parse_scenario
 from gcs_planner.world.world import World, build_world
 
@@ -45,10 +46,7 @@ def test_allocation_partitions_streets_and_presets_are_flyable(name: str) -> Non
     alloc = allocate(world)
     assert [t.id for t in alloc.tasks] == list(range(world.scenario.fleet.drones))
     _check_partition(world, alloc)
-    sizes = np.array([len(t.share_cells) for t in alloc.tasks])
-    # uniform weights: balanced to rounding at each cut, but for pockets (each at most WALL_SHARE of a share)
-    # handed to a neighbour
-    assert sizes.max() - sizes.min() <= 2 + 2 * WALL_SHARE * sizes.mean(), sizes
+    assert_balanced(world, alloc)
     for task in alloc.tasks:
         assert task.pad_m == world.pads_m[task.id]
         p = np.asarray(task.presets_m)

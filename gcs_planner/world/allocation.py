@@ -5,8 +5,10 @@ Choices (documented in README "Allocation"):
 * Screening area = the street cells (no building), each weighted 1, or by a synthetic pedestrian density when
   ``pedestrian_seed`` is given (a few seeded Gaussian hot spots on top of 1).
 * Split: balanced recursive bisection. The cell set is cut across its longer bounding-box side at the weight
-  quantile n1 / n (n1 = n // 2 drones on one side), recursively, so every street cell is assigned to exactly one
-  drone, shares are compact blocks and their weights differ by rounding only (one cell per cut level at most).
+  quantile n1 / n (n1 = n // 2 drones on one side; a street cell in keep-out or a no-fly zone weighs
+  KEEP_OUT_WEIGHT of its weight: the flyable work is balanced), recursively, so every street cell is assigned
+  to exactly one drone, shares are compact blocks and their weights differ by rounding only (one cell per cut
+  level at most).
   Keep-out walls: a cell is *free* if its centre is outside keep-out and no-fly zones (the top of the band). When
   the cut across the longer side leaves a wall inside a half (more than WALL_SHARE of the smaller half's free
   cells are not 8-connected to their half's largest free component), the cut across the shorter side, at the
@@ -61,6 +63,8 @@ Point2 = tuple[float, float]
 Point3 = tuple[float, float, float]
 
 PRESET_MARGIN_M = 0.5  # presets sit this far above the clearance floor
+KEEP_OUT_WEIGHT = 0.2  # the split weighs a street cell in keep-out or a no-fly zone at this share of its weight:
+# it cannot be flown over, only seen from beside it, so the drones' flyable work is what the split balances
 WALL_SHARE = 0.1  # bisection: a cut cutting off more than this share of the smaller half's free cells from the
 # halves' largest free components (a keep-out wall inside a half) is compared with the cut across the other side
 
@@ -670,7 +674,8 @@ def allocate(world: World, *, pedestrian_seed: int | None = None) -> Allocation:
         ij = np.indices(street.shape).reshape(2, -1).T
         passable = ~blocked.mask[_raster_index(blocked, (ij + 0.5) * world.city.cell_m)].reshape(street.shape)
         free = passable[cells[:, 0], cells[:, 1]]
-    groups = _bisect(cells, weights, n, free)
+    split = weights if free is None else np.where(free, weights, KEEP_OUT_WEIGHT * weights)
+    groups = _bisect(cells, split, n, free)
     if passable is not None:
         groups = _hand_over_pockets(groups, passable)
     tasks = _tasks(world, groups, blocked, passable)
