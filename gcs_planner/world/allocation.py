@@ -287,7 +287,7 @@ def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float, pad: Point2 
         return pts
 
     variants = [poly(lanes, True), poly(lanes, False), poly(lanes[::-1], True), poly(lanes[::-1], False)]
-    if pad is None or len(lanes) * 2 < 2:
+    if pad is None or not lanes:
         return variants[0]
     p = np.asarray(pad, float)
     a = np.array([p] * 4 + [v[-1] for v in variants])
@@ -296,7 +296,8 @@ def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float, pad: Point2 
     if blocked is not None:
         legs = legs + 3.0 * _blocked_length(blocked, a, b)
     cost = legs[:4] + legs[4:]
-    return variants[int(np.argmin(cost - 1e-9 * (np.arange(4) == 0)))]
+    cost[0] -= 1e-9  # the plain start on ties
+    return variants[int(np.argmin(cost))]
 
 
 def _preset_z(world: World, pts: np.ndarray, layer_z: float) -> np.ndarray:
