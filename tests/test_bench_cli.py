@@ -35,6 +35,9 @@ def test_bench_command_writes_table_and_json(tmp_path: Path, capsys: pytest.Capt
     assert rows["reference"]["over_horizontal_m"] == 0.0 and rows["reference"]["over_vertical_m"] == 0.0
     table = (tmp_path / "bench.md").read_text()
     assert "| trsco | 5 | 1 |" in table and "| reference | 5 | 1 |" in table
+    # the verifier's time is measured per run (not part of the wall time) and reported beside the table
+    assert rows["trsco"]["median_verify_s"] > 0 and all(r["verify_s"] > 0 for r in data["runs"])
+    assert "Verifier on the returned plan, median: trsco 5:" in table
     assert "| trsco | 5 | 1 |" in capsys.readouterr().out
 
 

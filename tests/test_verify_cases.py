@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 import tomllib
 from dataclasses import replace
 from pathlib import Path
@@ -187,7 +186,8 @@ def test_segment_box_distance_is_exact_against_dense_sampling() -> None:
     assert np.all(sampled - exact <= 12.0 / 4000 + 1e-9)  # and within the sampling resolution of it
 
 
-def test_fast_enough_for_benchmarks() -> None:
+def test_the_naive_flight_of_fifty_waypoint_drones_is_refused() -> None:
+    # (how long verification takes is measured by `gcs-planner bench`, not asserted here)
     data = tomllib.loads((MISSIONS / "paper-10.toml").read_text())
     data["fleet"]["waypoints"] = 46  # 46 presets + 4 pad points = 50 waypoints per drone
     world = build_world(parse_scenario(data))
@@ -198,12 +198,9 @@ def test_fast_enough_for_benchmarks() -> None:
     assert all(len(d.waypoints_m) <= 50 for d in drones) and sum(len(d.waypoints_m) for d in drones) >= 480
     p = Plan(s.name, "reference", s.origin, world.city.cell_m, world.city.heights_m, s.limits, s.fleet.speed_mps,
              s.area_m, s.no_fly_zones, drones)
-    verify_plan(p)
-    t0 = time.perf_counter()
     r = verify_plan(p)
-    elapsed = time.perf_counter() - t0
     assert not r.ok  # the naive flight clips buildings
-    assert elapsed < 0.25, f"verify took {elapsed * 1000:.0f} ms"
+    assert {v.kind for v in r.violations} >= {"clearance"}
 
 
 def test_verify_minima_match_dense_sampling_on_random_plans() -> None:

@@ -72,6 +72,7 @@ class Run:
     verified: bool
     status: str
     reason: str
+    verify_s: float = math.nan  # the independent verifier on the returned plan (not part of wall_s)
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,7 @@ class Row:
     median_coverage_fraction: float
     verified_share: float
     statuses: dict[str, int]
+    median_verify_s: float = math.nan
 
 
 def _length(w: Sequence[Sequence[float]]) -> float:
@@ -163,6 +165,7 @@ def _per_drone(outcome: Any) -> _PerDrone:
 def run_one(method: str, scenario: Scenario, seed: int) -> Run:
     """Plan `scenario` with `method` through the service; a planner error is a failed, unverified run."""
     from gcs_planner.planning.service import plan_scenario_full
+    from gcs_planner.planning.verify import verify_plan
 
     n = scenario.fleet.drones
     started = time.perf_counter()
@@ -174,6 +177,9 @@ def run_one(method: str, scenario: Scenario, seed: int) -> Run:
                    math.nan, math.nan, math.nan, False, "error", str(exc)[:300])
     m = out.plan.metrics
     assert m is not None
+    checked = time.perf_counter()
+    verify_plan(out.plan)  # timed again here: the service's own check is not timed
+    verify_s = time.perf_counter() - checked
     its = max(int(m.iterations), 0)
     iter_times = out.result.iteration_times_s
     per_it = statistics.median(iter_times) if iter_times else (m.solve_time_s / its if its else math.nan)
@@ -181,7 +187,7 @@ def run_one(method: str, scenario: Scenario, seed: int) -> Run:
     return Run(method, n, seed, m.solve_time_s, its, per_it, m.path_length_m, pd.reference_m, pd.worst_ratio,
                pd.within_share, pd.worst_transit_share, pd.over_horizontal_m, pd.over_vertical_m, m.smoothness,
                m.coverage_fraction, bool(m.verified),
-               out.result.status, out.result.reason[:300])
+               out.result.status, out.result.reason[:300], verify_s)
 
 
 def _median(values: Sequence[float]) -> float:
@@ -220,7 +226,7 @@ def aggregate(runs: Sequence[Run]) -> list[Row]:
                         _median([r.worst_drone_transit_share for r in rs]), _sum([r.over_horizontal_m for r in rs]),
                         _sum([r.over_vertical_m for r in rs]), _median([r.smoothness for r in rs]),
                         _median([r.coverage_fraction for r in rs]),
-                        sum(r.verified for r in rs) / len(rs), statuses))
+                        sum(r.verified for r in rs) / len(rs), statuses, _median([r.verify_s for r in rs])))
     return rows
 
 
@@ -280,6 +286,10 @@ def render_markdown(rows: Sequence[Row], spec: BenchSpec) -> str:
     if any(m.startswith("paper") for m in spec.methods):
         notes.append(f"paper methods: first {spec.paper_seeds} seeds only, fleets <= {spec.paper_max_drones} drones.")
     notes.append("wall = world + allocation + method (setup included); time/iter = median SCP iteration.")
+    checks = [f"{r.method} {r.drones}: {r.median_verify_s * 1000:.0f} ms" for r in rows
+              if not math.isnan(r.median_verify_s)]
+    if checks:
+        notes.append("Verifier on the returned plan, median: " + "; ".join(checks) + ".")
     over = [f"{r.method} {r.drones}: {r.over_horizontal_m:+.0f} m horizontal, {r.over_vertical_m:+.0f} m vertical"
             for r in rows if r.drones_within_share < 1.0]
     if over:
