@@ -242,6 +242,31 @@ def test_difference_operators_are_kron_of_per_drone_differences(tmp_path: Path) 
     assert fleet.d2.shape == d2.shape and abs(fleet.d2 - d2).max() == 0.0
 
 
+def test_position_rows_of_many_drones_interpolate_each_drones_own_times(tmp_path: Path) -> None:
+    # the separation rows find every drone's position at the merged breakpoints with one search over all the
+    # drones' times: it must give np.interp of each drone's own polyline (held at both ends, exact at breakpoints)
+    from gcs_planner.planning.trsco.scp import _position_rows
+
+    world = synthetic_world(tmp_path, np.zeros((N, N)), 3, [[-5.0, 15.0], [15.0, -5.0], [-5.0, -5.0]])
+    rng = np.random.default_rng(4)
+    sizes = (7, 2, 12)
+    times = [np.cumsum(rng.uniform(0.2, 3.0, n)) + rng.uniform(0.0, 20.0) for n in sizes]
+    fleet = make_fleet(times, [np.full((n, 2), np.nan) for n in sizes], [np.zeros(n, bool) for n in sizes],
+                       build_airspace(world), 5.0, 5.0, 3.0)
+    pts = rng.normal(size=(sum(sizes), 3)) * 10.0
+    drones = rng.integers(0, 3, 200)
+    t = np.concatenate([rng.uniform(-5.0, 60.0, 150), rng.choice(np.concatenate(times), 50)])  # some at waypoints
+    i, j, alpha = _position_rows(fleet, drones, t)
+    got = (1 - alpha)[:, None] * pts[i] + alpha[:, None] * pts[j]
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    for k in range(200):
+        d = drones[k]
+        own = pts[first[d]:first[d] + sizes[d]]
+        want = [np.interp(t[k], times[d], own[:, c]) for c in range(3)]
+        assert np.allclose(got[k], want, atol=1e-9), (k, d, t[k])
+        assert first[d] <= i[k] <= j[k] < first[d] + sizes[d]
+
+
 def test_slow_legs_count_as_violations_and_the_subproblem_keeps_legs_fast(tmp_path: Path) -> None:
     # the verifier refuses a leg of >= 0.05 m flown below 0.2 m/s (vehicles fly it at their floor, early);
     # the SCP used to produce such legs by pulling two waypoints together without changing their times

@@ -78,6 +78,10 @@ class Fleet:
     p_track: np.ndarray | None = field(default=None, repr=False, compare=False)
     pair_cache: dict[bytes, tuple[float, list[tuple[int, int, np.ndarray, np.ndarray]]]] = field(
         default_factory=dict, repr=False, compare=False)
+    time_origin: float = 0.0  # drone d's times, less time_origin, plus d * time_span: one sorted array
+    time_span: float = 0.0
+    time_keys: np.ndarray | None = field(default=None, repr=False, compare=False)
+    all_times: np.ndarray | None = field(default=None, repr=False, compare=False)  # every drone's times, stacked
 
     def split(self, x: np.ndarray) -> list[np.ndarray]:
         return [x[o:o + 3 * n].reshape(n, 3) for o, n in zip(self.offsets, self.sizes, strict=True)]
@@ -102,9 +106,13 @@ def make_fleet(times: list[np.ndarray], presets: list[np.ndarray], fixed: list[n
     d2 = _stencil(np.concatenate(acc_a).astype(np.int64), (1.0, -2.0, 1.0), 3 * total)
     all_presets = np.vstack(presets)
     pattern, of_d1, of_d2, track = _objective_pattern(d1, d2, all_presets, weights)
+    origin = float(min(float(t[0]) for t in times))
+    span = float(max(float(t[-1]) for t in times)) - origin + 1.0
+    keys = np.concatenate([(t - origin) + k * span for k, t in enumerate(times)])
     return Fleet(tuple(times), tuple(presets), tuple(fixed), offsets, sizes, air, speed_mps, separation_m,
                  deviation_m, weights, d1, d2, np.concatenate(seg_a).astype(int), np.concatenate(seg_dt),
-                 all_presets, np.concatenate(fixed), pattern, of_d1, of_d2, track)
+                 all_presets, np.concatenate(fixed), pattern, of_d1, of_d2, track, time_origin=origin, time_span=span,
+                 time_keys=keys, all_times=np.concatenate(times))
 
 
 def _stencil(first: np.ndarray, coefs: tuple[float, ...], n: int) -> sp.csr_matrix:
@@ -334,16 +342,22 @@ def _bounds(fleet: Fleet, pts: np.ndarray, r: float) -> tuple[np.ndarray, np.nda
     return np.minimum(lo, pts), np.maximum(hi, pts)  # the current point is always feasible (guards round-off)
 
 
-def _position_rows(fleet: Fleet, drone: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For times t: global waypoint indices i, i+1 and weight alpha so that position = (1-a) p_i + a p_i+1."""
-    tk = fleet.times[drone]
-    n = len(tk)
-    base = fleet.offsets[drone] // 3
-    i = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, n - 1)
-    j = np.minimum(i + 1, n - 1)
-    span = tk[j] - tk[i]
-    alpha = np.where(span > 0, np.clip((t - tk[i]) / np.where(span > 0, span, 1.0), 0.0, 1.0), 0.0)
-    return base + i, base + j, alpha
+def _position_rows(fleet: Fleet, drones: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For drone drones[k] at time t[k]: global waypoint indices i, i+1 and weight alpha so that its position is
+    (1-a) p_i + a p_i+1 (held at its first and last point). One search in the fleet's shifted time keys serves
+    every drone."""
+    keys = fleet.time_keys
+    assert keys is not None
+    first = np.asarray(fleet.offsets)[drones] // 3
+    last = first + np.asarray(fleet.sizes)[drones] - 1
+    query = (t - fleet.time_origin) + drones * fleet.time_span  # the keys' own arithmetic: a breakpoint hits its key
+    i = np.clip(np.searchsorted(keys, query, side="right") - 1, first, last)
+    j = np.minimum(i + 1, last)
+    assert fleet.all_times is not None
+    ti, tj = fleet.all_times[i], fleet.all_times[j]
+    span = tj - ti
+    alpha = np.where(span > 0, np.clip((t - ti) / np.where(span > 0, span, 1.0), 0.0, 1.0), 0.0)
+    return i, j, alpha
 
 
 def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
@@ -425,20 +439,25 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
     # separation: per close pair and interval, one plane applied at both interval ends, one slack per interval
     reach = fleet.separation_m + 2.0 * _SQRT3 * r + SEP_MARGIN_M
     sep_req = fleet.separation_m + SEP_MARGIN_M
-    n_s = 0
-    model_slack = 0.0
+    # every close interval of every pair at once (rows and slacks in pair order, then interval order)
+    da_l, db_l, t0_l, t1_l = [], [], [], []
     for da, db, t, dist in close_pairs(fleet, x, reach):
         if t.size < 2:
             continue
         js = np.flatnonzero(dist < reach)
-        if js.size == 0:
-            continue
-        ends = [t[js], t[js + 1]]
-        rel = []
-        parts = []
-        for tt in ends:
-            ia, ja, al_a = _position_rows(fleet, da, tt)
-            ib, jb, al_b = _position_rows(fleet, db, tt)
+        if js.size:
+            da_l.append(np.full(js.size, da))
+            db_l.append(np.full(js.size, db))
+            t0_l.append(t[js])
+            t1_l.append(t[js + 1])
+    n_s = 0
+    model_slack = 0.0
+    if da_l:
+        da_v, db_v = np.concatenate(da_l), np.concatenate(db_l)
+        rel, parts = [], []
+        for tt in (np.concatenate(t0_l), np.concatenate(t1_l)):
+            ia, ja, al_a = _position_rows(fleet, da_v, tt)
+            ib, jb, al_b = _position_rows(fleet, db_v, tt)
             rel.append((1 - al_a)[:, None] * pts[ia] + al_a[:, None] * pts[ja]
                        - (1 - al_b)[:, None] * pts[ib] - al_b[:, None] * pts[jb])
             parts.append(((ia, 1 - al_a), (ja, al_a), (ib, -(1 - al_b)), (jb, -al_b)))
@@ -449,26 +468,31 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
         closest = r0 + s_star[:, None] * dd
         nrm = np.linalg.norm(closest, axis=1)
         ok = nrm > 1e-6
-        if not ok.any():
-            continue
-        normal = closest[ok] / nrm[ok, None]
         k = int(ok.sum())
-        slack_cols = n_x + n_s + np.arange(k)
-        for part in parts:
-            row_id = n_rows + np.arange(k)
-            for idx, coef in part:
-                c = 3 * idx[ok][:, None] + np.arange(3)[None, :]
-                rows.append(np.repeat(row_id, 3))
-                cols.append(c.ravel())
-                vals.append((coef[ok][:, None] * normal).ravel())
-            rows.append(row_id)
-            cols.append(slack_cols)
-            vals.append(np.ones(k))
-            g_lo.append(np.full(k, sep_req))
-            g_hi.append(np.full(k, np.inf))
-            n_rows += k
-        model_slack += w.penalty * float(np.maximum(sep_req - nrm[ok], 0.0).sum())
-        n_s += k
+        if k:
+            normal = closest[ok] / nrm[ok, None]
+            # per pair: its k_p intervals' rows at the first interval ends, then at the second (as pair by pair)
+            pair_of = (da_v * len(fleet.sizes) + db_v)[ok]
+            new_pair = np.concatenate([[True], pair_of[1:] != pair_of[:-1]])
+            start = np.maximum.accumulate(np.where(new_pair, np.arange(k), 0))
+            count = np.diff(np.append(np.flatnonzero(new_pair), k))[np.cumsum(new_pair) - 1]
+            q = np.arange(k)
+            slack_cols = n_x + q
+            for e, part in enumerate(parts):
+                row_id = n_rows + start + q + e * count
+                for idx, coef in part:
+                    c = 3 * idx[ok][:, None] + np.arange(3)[None, :]
+                    rows.append(np.repeat(row_id, 3))
+                    cols.append(c.ravel())
+                    vals.append((coef[ok][:, None] * normal).ravel())
+                rows.append(row_id)
+                cols.append(slack_cols)
+                vals.append(np.ones(k))
+            g_lo.append(np.full(2 * k, sep_req))
+            g_hi.append(np.full(2 * k, np.inf))
+            n_rows += 2 * k
+            model_slack = w.penalty * float(np.maximum(sep_req - nrm[ok], 0.0).sum())
+            n_s = k
     n_all = n_x + n_s
     # the slacks have no quadratic term: P gains n_s empty columns (and rows)
     p = sp.csc_matrix((p_x.data, p_x.indices, np.concatenate([p_x.indptr, np.full(n_s, p_x.indptr[-1])])),
