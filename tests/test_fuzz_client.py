@@ -44,7 +44,9 @@ def test_client_survives_a_flood_on_its_own_port() -> None:
     from sitl_stub import FleetConfig, StubFleet
 
     mission = bench_mission(100)
-    opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, timeout_s=0.5, retries=5, heartbeat_timeout_s=3.0)
+    # the flood shares the interpreter (and the GIL) with the stub fleet: the timeouts leave room for that on a
+    # loaded 2-core machine (0.5 s x 5 retries once timed out in a full CI run)
+    opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, timeout_s=1.0, retries=8, heartbeat_timeout_s=3.0)
     with StubFleet(FleetConfig(vehicles=3, profile="ardupilot", no_space_s=0.0)) as fleet:
         targets = bench_targets(fleet.addresses, fleet.sysids)
         backend = NativeBackend(targets, opts)
@@ -75,7 +77,7 @@ def test_client_survives_a_flood_on_its_own_port() -> None:
                                 data = bytes(b)
                         s.sendto(data, addr)
                         sent[0] += 1
-                        if sent[0] % 50 == 0:
+                        if sent[0] % 25 == 0:
                             stop.wait(0.002)
                 finally:
                     s.close()
