@@ -165,7 +165,6 @@ def _per_drone(outcome: Any) -> _PerDrone:
 def run_one(method: str, scenario: Scenario, seed: int) -> Run:
     """Plan `scenario` with `method` through the service; a planner error is a failed, unverified run."""
     from gcs_planner.planning.service import plan_scenario_full
-    from gcs_planner.planning.verify import verify_plan
 
     n = scenario.fleet.drones
     started = time.perf_counter()
@@ -177,9 +176,6 @@ def run_one(method: str, scenario: Scenario, seed: int) -> Run:
                    math.nan, math.nan, math.nan, False, "error", str(exc)[:300])
     m = out.plan.metrics
     assert m is not None
-    checked = time.perf_counter()
-    verify_plan(out.plan)  # timed again here: the service's own check is not timed
-    verify_s = time.perf_counter() - checked
     its = max(int(m.iterations), 0)
     iter_times = out.result.iteration_times_s
     per_it = statistics.median(iter_times) if iter_times else (m.solve_time_s / its if its else math.nan)
@@ -187,7 +183,7 @@ def run_one(method: str, scenario: Scenario, seed: int) -> Run:
     return Run(method, n, seed, m.solve_time_s, its, per_it, m.path_length_m, pd.reference_m, pd.worst_ratio,
                pd.within_share, pd.worst_transit_share, pd.over_horizontal_m, pd.over_vertical_m, m.smoothness,
                m.coverage_fraction, bool(m.verified),
-               out.result.status, out.result.reason[:300], verify_s)
+               out.result.status, out.result.reason[:300], out.verify_s)
 
 
 def _median(values: Sequence[float]) -> float:

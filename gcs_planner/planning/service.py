@@ -29,6 +29,7 @@ class PlanOutcome:
     world: World
     allocation: Allocation
     result: MethodResult
+    verify_s: float  # how long the verifier took (not part of metrics.solve_time_s)
 
 
 def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Progress | None = None) -> PlanOutcome:
@@ -59,7 +60,9 @@ def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Prog
         no_fly_zones=scenario.no_fly_zones,
         drones=tuple(sorted(result.drones, key=lambda d: d.id)),
     )
+    checked = time.perf_counter()
     report = verify_plan(plan)
+    verify_s = time.perf_counter() - checked
     extra = {
         "status": result.status,
         "reason": result.reason,
@@ -69,7 +72,7 @@ def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Prog
     }
     metrics = compute_metrics(plan, report, fov_deg=scenario.fov_deg, solve_time_s=t_end - t0,
                               iterations=result.iterations, extra=extra)
-    return PlanOutcome(plan.with_metrics(metrics), report, world, allocation, result)
+    return PlanOutcome(plan.with_metrics(metrics), report, world, allocation, result, verify_s)
 
 
 def plan_scenario(scenario: Scenario, method: str = "trsco", progress: Progress | None = None) -> Plan:
