@@ -453,13 +453,15 @@ def _blocked_length(bl: _Blocked, a: np.ndarray, b: np.ndarray, samples: int = 3
     return (bl.mask[i, j] & inner).sum(axis=1) * length / samples
 
 
-def _entry_penalty(bl: _Blocked, pads: np.ndarray, groups: list[np.ndarray], cell_m: float) -> np.ndarray:
+def _entry_penalty(bl: _Blocked, passable: np.ndarray, pads: np.ndarray, groups: list[np.ndarray],
+                   cell_m: float) -> np.ndarray:
     """Per (pad, share): 3 x the keep-out length on the straight line from the pad to the share's nearest cell
-    outside keep-out (0 when that line is clear or the share has no such cell)."""
+    outside keep-out (0 when that line is clear or the share has no such cell). `passable`: as in `allocate`."""
     out = np.zeros((len(pads), len(groups)))
-    xy = (np.vstack(groups) + 0.5) * cell_m
+    cells = np.vstack(groups)
+    xy = (cells + 0.5) * cell_m
     owner = np.repeat(np.arange(len(groups)), [len(g) for g in groups])
-    free = ~bl.mask[_raster_index(bl, xy)]
+    free = passable[cells[:, 0], cells[:, 1]]
     xy, owner = xy[free], owner[free]
     if len(xy) == 0:
         return out
@@ -631,8 +633,8 @@ def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None,
     centroids = np.array([(g.mean(axis=0) + 0.5) * c for g in groups])
     pads = np.asarray(world.pads_m, float)
     cost = np.linalg.norm(pads[:, None, :] - centroids[None, :, :], axis=2)
-    if blocked is not None:
-        cost = cost + _entry_penalty(blocked, pads, groups, c)
+    if blocked is not None and passable is not None:
+        cost = cost + _entry_penalty(blocked, passable, pads, groups, c)
     _, share_of = linear_sum_assignment(cost)  # drone k -> group share_of[k]
     owner = np.full(world.street_mask.shape, -1)
     for k in range(n):
