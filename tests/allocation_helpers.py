@@ -9,16 +9,19 @@ from gcs_planner.world.allocation import KEEP_OUT_WEIGHT, WALL_SHARE, Allocation
 from gcs_planner.world.world import World
 
 
+def free_cells(world: World, share_cells: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """Per share cell: its centre is outside keep-out and no-fly zones."""
+    c = (np.asarray(share_cells, float) + 0.5) * world.city.cell_m
+    if world.forbidden.is_empty:
+        return np.ones(len(c), bool)
+    return ~np.asarray(shapely.intersects_xy(world.forbidden, c[:, 0], c[:, 1]), bool)
+
+
 def split_weights(world: World, alloc: Allocation) -> np.ndarray:
     """Per share, the weight the split balances (unit street weights): 1 per free cell (centre outside keep-out
     and no-fly zones), KEEP_OUT_WEIGHT per other cell."""
-    out = []
-    for task in alloc.tasks:
-        c = (np.asarray(task.share_cells, float) + 0.5) * world.city.cell_m
-        blocked = np.asarray(shapely.intersects_xy(world.forbidden, c[:, 0], c[:, 1]), bool) \
-            if not world.forbidden.is_empty else np.zeros(len(c), bool)
-        out.append(float(np.where(blocked, KEEP_OUT_WEIGHT, 1.0).sum()))
-    return np.array(out)
+    return np.array([float(np.where(free_cells(world, t.share_cells), 1.0, KEEP_OUT_WEIGHT).sum())
+                     for t in alloc.tasks])
 
 
 def assert_balanced(world: World, alloc: Allocation) -> None:

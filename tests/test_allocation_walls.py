@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
-from allocation_helpers import assert_balanced
+from allocation_helpers import assert_balanced, free_cells
 
 from gcs_planner.world.allocation import WALL_SHARE, Allocation, _hand_over_pockets, allocate
 from gcs_planner.world.scenario import parse_scenario
@@ -194,10 +194,7 @@ def test_streets_among_tall_pillars_weigh_less_so_flyable_work_is_shared(tmp_pat
     world = _city(tmp_path, h, 2)
     alloc = allocate(world)
     _check(world, alloc)
-    free = []
-    for task in alloc.tasks:
-        c = (np.asarray(task.share_cells, float) + 0.5) * world.city.cell_m
-        free.append(int(np.sum(~np.asarray(shapely.intersects_xy(world.forbidden, c[:, 0], c[:, 1]), bool))))
+    free = [int(free_cells(world, task.share_cells).sum()) for task in alloc.tasks]
     west_streets = world.street_mask[:25].sum()
     assert np.mean(shapely.intersects_xy(world.forbidden, *((np.argwhere(world.street_mask[:25]) + 0.5).T))) > 0.8
     assert min(free) >= 0.5 * max(free), (free, west_streets)
