@@ -169,3 +169,58 @@ def test_a_leg_along_a_long_low_roof_is_routed_round_it_not_raised_over_it(tmp_p
     assert mid and _legs_clear(air, path)
     length = sum(float(np.linalg.norm(q - p)) for p, q in zip(path, path[1:], strict=False))
     assert length < 111.0 + 3.0 < 111.0 + 2 * (38.0 - 30.0)
+
+
+def _length(pts: list[np.ndarray]) -> float:
+    return float(np.linalg.norm(np.diff(np.array(pts, float), axis=0), axis=1).sum())
+
+
+def test_a_ridge_climbs_along_the_leg_only_as_high_as_the_roof_under_it_needs(tmp_path: Path) -> None:
+    h = np.zeros((N, N))
+    h[13:17, 0:30] = 35.0  # a 35 m bar across the leg y = 15 (floor 40 m), 15 m from each end
+    air = build_airspace(synthetic_world(tmp_path, h, 1, [[-5.0, 5.0]]))
+    a, b = np.array([0.0, 15.0, 30.0]), np.array([30.0, 15.0, 30.0])
+    assert not air.clear(a, b)
+    found = build._ridge(air, a, b)
+    assert found is not None
+    length, pts = found
+    assert _legs_clear(air, [a, *pts, b]) and length == pytest.approx(_length([a, *pts, b]))
+    assert max(p[2] for p in pts) <= 40.0 + build.MARGIN_M + 1e-6  # over the bar, no higher
+    assert all(abs(p[1] - 15.0) < 1e-9 and 0.0 < p[0] < 30.0 for p in pts)  # in the leg's vertical plane
+    flown_level = 30.0 + 2 * (40.0 + build.MARGIN_M - 30.0)  # both ends raised to the bar's floor
+    assert length < flown_level - 10.0  # two slopes instead of climb + level + descent
+    mid = build._connect(air, a.copy(), b.copy(), 0, "test leg")
+    assert _length([a, *mid, b]) <= length + 1e-9  # the construction takes it (or something shorter)
+
+
+def test_a_ridge_is_refused_over_keep_out(tmp_path: Path) -> None:
+    air = _walled_block(tmp_path)  # the 48 m block on y = 8.5 cannot be overflown in the band
+    assert build._ridge(air, np.array([5.0, 8.5, 25.0]), np.array([25.0, 8.5, 25.0])) is None
+
+
+def test_a_level_route_draped_over_its_polyline_is_shorter_and_keeps_its_corners(tmp_path: Path) -> None:
+    air = _walled_block(tmp_path)
+    a, b = np.array([5.0, 8.5, 25.0]), np.array([25.0, 8.5, 25.0])
+    corners = air.route((5.0, 8.5), (25.0, 8.5), 45.0)  # round the block, over the 30 m bars, at 45 m
+    assert corners
+    level = [np.array([5.0, 8.5, 45.0]), *[np.array([x, y, 45.0]) for x, y in corners],
+             np.array([25.0, 8.5, 45.0])]
+    way = (_length([a, *level, b]), level)
+    draped = build._draped(air, a, b, way)
+    assert draped[0] < way[0] - 5.0  # no climb to 45 m at one end and descent at the other
+    pts = [a, *draped[1], b]
+    assert _legs_clear(air, pts)
+    xy = {(round(float(p[0]), 6), round(float(p[1]), 6)) for p in draped[1]}
+    assert all((round(x, 6), round(y, 6)) in xy for x, y in corners)  # the route's corners stay where they were
+
+
+def test_a_pad_leg_climbs_on_its_way_instead_of_straight_up(tmp_path: Path) -> None:
+    air = build_airspace(synthetic_world(tmp_path, np.zeros((N, N)), 1, [[-5.0, 15.0]]))
+    pad, target = (-5.0, 15.0), np.array([25.0, 15.0, 38.0])
+    pts = build._pad_leg(air, pad, target)
+    low = air.altitude_min_m + build.MARGIN_M
+    np.testing.assert_allclose(pts[0], [*pad, low])  # the vertical take-off ends at the band's floor
+    flown = _length([np.array([*pad, 0.0]), *pts, target])
+    assert flown == pytest.approx(low + float(np.hypot(30.0, 38.0 - low)))
+    assert flown < 38.0 + 30.0 - 10.0  # straight up to 38 m, then level: ~12 m longer
+    assert _legs_clear(air, [*pts, target])

@@ -131,6 +131,7 @@ def test_a_drone_with_no_way_home_on_the_raster_flies_back_the_way_it_came(
         return real(air, a, b, drone, what, *args, **kwargs)
 
     monkeypatch.setattr(build, "_connect", no_way_home)
+    monkeypatch.setattr(build, "_ridge", lambda *args: None)  # else the pad leg climbs over the wall itself
     presets = tuple((x, y, 30.0) for x, y in [(22.0, 12.0), (25.0, 15.0), (22.0, 18.0)])
     path = build.build_path(build_airspace(world), 0, (-5.0, 15.0), presets, 3.0, 1.0)
     pts = path.points_m

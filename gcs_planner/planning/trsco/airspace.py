@@ -245,6 +245,33 @@ class Airspace:
                        np.maximum(grid[hi_i[:, 0], lo_i[:, 1]], grid[hi_i[:, 0], hi_i[:, 1]])) - ends[:, 2]
         return np.maximum(worst, np.maximum(f[:m], f[m:]))
 
+    def floor_profile(self, a_xy: np.ndarray, b_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The raster floor under the horizontal line a -> b: breakpoints t (0 .. 1, where it crosses grid lines)
+        and the floor over each piece between them (inf off the raster). Flying at or above the floor over each
+        piece is what `deficits` calls clear."""
+        a = np.asarray(a_xy, float)[:2]
+        b = np.asarray(b_xy, float)[:2]
+        o = np.asarray(self.origin_m, float)
+        h = self.h_m
+        d = b - a
+        ts = [np.array([0.0, 1.0])]
+        for k in (0, 1):
+            if abs(d[k]) > 1e-12:
+                g0, g1 = sorted(((a[k] - o[k]) / h, (b[k] - o[k]) / h))
+                lines = np.arange(math.ceil(g0), math.floor(g1) + 1, dtype=float)
+                ts.append((lines * h + o[k] - a[k]) / d[k])
+        t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
+        if t.size < 2:
+            return np.array([0.0, 1.0]), np.array([self.floor_at(float(a[0]), float(a[1]))])
+        tm = 0.5 * (t[:-1] + t[1:])
+        u = np.floor((a[0] + tm * d[0] - o[0]) / h).astype(np.int64)
+        v = np.floor((a[1] + tm * d[1] - o[1]) / h).astype(np.int64)
+        nu, nv = self.shape
+        inside = (u >= 0) & (v >= 0) & (u < nu) & (v < nv)
+        floors = np.full(tm.size, np.inf)
+        floors[inside] = self.floor_m[u[inside], v[inside]]
+        return t, floors
+
     def clear_many(self, a: np.ndarray, b: np.ndarray, deficits: np.ndarray | None = None) -> np.ndarray:
         """Batched `clear`: the raster for all segments at once, one batched exact test where it says no."""
         a = np.asarray(a, float)

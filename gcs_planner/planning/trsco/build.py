@@ -11,6 +11,7 @@ between drones is the scheduler's job (`schedule.py`).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,8 @@ DETOUR_WORTH_M = 1.0  # a raise adding less length than this is taken without lo
 SIDESTEP_LIFT_M = 0.5  # a preset lifted more than this above its wish looks for a cheaper spot beside it
 SHORTCUT_EXACT_M = 4.0  # the shortcut pass tests exactly only legs the raster misses by at most this much
 CLIMB_STEP_M = 1.0  # the climb above the pad is tried at every metre from the target's altitude up
+RIDGE_STEP_M = 1.0  # the floor profile under a ridge (`_ridge`) is taken in steps about this long
+DRAPE_WORTH_M = 0.5  # a level detour is draped (`_draped`) only when that could save more than this
 
 
 @dataclass(frozen=True)
@@ -122,6 +125,91 @@ def _horizontal_needs(air: Airspace, a: np.ndarray, b: np.ndarray) -> np.ndarray
     return np.maximum(air.deficits(lo, hi), 0.0) + MARGIN_M
 
 
+def _ridge(air: Airspace, a: np.ndarray, b: np.ndarray) -> tuple[float, list[np.ndarray]] | None:
+    """`_drape` over the straight line from a to b."""
+    return _drape(air, a, b, ())
+
+
+def _drape(air: Airspace, a: np.ndarray, b: np.ndarray,
+           via: Sequence[Sequence[float]]) -> tuple[float, list[np.ndarray]] | None:
+    """The shortest flight from a to b over the horizontal polyline a -> via (x, y) -> b, at whatever height each
+    stretch needs: the upper convex hull of the floor profile under the polyline unrolled (MARGIN_M above the
+    raster's floor of every piece) and the two ends. Returns (its length, the points between a and b: the hull's
+    corners and the polyline's), or None when something under the polyline cannot be overflown in the band
+    (keep-out, a no-fly zone, the area edge) or the result fails the clear test.
+
+    A leg raised to one level climbs at one end and descends at the other, length flat + both lifts; the hull
+    climbs and descends along the way, each slope sqrt(run^2 + rise^2), and no higher than each obstacle needs.
+    """
+    top = _band(air)[1]
+    xy = np.array([a[:2], *[(float(p[0]), float(p[1])) for p in via], b[:2]], float)
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    at = np.concatenate([[0.0], np.cumsum(seg)])  # arc length at each polyline point
+    flat = float(at[-1])
+    if flat < 1e-9:
+        return None
+    s0s, s1s, zs = [], [], []
+    for k in np.flatnonzero(seg > 1e-9):
+        t, f = air.floor_profile(xy[k], xy[k + 1])
+        if not np.all(f <= top):  # as in `_one_corner`, floors up to the band top are flown at the top
+            return None
+        s0s.append(at[k] + t[:-1] * seg[k])
+        s1s.append(at[k] + t[1:] * seg[k])
+        zs.append(np.minimum(f + MARGIN_M, top))
+    s0, s1, z = np.concatenate(s0s), np.concatenate(s1s), np.concatenate(zs)
+    # pieces merged into steps about RIDGE_STEP_M long (their highest floor over all of them): the hull has a
+    # corner per step at most, not one per fine cell of a rounded clearance ring
+    first = np.flatnonzero(np.diff(np.floor(s0 / RIDGE_STEP_M), prepend=-1.0))
+    z = np.maximum.reduceat(z, first)
+    s0, s1 = s0[first], np.append(s0[first[1:]], s1[-1])
+
+    def chord(sv: np.ndarray) -> np.ndarray:
+        return a[2] + (b[2] - a[2]) * sv / flat
+
+    above = (z > chord(s0)) | (z > chord(s1))  # only what reaches above the straight line can shape the hull
+    sv = np.concatenate([s0[above], s1[above]])
+    zv = np.concatenate([z[above], z[above]])
+    order = np.lexsort((zv, sv))
+    hull: list[tuple[float, float]] = [(0.0, float(a[2]))]
+    for p in [*zip(sv[order].tolist(), zv[order].tolist(), strict=True), (flat, float(b[2]))]:
+        while len(hull) >= 2:  # the upper hull, left to right (Andrew's monotone chain)
+            (ox, oz), (qx, qz) = hull[-2], hull[-1]
+            if (qx - ox) * (p[1] - oz) - (qz - oz) * (p[0] - ox) >= 0.0:  # not a clockwise turn: q is not on it
+                hull.pop()
+            else:
+                break
+        hull.append(p)
+    marks = np.array(hull[1:-1], float).reshape(-1, 2)  # never a or b: each is off a's column or above it
+    if len(at) > 2:  # the polyline's corners, at the hull's height there
+        hs, hz = np.array([h[0] for h in hull]), np.array([h[1] for h in hull])
+        corners = at[1:-1][np.min(np.abs(hs[None, :] - at[1:-1, None]), axis=1) > 1e-9]
+        j = np.searchsorted(hs, corners)  # hs[j - 1] < corner < hs[j]
+        w = (corners - hs[j - 1]) / (hs[j] - hs[j - 1])
+        marks = np.vstack([marks, np.column_stack([corners, hz[j - 1] + w * (hz[j] - hz[j - 1])])])
+        marks = marks[np.argsort(marks[:, 0], kind="stable")]  # a vertical pair of hull corners keeps its order
+    leg = np.clip(np.searchsorted(at, marks[:, 0], side="right") - 1, 0, len(seg) - 1)
+    w = np.where(seg[leg] > 1e-9, (marks[:, 0] - at[leg]) / np.maximum(seg[leg], 1e-12), 0.0)
+    out = np.column_stack([xy[leg] + w[:, None] * (xy[leg + 1] - xy[leg]), marks[:, 1]])
+    chain = np.vstack([a[None, :], out, b[None, :]])
+    starts, ends = chain[:-1], chain[1:]
+    if not air.clear_many(starts, ends).all():
+        return None
+    return float(np.linalg.norm(ends - starts, axis=1).sum()), list(out)
+
+
+def _draped(air: Airspace, a: np.ndarray, b: np.ndarray,
+            way: tuple[float, list[np.ndarray]]) -> tuple[float, list[np.ndarray]]:
+    """A detour flown at one level (a corner, a route; its points between a and b) or the same polyline draped
+    over what lies under it (`_drape`), whichever is shorter."""
+    via = [p[:2] for p in way[1] if np.hypot(*(p[:2] - a[:2])) > 1e-9 and np.hypot(*(p[:2] - b[:2])) > 1e-9]
+    xy = np.array([a[:2], *via, b[:2]])
+    horizontal = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    if way[0] - math.hypot(horizontal, b[2] - a[2]) < DRAPE_WORTH_M:
+        return way  # no draping of this polyline can be much shorter (a level way between ends at its level)
+    draped = _drape(air, a, b, via)
+    return draped if draped is not None and draped[0] < way[0] else way
+
+
 def _not_at_ends(pts: list[np.ndarray], a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
     """The points that coincide with neither end of the leg a -> b."""
     return [p for p in pts if min(float(np.max(np.abs(p - a))), float(np.max(np.abs(p - b)))) > 1e-9]
@@ -157,6 +245,7 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
     else:  # exact tests of every candidate, batched
         ok = air.clear_many(starts, ends, dfc)
     raised: int | None = None
+    over: tuple[float, list[np.ndarray] | None] | None = None  # the cheapest way over: (length, None = the raise)
     if ok.any():  # the raise that adds least length; a raised end is charged its lift once more for its other
         # leg (an upper bound: a long sloped neighbour grows by less), so a detour must beat it clearly
         cost = (starts[:, 2] - a[2]) + np.linalg.norm(ends - starts, axis=1) + (ends[:, 2] - b[2])
@@ -164,17 +253,26 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
         if cost[raised] <= cost[0] + DETOUR_WORTH_M:
             a[2], b[2] = cands[raised]
             return []
+        over = (float(cost[raised]), None)
+    ridge = _ridge(air, a, b)  # climbing and descending along the leg instead of at its ends
+    if ridge is not None and (over is None or ridge[0] < over[0]):
+        over = ridge
     low = max(a[2], b[2])
-    best: tuple[float, list[np.ndarray] | None] | None = _one_corner(air, a, b, low, exact_corners)
+    corner = _one_corner(air, a, b, low, exact_corners)
+    if corner is not None:
+        corner = _draped(air, a, b, corner)
     flat = float(np.hypot(b[0] - a[0], b[1] - a[1]))
-    worth = flat + 2 * low - a[2] - b[2] + max(ROUTE_WORTH_M, ROUTE_WORTH_SHARE * flat)
-    if raised is not None and (best is None or best[0] >= cost[raised]):
-        if cost[raised] <= worth:
-            a[2], b[2] = cands[raised]
-            return []
-        best = (float(cost[raised]), None)  # a climb over what the leg clips: a route round it may be shorter
-    if best is not None and best[0] <= worth and best[1] is not None:
-        return best[1]  # within a few metres of the straight leg at its level: a route cannot gain much
+    at_level = flat + 2 * low - a[2] - b[2]  # the straight leg flown at its higher end's level
+    worth = at_level + max(ROUTE_WORTH_M, ROUTE_WORTH_SHARE * flat)
+    if over is not None and (corner is None or corner[0] >= over[0]):
+        # a climb longer than that by more than ROUTE_WORTH_M competes with routes (one along a long low roof
+        # climbs a little over a long way: a route round the roof's clearance ring is shorter)
+        if over[0] <= min(worth, at_level + ROUTE_WORTH_M):
+            return _take(over, a, b, cands, raised)
+    elif corner is not None and corner[0] <= worth:
+        return corner[1]  # within a few metres of the straight leg at its level: a route cannot gain much
+    best: tuple[float, list[np.ndarray] | None] | None = min(
+        (w for w in (corner, over) if w is not None), key=lambda w: w[0], default=None)
     # levels: the leg's own, the lowest at which its ends are joined at all (component labels, no search), the
     # band top; within 1 m of the top only the top (their routes differ by at most 2 m of climbing)
     levels = {top}
@@ -195,14 +293,21 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
         full = [a, *route, b]
         length = float(sum(np.linalg.norm(q - p) for p, q in zip(full, full[1:], strict=False)))
         if best is None or length < best[0]:
-            best = (length, route)
+            best = _draped(air, a, b, (length, route))
     if best is None:
         raise NoSafePoint(f"drone {drone}: {what} from ({a[0]:.1f}, {a[1]:.1f}) to ({b[0]:.1f}, {b[1]:.1f}) is cut "
                           f"off by keep-out (tall buildings, no-fly zones or the area edge) at every altitude")
-    if best[1] is None:  # no route beat the raise
-        a[2], b[2] = cands[raised]  # type: ignore[index]
+    return _take(best, a, b, cands, raised)
+
+
+def _take(way: tuple[float, list[np.ndarray] | None], a: np.ndarray, b: np.ndarray,
+          cands: list[tuple[float, float]], raised: int | None) -> list[np.ndarray]:
+    """`_connect`'s answer for the chosen way: the raise applied to a and b in place, or the way's points."""
+    if way[1] is None:
+        assert raised is not None
+        a[2], b[2] = cands[raised]
         return []
-    return _not_at_ends(best[1], a, b)
+    return _not_at_ends(way[1], a, b)
 
 
 def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray, low: float,
@@ -397,24 +502,56 @@ def _shortcut(air: Airspace, pts: list[np.ndarray], pre: list[tuple[float, float
 def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> list[np.ndarray]:
     """The top of the vertical climb above the pad, then the points flown to just before `target`, if any.
 
-    The lowest climb from which the straight leg is clear, unless a one-corner detour is shorter, flown at the
+    The shortest of: the lowest climb from which the straight leg is clear; a one-corner detour flown at the
     target's own level or the lowest its corner needs (a roof corner beside the pad: climbing over it costs twice
-    its height, side-stepping it a few metres). When no climb makes the straight leg clear, that climb alone: the
-    caller connects it (`_connect`).
+    its height, side-stepping it a few metres); a climb to the band's floor and the ridge from there (`_ridge`:
+    climbing along the leg, over what lies under it). When none of them is clear, the climb alone: the caller
+    connects it (`_connect`).
     """
-    climb, clear = _climb_point(air, pad, target)
+    low, _ = _band(air)
     z0 = float(np.clip(target[2], *_band(air)))
-    if not clear or climb[2] <= z0 + 1e-9:
+    base = np.array([pad[0], pad[1], low])
+    ridge = _ridge(air, base, target)
+    options: list[tuple[float, list[np.ndarray]]] = []
+    if ridge is not None:
+        if ridge[0] <= float(np.linalg.norm(target - base)) + DETOUR_WORTH_M:
+            return _above_pad(pad, base, ridge[1])  # (nearly) the straight slope: nothing can be much shorter
+        options.append((low + ridge[0], _above_pad(pad, base, ridge[1])))
+    climb, clear = _climb_point(air, pad, target)
+    if clear:
+        options.append((float(climb[2]) + float(np.linalg.norm(target - climb)), [climb]))
+        if climb[2] > z0 + 1e-9:
+            at_z0 = np.array([pad[0], pad[1], z0])
+            corner = _one_corner(air, at_z0, target, z0, exact=True)
+            if corner is not None:
+                level = float(corner[1][-1][2])  # every point of a one-corner detour is at its level
+                above_pad = np.array([pad[0], pad[1], level])
+                options.append((z0 + corner[0], [above_pad, *_not_at_ends(corner[1], above_pad, target)]))
+                via = [p[:2] for p in corner[1] if np.hypot(*(p[:2] - base[:2])) > 1e-9
+                       and np.hypot(*(p[:2] - target[:2])) > 1e-9]
+                draped = _drape(air, base, target, via)
+                if draped is not None:
+                    options.append((low + draped[0], _above_pad(pad, base, draped[1])))
+    if not clear and options:  # the caller would connect the climb (`_connect`: raises, detours, routes)
+        c, t = climb.copy(), target.copy()
+        try:
+            mid = _connect(air, c, t, -1, "pad leg")
+        except NoSafePoint:
+            mid = None
+        if mid is not None:
+            full = [c, *mid, t]
+            options.append((float(c[2]) + float(sum(np.linalg.norm(q - p) for p, q in zip(full, full[1:],
+                            strict=False))) + float(t[2] - target[2]), [climb]))
+    if not options:
         return [climb]
-    low = np.array([pad[0], pad[1], z0])
-    corner = _one_corner(air, low, target, z0, exact=True)
-    if corner is None:
-        return [climb]
-    if corner[0] >= climb[2] - z0 + float(np.linalg.norm(target - climb)):
-        return [climb]
-    level = float(corner[1][-1][2])  # every point of a one-corner detour is at its level
-    above_pad = np.array([pad[0], pad[1], level])
-    return [above_pad, *_not_at_ends(corner[1], above_pad, target)]
+    return min(options, key=lambda o: o[0])[1]
+
+
+def _above_pad(pad: tuple[float, float], base: np.ndarray, pts: list[np.ndarray]) -> list[np.ndarray]:
+    """A pad leg from the climb to `base`: its top, then `pts`; a first point straight above the pad is the top."""
+    if pts and abs(pts[0][0] - pad[0]) <= 1e-9 and abs(pts[0][1] - pad[1]) <= 1e-9:
+        return pts
+    return [base, *pts]
 
 
 def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> tuple[np.ndarray, bool]:
