@@ -224,3 +224,33 @@ def test_a_pad_leg_climbs_on_its_way_instead_of_straight_up(tmp_path: Path) -> N
     assert flown == pytest.approx(low + float(np.hypot(30.0, 38.0 - low)))
     assert flown < 38.0 + 30.0 - 10.0  # straight up to 38 m, then level: ~12 m longer
     assert _legs_clear(air, [*pts, target])
+
+
+def test_a_construction_far_over_the_reference_is_built_again_and_the_shorter_kept(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import gcs_planner.planning.trsco as trsco
+    from gcs_planner.world.allocation import DroneTask
+
+    air = build_airspace(synthetic_world(tmp_path, np.zeros((N, N)), 1, [[-5.0, 5.0]]))
+    presets = tuple((float(x), 5.0, 21.0) for x in range(2, 26, 2))
+    task = DroneTask(0, (-5.0, 5.0), (), presets)
+    ref = trsco._reference_m(task)
+    assert ref == pytest.approx(2 * 21.0 + 2 * 29.0)
+    lengths = {1.0: 0.0, None: 0.0}
+    tried: list[float | None] = []
+
+    def fake(air_, drone, pad, pres, dev, q):  # type: ignore[no-untyped-def]
+        tried.append(q)
+        pts = np.array([[0.0, 0.0, 0.0], [lengths[q], 0.0, 0.0]])
+        return build.Path(drone, pad, pts, (None, None), (True, True))
+
+    monkeypatch.setattr(trsco, "build_path", fake)
+    lengths.update({1.0: 1.04 * ref, None: 0.9 * ref})  # the flat one within 5 %: the other is not built
+    assert trsco._shortest(air, task, 3.0, (1.0, None)).length_m == pytest.approx(1.04 * ref) and tried == [1.0]
+    tried.clear()
+    lengths.update({1.0: 1.2 * ref, None: 1.1 * ref})  # beyond: both built, the shorter kept
+    assert trsco._shortest(air, task, 3.0, (1.0, None)).length_m == pytest.approx(1.1 * ref)
+    assert tried == [1.0, None]
+    tried.clear()
+    lengths.update({1.0: 1.2 * ref, None: 1.3 * ref})
+    assert trsco._shortest(air, task, 3.0, (1.0, None)).length_m == pytest.approx(1.2 * ref)

@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -44,13 +45,31 @@ class TrscoSettings:
     flat_quantiles: tuple[float | None, ...] = (1.0, None)
 
 
+REBUILD_OVER_REFERENCE = 1.05  # a construction this much longer than the drone's reference tries the next too
+
+
+def _reference_m(task: DroneTask) -> float:
+    """Length of the drone's reference polyline: pad -> climb -> presets -> back -> descent (obstacles ignored)."""
+    pad, pres = task.pad_m, task.presets_m
+    pts = [(pad[0], pad[1], 0.0), (pad[0], pad[1], pres[0][2]), *pres, (pad[0], pad[1], pres[-1][2]),
+           (pad[0], pad[1], 0.0)]
+    return float(sum(math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False)))
+
+
 def _shortest(air: Airspace, task: DroneTask, dev_m: float, quantiles: tuple[float | None, ...]) -> Path:
-    """The first construction that reaches every preset, else the one skipping fewest (then shortest)."""
+    """The first construction that reaches every preset within REBUILD_OVER_REFERENCE of the drone's reference,
+    else the one skipping fewest presets, then the shortest, of all tried.
+
+    Flat sweeps (the first) are usually the shorter: fewer climbs over roofs. Where one is long all the same
+    (a sweep lifted high for a few presets, far from a low pad leg) the next construction is tried (~5 % of the
+    drones at 50).
+    """
     best: Path | None = None
     error: NoSafePoint | None = None
+    good_m = REBUILD_OVER_REFERENCE * _reference_m(task) if task.presets_m else math.inf
     for q in quantiles:
-        if best is not None and best.dropped_presets == 0:
-            break  # the first construction that reaches every preset is kept (flat sweeps are the shorter)
+        if best is not None and best.dropped_presets == 0 and best.length_m <= good_m:
+            break
         try:
             p = build_path(air, task.id, task.pad_m, task.presets_m, dev_m, q)
         except NoSafePoint as exc:
