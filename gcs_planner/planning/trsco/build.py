@@ -486,7 +486,14 @@ def _shortcut(air: Airspace, pts: list[np.ndarray], pre: list[tuple[float, float
         ok = dfc <= 0.0
         # within the raster's slack beside walls the exact test decides (beyond SHORTCUT_EXACT_M it never passed
         # on the paper class: the same worst-drone medians at 10/20/50 drones as testing every leg exactly)
-        near = np.flatnonzero(~ok & (dfc <= SHORTCUT_EXACT_M))
+        # a corner above the line between its neighbours is a ridge's (`_drape`: set on a floor the raster
+        # holds; the exact test would gain centimetres): the raster alone decides for it
+        c = np.array([pts[j] for j in cand])
+        d = b[:, :2] - a[:, :2]
+        w = np.clip(np.einsum("ij,ij->i", c[:, :2] - a[:, :2], d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-12),
+                    0.0, 1.0)
+        peak = c[:, 2] > a[:, 2] + w * (b[:, 2] - a[:, 2]) + 1e-6
+        near = np.flatnonzero(~ok & (dfc <= SHORTCUT_EXACT_M) & ~peak)
         if near.size:
             ok[near] = air.clear_many(a[near], b[near], dfc[near])
         drop: list[int] = []
