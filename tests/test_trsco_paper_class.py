@@ -17,3 +17,37 @@ def test_paper_class_plan_is_verified_and_keeps_coverage() -> None:
     assert m.coverage_fraction >= mr.coverage_fraction - 0.02
     assert m.path_length_m <= 1.25 * mr.path_length_m
     assert out.result.iterations >= 1 and len(out.result.iteration_times_s) == out.result.iterations
+
+
+def test_a_drone_far_over_its_reference_trades_shares_and_the_plan_flies_the_traded_allocation() -> None:
+    import math
+
+    from gcs_planner.planning.trsco import TrscoSettings, _reference_m, plan
+    from gcs_planner.world.allocation import allocate
+    from gcs_planner.world.world import build_world
+
+    scen = paper_scenario(5, 16)  # the matching sends one drone across the city: 1.63 x its reference
+    world = build_world(scen)
+    given = allocate(world)
+
+    def worst(result, alloc) -> float:  # type: ignore[no-untyped-def]
+        flown = {d.id: sum(math.dist(p, q) for p, q in zip(d.waypoints_m, d.waypoints_m[1:], strict=False))
+                 for d in result.drones}
+        return max(flown[t.id] / _reference_m(t) for t in alloc.tasks)
+
+    kept = plan(world, given, settings=TrscoSettings(swap_over=None))
+    assert kept.allocation is None and worst(kept, given) > 1.5
+    traded = plan(world, given)
+    assert traded.allocation is not None
+    moved = [t.id for t, g in zip(traded.allocation.tasks, given.tasks, strict=True) if t.share_cells != g.share_cells]
+    assert len(moved) >= 2
+    assert worst(traded, traded.allocation) < worst(kept, given) - 0.3
+    # every drone keeps its pad; its trajectory flies the presets of the share it now has
+    for t, d in zip(traded.allocation.tasks, sorted(traded.drones, key=lambda d: d.id), strict=True):
+        assert d.pad_m == t.pad_m == given.tasks[t.id].pad_m
+        marks = [m for m in d.presets_m if m is not None]
+        assert len(marks) == len(t.presets_m)
+        assert all(math.dist(m, p[:2]) < 1e-6 for m, p in zip(marks, t.presets_m, strict=True))
+    out = plan_scenario_full(scen, "trsco")  # the service reports the traded allocation and the plan verifies
+    assert out.allocation.tasks == traded.allocation.tasks
+    assert out.plan.metrics is not None and out.plan.metrics.verified

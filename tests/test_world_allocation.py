@@ -194,3 +194,27 @@ def test_the_sweep_starts_and_ends_at_the_lane_ends_nearest_the_pad() -> None:
     east = _sweep_polyline(world, cells, 4.0 * c, pad=(25.0 * c, 4.0 * c))
     assert east[0, 0] == east[-1, 0] == 19.5 * c
     assert sorted(map(tuple, east.tolist())) == sorted(map(tuple, plain.tolist()))  # the same lanes
+
+
+def test_two_drones_trading_shares_keep_their_pads_and_get_the_other_share_swept_from_their_pad() -> None:
+    from gcs_planner.planning.bench import paper_scenario
+    from gcs_planner.world.allocation import swap_shares
+
+    world = build_world(paper_scenario(5, 0))
+    alloc = allocate(world)
+    traded = swap_shares(world, alloc, 0, 3)
+    assert traded is not None
+    for k, other in ((0, 3), (3, 0)):
+        t, src = traded.tasks[k], alloc.tasks[other]
+        assert t.id == k and t.pad_m == alloc.tasks[k].pad_m == world.pads_m[k]
+        assert t.share_cells == src.share_cells and t.layer_z_m == src.layer_z_m
+        assert len(t.presets_m) == len(src.presets_m)
+        assert t.presets_m != src.presets_m  # made again for the new pad (sweep start, order of its runs)
+        centres = np.array(src.share_cells, float) + 0.5  # 1 m cells
+        for p in t.presets_m:  # on the share's lanes: within a lane spacing of one of its cells
+            assert np.min(np.hypot(*(centres - p[:2]).T)) <= t.lane_spacing_m + 1.0
+    assert all(traded.tasks[k] == alloc.tasks[k] for k in (1, 2, 4))
+    back = swap_shares(world, traded, 0, 3)
+    assert back is not None and back.tasks == alloc.tasks  # trading back restores the allocation
+    from dataclasses import replace
+    assert swap_shares(world, replace(alloc, context=None), 0, 3) is None  # nothing to make presets with

@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs_planner.planning.trajectories import DroneTrajectory
+
+if TYPE_CHECKING:
+    from gcs_planner.world.allocation import Allocation
 
 
 @dataclass(frozen=True)
@@ -43,3 +46,5 @@ class MethodResult:
     iteration_times_s: tuple[float, ...] = ()
     reason: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    # the allocation the trajectories fly, when the method changed the one it was given (drones trading shares)
+    allocation: Allocation | None = None

@@ -40,6 +40,8 @@ def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Prog
     t_alloc = time.perf_counter()
     result = run_method(method, world, allocation, progress)
     t_end = time.perf_counter()
+    if result.allocation is not None:  # the method traded shares between drones: its trajectories fly that one
+        allocation = result.allocation
     if not result.drones:
         reason = result.reason or result.status
         raise PlanningError(f"method {method!r} found no plan for {scenario.name!r}: {result.status}: {reason}",

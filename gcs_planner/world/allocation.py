@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
@@ -87,6 +87,14 @@ class Allocation:
 
     tasks: tuple[DroneTask, ...]
     street_cells: int
+    # what making a task's presets again needs (`swap_shares`): the forbidden raster and each share's reach
+    context: _Context | None = field(default=None, repr=False, compare=False)
+
+
+@dataclass(frozen=True)
+class _Context:
+    blocked: _Blocked | None
+    reach: tuple[tuple[np.ndarray, int, int] | None, ...]  # per drone, its share's (`_reach`)
 
 
 def pedestrian_density(world: World, seed: int) -> np.ndarray:
@@ -626,7 +634,7 @@ def _presets(world: World, cells: np.ndarray, layer_z: float, count: int, pad: P
 
 
 def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None,
-           passable: np.ndarray | None) -> list[DroneTask] | int:
+           passable: np.ndarray | None) -> tuple[list[DroneTask], _Context] | int:
     """Match shares to pads, colour layers, place presets; the id of a drone left without presets instead."""
     n = len(groups)
     c = world.city.cell_m
@@ -644,6 +652,7 @@ def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None,
     layers = _layers(world)
     colour = _colour(territory, n, len(layers))
     tasks = []
+    reaches = []
     for k in range(n):
         g = groups[share_of[k]]
         g = g[np.lexsort((g[:, 1], g[:, 0]))]
@@ -653,7 +662,8 @@ def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None,
         if not presets:
             return k
         tasks.append(DroneTask(k, world.pads_m[k], tuple(map(tuple, g.tolist())), presets, layer, lane))
-    return tasks
+        reaches.append(reach)
+    return tasks, _Context(blocked, tuple(reaches))
 
 
 def allocate(world: World, *, pedestrian_seed: int | None = None) -> Allocation:
@@ -689,7 +699,32 @@ def allocate(world: World, *, pedestrian_seed: int | None = None) -> Allocation:
         raise PlanningError(
             f"allocation: drone {tasks}'s share has no flyable preset: every candidate is in keep-out, a no-fly "
             "zone or too close to buildings for the altitude band, and no neighbouring share can spare one")
-    return Allocation(tuple(tasks), int(len(cells)))
+    return Allocation(tuple(tasks[0]), int(len(cells)), tasks[1])
+
+
+def swap_shares(world: World, allocation: Allocation, i: int, j: int) -> Allocation | None:
+    """The allocation with drones i and j trading shares, each keeping its pad: both shares' presets made again
+    for their new pad (the sweep's start and the order of its runs depend on it). None when that leaves one
+    without a flyable preset, or the allocation does not carry what making presets needs (`context`).
+
+    The pad matching minimises an estimate summed over the fleet; a planner that finds one drone's flight far
+    longer than its reference can try its neighbours' shares (`trsco.plan`).
+    """
+    ctx = allocation.context
+    if ctx is None:
+        return None
+    tasks = list(allocation.tasks)
+    reach = list(ctx.reach)
+    count = world.scenario.fleet.waypoints
+    for a, b in ((i, j), (j, i)):
+        src = allocation.tasks[b]
+        cells = np.array(src.share_cells, dtype=np.int64).reshape(-1, 2)
+        presets, lane = _presets(world, cells, src.layer_z_m, count, world.pads_m[a], ctx.blocked, ctx.reach[b])
+        if not presets:
+            return None
+        tasks[a] = DroneTask(a, world.pads_m[a], src.share_cells, presets, src.layer_z_m, lane)
+        reach[a] = ctx.reach[b]
+    return replace(allocation, tasks=tuple(tasks), context=_Context(ctx.blocked, tuple(reach)))
 
 
 def reference_flight(world: World, task: DroneTask, start_time_s: float = 0.0) -> DroneTrajectory:

@@ -26,7 +26,7 @@ from gcs_planner.planning.trsco.build import NoSafePoint, Path, build_path
 from gcs_planner.planning.trsco.region import RegionSettings, trust_region
 from gcs_planner.planning.trsco.schedule import schedule
 from gcs_planner.planning.trsco.scp import Fleet, Weights, make_fleet, objective, solve_step, violation
-from gcs_planner.world.allocation import Allocation, DroneTask
+from gcs_planner.world.allocation import Allocation, DroneTask, swap_shares
 from gcs_planner.world.world import World
 
 
@@ -43,6 +43,8 @@ class TrscoSettings:
     solver: str = "piqp"
     optimise: bool = True
     flat_quantiles: tuple[float | None, ...] = (1.0, None)
+    swap_over: float | None = 1.10  # a drone flying more than this x its reference tries its neighbours' shares
+    swap_neighbours: int = 4
 
 
 REBUILD_OVER_REFERENCE = 1.05  # a construction this much longer than the drone's reference tries the next too
@@ -83,6 +85,38 @@ def _shortest(air: Airspace, task: DroneTask, dev_m: float, quantiles: tuple[flo
     return best
 
 
+def _swap_outliers(world: World, air: Airspace, allocation: Allocation, paths: list[Path], dev_m: float,
+                   settings: TrscoSettings) -> tuple[Allocation, list[Path]]:
+    """Drones whose construction flies more than settings.swap_over x their reference, worst first, try trading
+    shares with the drones of the nearest pads (`swap_shares`); a trade is kept when the worse of the two drones'
+    ratios drops. The pad matching minimises an estimate over the whole fleet; this looks at the flights built."""
+    assert settings.swap_over is not None
+    refs = [_reference_m(t) for t in allocation.tasks]
+    ratio = [p.length_m / r if r > 0 else 1.0 for p, r in zip(paths, refs, strict=True)]
+    pads = np.array([t.pad_m for t in allocation.tasks], float)
+    for i in sorted(range(len(paths)), key=lambda k: -ratio[k]):
+        if ratio[i] <= settings.swap_over or paths[i].dropped_presets:
+            continue  # (a drone's ratio only drops in a trade, so the rest of the order holds)
+        near = np.argsort(np.hypot(*(pads - pads[i]).T))[1:settings.swap_neighbours + 1]
+        for j in near.tolist():
+            traded = swap_shares(world, allocation, i, j)
+            if traded is None:
+                continue
+            try:
+                pi = _shortest(air, traded.tasks[i], dev_m, settings.flat_quantiles)
+                pj = _shortest(air, traded.tasks[j], dev_m, settings.flat_quantiles)
+            except NoSafePoint:
+                continue
+            if pi.dropped_presets > paths[i].dropped_presets or pj.dropped_presets > paths[j].dropped_presets:
+                continue
+            ri, rj = pi.length_m / _reference_m(traded.tasks[i]), pj.length_m / _reference_m(traded.tasks[j])
+            if max(ri, rj) < max(ratio[i], ratio[j]) - 1e-3:
+                allocation, paths[i], paths[j], ratio[i], ratio[j] = traded, pi, pj, ri, rj
+                if ratio[i] <= settings.swap_over:
+                    break
+    return allocation, paths
+
+
 def _building_deficit(air: Airspace, pts: np.ndarray, built: np.ndarray | None = None) -> float:
     """1.0 if some non-pad segment of one flight is not clear of buildings / area / no-fly zones, else -1.0.
 
@@ -103,6 +137,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
          settings: TrscoSettings = TrscoSettings()) -> MethodResult:
     """Plan every drone of the allocation; status "no_safe_plan" (with the reason) when no safe plan was found."""
     started = time.perf_counter()
+    given = allocation
     lim = world.scenario.limits
     speed = world.scenario.fleet.speed_mps
     air = build_airspace(world)
@@ -114,6 +149,8 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
         except NoSafePoint as exc:
             return MethodResult((), "no_safe_plan", 0, reason=str(exc),
                                 extra={"setup_time_s": time.perf_counter() - started})
+    if settings.swap_over is not None:
+        allocation, paths = _swap_outliers(world, air, allocation, paths, lim.deviation_m, settings)
     marks["build_s"] = time.perf_counter() - started
     sep_m = lim.separation_m + settings.tracking_margin_m
     timed_paths, delays, unscheduled = schedule(paths, speed * settings.speed_factor, sep_m)
@@ -196,7 +233,8 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     return MethodResult(tuple(drones), status, iterations, tuple(iter_times), reason,
                         extra={"setup_time_s": setup_s, "delays_s": delays, "marks_s": marks,
                                "dropped_presets": sum(p.dropped_presets for p in paths), "solver": settings.solver,
-                               "constructed_merit": true_merit(x0), "merit": true_merit(x)})
+                               "constructed_merit": true_merit(x0), "merit": true_merit(x)},
+                        allocation=allocation if allocation is not given else None)
 
 
 __all__ = ["TrscoSettings", "plan"]
