@@ -51,3 +51,27 @@ def test_a_drone_far_over_its_reference_trades_shares_and_the_plan_flies_the_tra
     out = plan_scenario_full(scen, "trsco")  # the service reports the traded allocation and the plan verifies
     assert out.allocation.tasks == traded.allocation.tasks
     assert out.plan.metrics is not None and out.plan.metrics.verified
+
+
+def test_the_trades_tried_per_plan_are_bounded(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import gcs_planner.planning.trsco as trsco
+    from gcs_planner.world.allocation import allocate
+    from gcs_planner.world.world import build_world
+
+    world = build_world(paper_scenario(5, 16))
+    given = allocate(world)
+    calls: list[tuple[int, int]] = []
+    real = trsco.swap_shares
+
+    def counted(w, a, i, j):  # type: ignore[no-untyped-def]
+        calls.append((i, j))
+        return real(w, a, i, j)
+
+    monkeypatch.setattr(trsco, "swap_shares", counted)
+    assert trsco.plan(world, given, settings=trsco.TrscoSettings(swap_attempts=0)).allocation is None
+    assert calls == []
+    trsco.plan(world, given, settings=trsco.TrscoSettings(swap_attempts=1))
+    assert len(calls) == 1
+    calls.clear()
+    trsco.plan(world, given)
+    assert 1 <= len(calls) <= trsco.TrscoSettings().swap_attempts

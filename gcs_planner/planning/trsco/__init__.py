@@ -45,6 +45,7 @@ class TrscoSettings:
     flat_quantiles: tuple[float | None, ...] = (1.0, None)
     swap_over: float | None = 1.10  # a drone flying more than this x its reference tries its neighbours' shares
     swap_neighbours: int = 4
+    swap_attempts: int = 4  # trades tried per plan at most (each builds one or two flights again)
 
 
 REBUILD_OVER_REFERENCE = 1.05  # a construction this much longer than the drone's reference tries the next too
@@ -94,23 +95,29 @@ def _swap_outliers(world: World, air: Airspace, allocation: Allocation, paths: l
     refs = [_reference_m(t) for t in allocation.tasks]
     ratio = [p.length_m / r if r > 0 else 1.0 for p, r in zip(paths, refs, strict=True)]
     pads = np.array([t.pad_m for t in allocation.tasks], float)
+    attempts = settings.swap_attempts
     for i in sorted(range(len(paths)), key=lambda k: -ratio[k]):
         if ratio[i] <= settings.swap_over or paths[i].dropped_presets:
             continue  # (a drone's ratio only drops in a trade, so the rest of the order holds)
         near = np.argsort(np.hypot(*(pads - pads[i]).T))[1:settings.swap_neighbours + 1]
         for j in near.tolist():
+            if attempts <= 0:
+                return allocation, paths
+            attempts -= 1
             traded = swap_shares(world, allocation, i, j)
             if traded is None:
                 continue
+            bar = max(ratio[i], ratio[j]) - 1e-3
             try:
                 pi = _shortest(air, traded.tasks[i], dev_m, settings.flat_quantiles)
+                ri = pi.length_m / _reference_m(traded.tasks[i])
+                if ri >= bar or pi.dropped_presets > paths[i].dropped_presets:
+                    continue  # no better for drone i: drone j's flight need not be built
                 pj = _shortest(air, traded.tasks[j], dev_m, settings.flat_quantiles)
             except NoSafePoint:
                 continue
-            if pi.dropped_presets > paths[i].dropped_presets or pj.dropped_presets > paths[j].dropped_presets:
-                continue
-            ri, rj = pi.length_m / _reference_m(traded.tasks[i]), pj.length_m / _reference_m(traded.tasks[j])
-            if max(ri, rj) < max(ratio[i], ratio[j]) - 1e-3:
+            rj = pj.length_m / _reference_m(traded.tasks[j])
+            if rj < bar and pj.dropped_presets <= paths[j].dropped_presets:
                 allocation, paths[i], paths[j], ratio[i], ratio[j] = traded, pi, pj, ri, rj
                 if ratio[i] <= settings.swap_over:
                     break
