@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -254,3 +255,16 @@ def test_a_construction_far_over_the_reference_is_built_again_and_the_shorter_ke
     tried.clear()
     lengths.update({1.0: 1.2 * ref, None: 1.3 * ref})
     assert trsco._shortest(air, task, 3.0, (1.0, None)).length_m == pytest.approx(1.2 * ref)
+
+
+def test_timing_gives_a_steep_leg_the_time_its_climb_or_descent_needs_but_not_the_pad_columns() -> None:
+    pts = np.array([[0, 0, 0], [0, 0, 20], [2, 0, 40], [12, 0, 40], [13, 0, 25], [20, 0, 23], [20, 0, 0]], float)
+    _, t = build.timed(pts, 5.0, climb_mps=2.5, descent_mps=1.5)
+    dt = np.diff(t)
+    assert dt[0] == pytest.approx(20.0 / 5.0) and dt[-1] == pytest.approx(23.0 / 5.0)  # take-off, landing
+    assert dt[1] == pytest.approx(20.0 / 2.5)  # 20 m up over 2 m: the climb rate decides
+    assert dt[2] == pytest.approx(10.0 / 5.0)  # level
+    assert dt[3] == pytest.approx(15.0 / 1.5)  # 15 m down over 1 m: the descent rate decides
+    assert dt[4] == pytest.approx(math.hypot(7.0, 2.0) / 5.0)  # shallow: the speed decides
+    _, t0 = build.timed(pts, 5.0)
+    assert np.diff(t0)[1] == pytest.approx(math.hypot(2.0, 20.0) / 5.0)  # no rates given: speed only

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from gcs_planner.planning.bench import paper_scenario
 from gcs_planner.planning.service import plan_scenario_full
 
@@ -75,3 +77,18 @@ def test_the_trades_tried_per_plan_are_bounded(monkeypatch) -> None:  # type: ig
     calls.clear()
     trsco.plan(world, given)
     assert 1 <= len(calls) <= trsco.TrscoSettings().swap_attempts
+
+
+def test_planned_legs_keep_to_the_vehicles_vertical_rates() -> None:
+    from gcs_planner.planning.trsco import TrscoSettings
+
+    rates = TrscoSettings()
+    out = plan_scenario_full(paper_scenario(5, 3), "trsco")
+    steep = 0
+    for d in out.plan.drones:
+        w, t = np.array(d.waypoints_m), np.array(d.times_s)
+        rise, dt = np.diff(w[:, 2])[1:-1], np.diff(t)[1:-1]  # the take-off and landing columns excepted
+        steep += int(np.sum(np.abs(rise) > 2.0))
+        assert np.all(rise <= rates.climb_mps * dt + 1e-6)
+        assert np.all(-rise <= rates.descent_mps * dt + 1e-6)
+    assert steep > 0  # the plan does climb and descend on its legs (the rates are not tested on level legs only)

@@ -46,6 +46,8 @@ class TrscoSettings:
     swap_over: float | None = 1.10  # a drone flying more than this x its reference tries its neighbours' shares
     swap_neighbours: int = 4
     swap_attempts: int = 4  # trades tried per plan at most (each builds one or two flights again)
+    climb_mps: float = 2.5  # vertical rates on a leg: ArduPilot WPNAV_SPEED_UP / WPNAV_SPEED_DN defaults (PX4
+    descent_mps: float = 1.5  # MPC_Z_V_AUTO_UP 3 / MPC_Z_V_AUTO_DN 1.5); planned at speed_factor of them too
 
 
 REBUILD_OVER_REFERENCE = 1.05  # a construction this much longer than the drone's reference tries the next too
@@ -160,7 +162,9 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
         allocation, paths = _swap_outliers(world, air, allocation, paths, lim.deviation_m, settings)
     marks["build_s"] = time.perf_counter() - started
     sep_m = lim.separation_m + settings.tracking_margin_m
-    timed_paths, delays, unscheduled = schedule(paths, speed * settings.speed_factor, sep_m)
+    f = settings.speed_factor
+    timed_paths, delays, unscheduled = schedule(paths, speed * f, sep_m, climb_mps=settings.climb_mps * f,
+                                                descent_mps=settings.descent_mps * f)
     times, presets, fixed = [], [], []
     for path, (pts, ts) in zip(paths, timed_paths, strict=True):
         pre = list(path.presets_m)
@@ -171,7 +175,8 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
         times.append(ts)
         presets.append(np.array([[np.nan, np.nan] if p is None else p for p in pre], dtype=float))
         fixed.append(np.array(fx, dtype=bool))
-    fleet: Fleet = make_fleet(times, presets, fixed, air, speed, sep_m, lim.deviation_m, settings.weights)
+    fleet: Fleet = make_fleet(times, presets, fixed, air, speed, sep_m, lim.deviation_m, settings.weights,
+                              settings.climb_mps, settings.descent_mps)
     x0 = np.concatenate([pts.ravel() for pts, _ in timed_paths])
     setup_s = time.perf_counter() - started
     marks["schedule_s"] = setup_s

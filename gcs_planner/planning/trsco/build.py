@@ -577,16 +577,24 @@ def _climb_point(air: Airspace, pad: tuple[float, float], target: np.ndarray) ->
     return (starts[int(np.argmax(ok))], True) if ok.any() else (starts[0], False)
 
 
-def timed(points: np.ndarray, speed_mps: float, start_delay_s: float = 0.0,
-          hover: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def timed(points: np.ndarray, speed_mps: float, start_delay_s: float = 0.0, hover: bool = True,
+          climb_mps: float = math.inf, descent_mps: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
     """Times at `speed_mps` along the points, after a start delay spent at the pad.
 
+    climb_mps, descent_mps: the vertical rates vehicles keep to on a leg (ArduPilot WPNAV_SPEED_UP / _DN, PX4
+    MPC_Z_V_AUTO_UP / _DN): a steep airborne leg takes as long as its climb or descent needs at those, or the
+    vehicles fall behind the fleet's timeline. The take-off and landing columns (first and last segment) keep
+    `speed_mps`: the mission encoder syncs the fleet after the take-off, and landing ends the flight.
     hover=True: the delay is a hover at the top of the climb (a repeated second point), so the take-off stays
     one vertical segment and a mission encoder can turn the repeat into a hold time. hover=False: the take-off
     itself is stretched over the delay (a slow vertical climb), for when hovering there is in someone's way.
     """
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    t = np.concatenate([[0.0], np.cumsum(seg / speed_mps)])
+    d = np.diff(points, axis=0)
+    seg = np.linalg.norm(d, axis=1) / speed_mps
+    if len(seg) > 2:
+        rise = d[1:-1, 2]
+        seg[1:-1] = np.maximum(seg[1:-1], np.maximum(rise / climb_mps, -rise / descent_mps))
+    t = np.concatenate([[0.0], np.cumsum(seg)])
     if start_delay_s > 0 and hover:
         pts = np.vstack([points[:2], points[1:]])
         return pts, np.concatenate([t[:2], t[1:] + start_delay_s])

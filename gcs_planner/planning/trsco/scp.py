@@ -82,13 +82,16 @@ class Fleet:
     time_span: float = 0.0
     time_keys: np.ndarray | None = field(default=None, repr=False, compare=False)
     all_times: np.ndarray | None = field(default=None, repr=False, compare=False)  # every drone's times, stacked
+    climb_mps: float = math.inf  # vertical rates on a leg (see `build.timed`); the pinned pad columns exempt
+    descent_mps: float = math.inf
 
     def split(self, x: np.ndarray) -> list[np.ndarray]:
         return [x[o:o + 3 * n].reshape(n, 3) for o, n in zip(self.offsets, self.sizes, strict=True)]
 
 
 def make_fleet(times: list[np.ndarray], presets: list[np.ndarray], fixed: list[np.ndarray], air: Airspace,
-               speed_mps: float, separation_m: float, deviation_m: float, weights: Weights = Weights()) -> Fleet:
+               speed_mps: float, separation_m: float, deviation_m: float, weights: Weights = Weights(),
+               climb_mps: float = math.inf, descent_mps: float = math.inf) -> Fleet:
     sizes = tuple(len(t) for t in times)
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
     offsets = tuple(int(3 * v) for v in starts)
@@ -112,7 +115,7 @@ def make_fleet(times: list[np.ndarray], presets: list[np.ndarray], fixed: list[n
     return Fleet(tuple(times), tuple(presets), tuple(fixed), offsets, sizes, air, speed_mps, separation_m,
                  deviation_m, weights, d1, d2, np.concatenate(seg_a).astype(int), np.concatenate(seg_dt),
                  all_presets, np.concatenate(fixed), pattern, of_d1, of_d2, track, time_origin=origin, time_span=span,
-                 time_keys=keys, all_times=np.concatenate(times))
+                 time_keys=keys, all_times=np.concatenate(times), climb_mps=climb_mps, descent_mps=descent_mps)
 
 
 def _stencil(first: np.ndarray, coefs: tuple[float, ...], n: int) -> sp.csr_matrix:
@@ -232,6 +235,10 @@ def violation(fleet: Fleet, x: np.ndarray) -> float:
         # constructed pad climb / descent and hover, as built)
         slow = (length >= MIN_LEG_M) & ~(fx[:-1] & fx[1:])
         v += float(np.maximum(MIN_SPEED_MPS * dt[slow] - length[slow], 0.0).sum())
+        rise = np.diff(pts[:, 2])[~(fx[:-1] & fx[1:])]
+        legs_dt = dt[~(fx[:-1] & fx[1:])]
+        v += float(np.maximum(rise - fleet.climb_mps * legs_dt, 0.0).sum()
+                   + np.maximum(-rise - fleet.descent_mps * legs_dt, 0.0).sum())
         m = ~np.isnan(pre[:, 0])
         dev = np.linalg.norm(pts[m, :2] - pre[m], axis=1)
         v += float(np.maximum(dev - fleet.deviation_m, 0.0).sum())
@@ -435,6 +442,20 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
         g_lo.append(low.T.ravel()[order])
         g_hi.append(half.T.ravel()[order])
         n_rows += 3 * k
+    # vertical rates: z_b - z_a within [-descent dt, climb dt] where the trust box could reach either bound
+    # (a bound the current segment already exceeds is widened to it: the current point stays feasible)
+    up = fleet.climb_mps * fleet.seg_dt * (1.0 - SPEED_ROW_MARGIN)
+    down = fleet.descent_mps * fleet.seg_dt * (1.0 - SPEED_ROW_MARGIN)
+    rise = d0[:, 2]
+    vert = free_seg & ((rise + 2.0 * r > up) | (-rise + 2.0 * r > down))
+    if vert.any():
+        sa, k = a_idx[vert], int(vert.sum())
+        rows.append(np.repeat(n_rows + np.arange(k), 2))
+        cols.append(np.stack([3 * sa + 2, 3 * sa + 5], axis=1).ravel())
+        vals.append(np.tile([-1.0, 1.0], k))
+        g_lo.append(np.minimum(-down[vert], rise[vert]))
+        g_hi.append(np.maximum(up[vert], rise[vert]))
+        n_rows += k
     speed_rows = n_rows
     # separation: per close pair and interval, one plane applied at both interval ends, one slack per interval
     reach = fleet.separation_m + 2.0 * _SQRT3 * r + SEP_MARGIN_M
