@@ -256,6 +256,8 @@ def _connect(air: Airspace, a: np.ndarray, b: np.ndarray, drone: int, what: str,
         over = (float(cost[raised]), None)
     ridge = _ridge(air, a, b)  # climbing and descending along the leg instead of at its ends
     if ridge is not None and (over is None or ridge[0] < over[0]):
+        if ridge[0] <= float(np.linalg.norm(b - a)) + DETOUR_WORTH_M:
+            return ridge[1]  # a hair over the straight leg: no detour can be much shorter
         over = ridge
     low = max(a[2], b[2])
     corner = _one_corner(air, a, b, low, exact_corners)
