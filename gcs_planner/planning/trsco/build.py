@@ -525,6 +525,9 @@ def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> lis
     if ridge is not None:
         if ridge[0] <= float(np.linalg.norm(target - base)) + DETOUR_WORTH_M:
             return _above_pad(pad, base, ridge[1])  # (nearly) the straight slope: nothing can be much shorter
+        if low + ridge[0] <= z0 + float(np.hypot(*(target[:2] - base[:2]))):
+            # no climb straight up to z0 or above and on can be shorter, nor a sidestep flown at a level
+            return _above_pad(pad, base, ridge[1])
         options.append((low + ridge[0], _above_pad(pad, base, ridge[1])))
     climb, clear = _climb_point(air, pad, target)
     if clear:
