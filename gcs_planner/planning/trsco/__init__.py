@@ -44,8 +44,8 @@ class TrscoSettings:
     optimise: bool = True
     flat_quantiles: tuple[float | None, ...] = (1.0, None)
     swap_over: float | None = 1.10  # a drone flying more than this x its reference tries its neighbours' shares
-    swap_neighbours: int = 4
-    swap_attempts: int = 4  # trades tried per plan at most (each builds one or two flights again)
+    swap_neighbours: int = 2
+    swap_attempts: int = 2  # trades tried per plan at most (each builds one or two flights again)
     climb_mps: float = 2.5  # vertical rates on a leg: ArduPilot WPNAV_SPEED_UP / WPNAV_SPEED_DN defaults (PX4
     descent_mps: float = 1.5  # MPC_Z_V_AUTO_UP 3 / MPC_Z_V_AUTO_DN 1.5); planned at speed_factor of them too
 
