@@ -101,8 +101,8 @@ def _swap_outliers(world: World, air: Airspace, allocation: Allocation, paths: l
     for i in sorted(range(len(paths)), key=lambda k: -ratio[k]):
         if ratio[i] <= settings.swap_over or paths[i].dropped_presets:
             continue  # (a drone's ratio only drops in a trade, so the rest of the order holds)
-        near = np.argsort(np.hypot(*(pads - pads[i]).T))[1:settings.swap_neighbours + 1]
-        for j in near.tolist():
+        near = [j for j in np.argsort(np.hypot(*(pads - pads[i]).T), kind="stable").tolist() if j != i]
+        for j in near[:settings.swap_neighbours]:
             if attempts <= 0:
                 return allocation, paths
             attempts -= 1
