@@ -230,12 +230,12 @@ def test_a_pad_leg_climbs_on_its_way_instead_of_straight_up(tmp_path: Path) -> N
 def test_a_construction_far_over_the_reference_is_built_again_and_the_shorter_kept(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import gcs_planner.planning.trsco as trsco
-    from gcs_planner.world.allocation import DroneTask
+    from gcs_planner.world.allocation import DroneTask, reference_length_m
 
     air = build_airspace(synthetic_world(tmp_path, np.zeros((N, N)), 1, [[-5.0, 5.0]]))
     presets = tuple((float(x), 5.0, 21.0) for x in range(2, 26, 2))
     task = DroneTask(0, (-5.0, 5.0), (), presets)
-    ref = trsco._reference_m(task)
+    ref = reference_length_m(task)
     assert ref == pytest.approx(2 * 21.0 + 2 * 29.0)
     lengths = {1.0: 0.0, None: 0.0}
     tried: list[float | None] = []

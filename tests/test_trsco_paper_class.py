@@ -24,8 +24,8 @@ def test_paper_class_plan_is_verified_and_keeps_coverage() -> None:
 def test_a_drone_far_over_its_reference_trades_shares_and_the_plan_flies_the_traded_allocation() -> None:
     import math
 
-    from gcs_planner.planning.trsco import TrscoSettings, _reference_m, plan
-    from gcs_planner.world.allocation import allocate
+    from gcs_planner.planning.trsco import TrscoSettings, plan
+    from gcs_planner.world.allocation import allocate, reference_length_m
     from gcs_planner.world.world import build_world
 
     scen = paper_scenario(5, 16)  # the matching sends one drone across the city: 1.63 x its reference
@@ -35,7 +35,7 @@ def test_a_drone_far_over_its_reference_trades_shares_and_the_plan_flies_the_tra
     def worst(result, alloc) -> float:  # type: ignore[no-untyped-def]
         flown = {d.id: sum(math.dist(p, q) for p, q in zip(d.waypoints_m, d.waypoints_m[1:], strict=False))
                  for d in result.drones}
-        return max(flown[t.id] / _reference_m(t) for t in alloc.tasks)
+        return max(flown[t.id] / reference_length_m(t) for t in alloc.tasks)
 
     kept = plan(world, given, settings=TrscoSettings(swap_over=None))
     assert kept.allocation is None and worst(kept, given) > 1.5

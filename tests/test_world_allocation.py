@@ -146,6 +146,8 @@ def test_reference_flight_is_pad_to_pad_at_fleet_speed() -> None:
     assert f.times_s[0] == 3.0
     speed = np.linalg.norm(np.diff(w, axis=0), axis=1) / np.diff(f.times_s)
     assert speed == pytest.approx(world.scenario.fleet.speed_mps)
+    from gcs_planner.world.allocation import reference_length_m
+    assert reference_length_m(task) == pytest.approx(float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum()))
 
 
 def test_the_cheap_clearance_floor_bound_is_never_below_the_exact_floor() -> None:

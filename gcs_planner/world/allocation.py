@@ -229,6 +229,7 @@ def _hand_over_pockets(groups: list[np.ndarray], passable: np.ndarray) -> list[n
         return groups
     return [np.argwhere(owner == k) for k in range(len(groups))]
 
+
 def _layers(world: World) -> list[float]:
     """Up to three sweep altitudes, separation_m + 1 m apart, from altitude_min + 1 m, all below altitude_max - 1 m."""
     lim = world.scenario.limits
@@ -733,12 +734,25 @@ def reference_flight(world: World, task: DroneTask, start_time_s: float = 0.0) -
     Times follow fleet.speed_mps from `start_time_s` (the drone waits on its pad before). The climb goes to the
     first preset's altitude and the descent starts from the last one's. Not checked for safety.
     """
-    px, py = task.pad_m
     pres = task.presets_m
-    wps: list[Point3] = [(px, py, 0.0), (px, py, pres[0][2]), *pres, (px, py, pres[-1][2]), (px, py, 0.0)]
+    wps = _reference_waypoints(task)
     marks: list[Point2 | None] = [None, None, *[(p[0], p[1]) for p in pres], None, None]
     speed = world.scenario.fleet.speed_mps
     times = [start_time_s]
     for a, b in zip(wps[:-1], wps[1:], strict=True):
         times.append(times[-1] + math.dist(a, b) / speed)
     return DroneTrajectory(task.id, task.pad_m, tuple(wps), tuple(times), tuple(marks))
+
+
+def _reference_waypoints(task: DroneTask) -> list[Point3]:
+    """pad (z 0) -> above the pad at the first preset's altitude -> the presets -> above the pad at the last
+    one's -> pad: the polyline of `reference_flight`."""
+    px, py = task.pad_m
+    pres = task.presets_m
+    return [(px, py, 0.0), (px, py, pres[0][2]), *pres, (px, py, pres[-1][2]), (px, py, 0.0)]
+
+
+def reference_length_m(task: DroneTask) -> float:
+    """Length of `reference_flight`'s polyline (no world needed: the planner measures its flights against it)."""
+    wps = _reference_waypoints(task)
+    return float(sum(math.dist(a, b) for a, b in zip(wps, wps[1:], strict=False)))

@@ -26,7 +26,7 @@ from gcs_planner.planning.trsco.build import NoSafePoint, Path, build_path
 from gcs_planner.planning.trsco.region import RegionSettings, trust_region
 from gcs_planner.planning.trsco.schedule import schedule
 from gcs_planner.planning.trsco.scp import Fleet, Weights, make_fleet, objective, solve_step, violation
-from gcs_planner.world.allocation import Allocation, DroneTask, swap_shares
+from gcs_planner.world.allocation import Allocation, DroneTask, reference_length_m, swap_shares
 from gcs_planner.world.world import World
 
 
@@ -53,14 +53,6 @@ class TrscoSettings:
 REBUILD_OVER_REFERENCE = 1.05  # a construction this much longer than the drone's reference tries the next too
 
 
-def _reference_m(task: DroneTask) -> float:
-    """Length of the drone's reference polyline: pad -> climb -> presets -> back -> descent (obstacles ignored)."""
-    pad, pres = task.pad_m, task.presets_m
-    pts = [(pad[0], pad[1], 0.0), (pad[0], pad[1], pres[0][2]), *pres, (pad[0], pad[1], pres[-1][2]),
-           (pad[0], pad[1], 0.0)]
-    return float(sum(math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False)))
-
-
 def _shortest(air: Airspace, task: DroneTask, dev_m: float, quantiles: tuple[float | None, ...]) -> Path:
     """The first construction that reaches every preset within REBUILD_OVER_REFERENCE of the drone's reference,
     else the one skipping fewest presets, then the shortest, of all tried.
@@ -71,7 +63,7 @@ def _shortest(air: Airspace, task: DroneTask, dev_m: float, quantiles: tuple[flo
     """
     best: Path | None = None
     error: NoSafePoint | None = None
-    good_m = REBUILD_OVER_REFERENCE * _reference_m(task) if task.presets_m else math.inf
+    good_m = REBUILD_OVER_REFERENCE * reference_length_m(task) if task.presets_m else math.inf
     for q in quantiles:
         if best is not None and best.dropped_presets == 0 and best.length_m <= good_m:
             break
@@ -94,13 +86,13 @@ def _swap_outliers(world: World, air: Airspace, allocation: Allocation, paths: l
     shares with the drones of the nearest pads (`swap_shares`); a trade is kept when the worse of the two drones'
     ratios drops. The pad matching minimises an estimate over the whole fleet; this looks at the flights built."""
     assert settings.swap_over is not None
-    refs = [_reference_m(t) for t in allocation.tasks]
+    refs = [reference_length_m(t) for t in allocation.tasks]
     ratio = [p.length_m / r if r > 0 else 1.0 for p, r in zip(paths, refs, strict=True)]
     pads = np.array([t.pad_m for t in allocation.tasks], float)
     attempts = settings.swap_attempts
     for i in sorted(range(len(paths)), key=lambda k: -ratio[k]):
         if ratio[i] <= settings.swap_over or paths[i].dropped_presets:
-            continue  # (a drone's ratio only drops in a trade, so the rest of the order holds)
+            continue  # (the order is fixed at the start; a drone is judged by its ratio when its turn comes)
         near = [j for j in np.argsort(np.hypot(*(pads - pads[i]).T), kind="stable").tolist() if j != i]
         for j in near[:settings.swap_neighbours]:
             if attempts <= 0:
@@ -112,13 +104,13 @@ def _swap_outliers(world: World, air: Airspace, allocation: Allocation, paths: l
             bar = max(ratio[i], ratio[j]) - 1e-3
             try:
                 pi = _shortest(air, traded.tasks[i], dev_m, settings.flat_quantiles)
-                ri = pi.length_m / _reference_m(traded.tasks[i])
+                ri = pi.length_m / reference_length_m(traded.tasks[i])
                 if ri >= bar or pi.dropped_presets > paths[i].dropped_presets:
                     continue  # no better for drone i: drone j's flight need not be built
                 pj = _shortest(air, traded.tasks[j], dev_m, settings.flat_quantiles)
             except NoSafePoint:
                 continue
-            rj = pj.length_m / _reference_m(traded.tasks[j])
+            rj = pj.length_m / reference_length_m(traded.tasks[j])
             if rj < bar and pj.dropped_presets <= paths[j].dropped_presets:
                 allocation, paths[i], paths[j], ratio[i], ratio[j] = traded, pi, pj, ri, rj
                 if ratio[i] <= settings.swap_over:

@@ -250,27 +250,33 @@ class Airspace:
         and the floor over each piece between them (inf off the raster). Flying at or above the floor over each
         piece is what `deficits` calls clear."""
         a = np.asarray(a_xy, float)[:2]
-        b = np.asarray(b_xy, float)[:2]
-        o = np.asarray(self.origin_m, float)
+        t, u, v = self._pieces(a, np.asarray(b_xy, float)[:2])
+        if t.size < 2:
+            return np.array([0.0, 1.0]), np.array([self.floor_at(float(a[0]), float(a[1]))])
+        nu, nv = self.shape
+        inside = (u >= 0) & (v >= 0) & (u < nu) & (v < nv)
+        floors = np.full(u.size, np.inf)
+        floors[inside] = self.floor_m[u[inside], v[inside]]
+        return t, floors
+
+    def _pieces(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The segment a -> b (x, y used) cut at every grid line it crosses: breakpoints t (0 .. 1) and, per piece
+        between them, the fine cell (u, v) it lies in (its midpoint's; may be off the raster)."""
+        ox, oy = self.origin_m
         h = self.h_m
         d = b - a
         ts = [np.array([0.0, 1.0])]
-        for k in (0, 1):
+        for k, o in ((0, ox), (1, oy)):
             if abs(d[k]) > 1e-12:
-                g0, g1 = sorted(((a[k] - o[k]) / h, (b[k] - o[k]) / h))
+                g0, g1 = sorted(((a[k] - o) / h, (b[k] - o) / h))
                 lines = np.arange(math.ceil(g0), math.floor(g1) + 1, dtype=float)
-                ts.append((lines * h + o[k] - a[k]) / d[k])
+                if lines.size:
+                    ts.append((lines * h + o - a[k]) / d[k])
         t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
-        if t.size < 2:
-            return np.array([0.0, 1.0]), np.array([self.floor_at(float(a[0]), float(a[1]))])
         tm = 0.5 * (t[:-1] + t[1:])
-        u = np.floor((a[0] + tm * d[0] - o[0]) / h).astype(np.int64)
-        v = np.floor((a[1] + tm * d[1] - o[1]) / h).astype(np.int64)
-        nu, nv = self.shape
-        inside = (u >= 0) & (v >= 0) & (u < nu) & (v < nv)
-        floors = np.full(tm.size, np.inf)
-        floors[inside] = self.floor_m[u[inside], v[inside]]
-        return t, floors
+        u = np.floor((a[0] + tm * d[0] - ox) / h).astype(np.int64)
+        v = np.floor((a[1] + tm * d[1] - oy) / h).astype(np.int64)
+        return t, u, v
 
     def clear_many(self, a: np.ndarray, b: np.ndarray, deficits: np.ndarray | None = None) -> np.ndarray:
         """Batched `clear`: the raster for all segments at once, one batched exact test where it says no."""
@@ -295,27 +301,14 @@ class Airspace:
         """
         if raster is None:
             return float(self.deficits(np.asarray(a, float)[None, :], np.asarray(b, float)[None, :])[0])
-        ox, oy = self.origin_m
-        h = self.h_m
-        d = b - a
-        ts = [np.array([0.0, 1.0])]
-        for k, o in ((0, ox), (1, oy)):
-            if abs(d[k]) > 1e-12:
-                g0, g1 = sorted(((a[k] - o) / h, (b[k] - o) / h))
-                lines = np.arange(math.ceil(g0), math.floor(g1) + 1, dtype=float)
-                if lines.size:
-                    ts.append((lines * h + o - a[k]) / d[k])
-        t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
-        z = a[2] + t * d[2]
+        t, u, v = self._pieces(a, b)
+        z = a[2] + t * (b[2] - a[2])
         zmin = np.minimum(z[:-1], z[1:]) if t.size > 1 else z[:1]
         nu, nv = self.shape
         grid = self.floor_m if raster is None else raster
         worst = -math.inf
         # each sub-interval lies in one cell (its midpoint's); the end points are checked in every touching cell
         if t.size > 1:
-            tm = 0.5 * (t[:-1] + t[1:])
-            u = np.floor((a[0] + tm * d[0] - ox) / h).astype(np.int64)
-            v = np.floor((a[1] + tm * d[1] - oy) / h).astype(np.int64)
             if np.any((u < 0) | (v < 0) | (u >= nu) | (v >= nv)):
                 return math.inf
             worst = float(np.max(grid[u, v] - zmin))

@@ -201,13 +201,18 @@ def _draped(air: Airspace, a: np.ndarray, b: np.ndarray,
             way: tuple[float, list[np.ndarray]]) -> tuple[float, list[np.ndarray]]:
     """A detour flown at one level (a corner, a route; its points between a and b) or the same polyline draped
     over what lies under it (`_drape`), whichever is shorter."""
-    via = [p[:2] for p in way[1] if np.hypot(*(p[:2] - a[:2])) > 1e-9 and np.hypot(*(p[:2] - b[:2])) > 1e-9]
+    via = _via(way[1], a, b)
     xy = np.array([a[:2], *via, b[:2]])
     horizontal = float(np.hypot(*np.diff(xy, axis=0).T).sum())
     if way[0] - math.hypot(horizontal, b[2] - a[2]) < DRAPE_WORTH_M:
         return way  # no draping of this polyline can be much shorter (a level way between ends at its level)
     draped = _drape(air, a, b, via)
     return draped if draped is not None and draped[0] < way[0] else way
+
+
+def _via(pts: list[np.ndarray], a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
+    """The (x, y) of a detour's points off the columns of its ends a and b: the polyline `_drape` follows."""
+    return [p[:2] for p in pts if np.hypot(*(p[:2] - a[:2])) > 1e-9 and np.hypot(*(p[:2] - b[:2])) > 1e-9]
 
 
 def _not_at_ends(pts: list[np.ndarray], a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
@@ -539,9 +544,7 @@ def _pad_leg(air: Airspace, pad: tuple[float, float], target: np.ndarray) -> lis
                 level = float(corner[1][-1][2])  # every point of a one-corner detour is at its level
                 above_pad = np.array([pad[0], pad[1], level])
                 options.append((z0 + corner[0], [above_pad, *_not_at_ends(corner[1], above_pad, target)]))
-                via = [p[:2] for p in corner[1] if np.hypot(*(p[:2] - base[:2])) > 1e-9
-                       and np.hypot(*(p[:2] - target[:2])) > 1e-9]
-                draped = _drape(air, base, target, via)
+                draped = _drape(air, base, target, _via(corner[1], base, target))
                 if draped is not None:
                     options.append((low + draped[0], _above_pad(pad, base, draped[1])))
     if not clear and options:  # the caller would connect the climb (`_connect`: raises, detours, routes)

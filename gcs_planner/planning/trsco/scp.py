@@ -233,10 +233,11 @@ def violation(fleet: Fleet, x: np.ndarray) -> float:
         v += float(np.maximum(length - fleet.speed_mps * dt, 0.0).sum())
         # too slow: a leg of at least MIN_LEG_M below MIN_SPEED_MPS (legs between two pinned points are the
         # constructed pad climb / descent and hover, as built)
-        slow = (length >= MIN_LEG_M) & ~(fx[:-1] & fx[1:])
+        legs = ~(fx[:-1] & fx[1:])
+        slow = (length >= MIN_LEG_M) & legs
         v += float(np.maximum(MIN_SPEED_MPS * dt[slow] - length[slow], 0.0).sum())
-        rise = np.diff(pts[:, 2])[~(fx[:-1] & fx[1:])]
-        legs_dt = dt[~(fx[:-1] & fx[1:])]
+        rise = np.diff(pts[:, 2])[legs]
+        legs_dt = dt[legs]
         v += float(np.maximum(rise - fleet.climb_mps * legs_dt, 0.0).sum()
                    + np.maximum(-rise - fleet.descent_mps * legs_dt, 0.0).sum())
         m = ~np.isnan(pre[:, 0])
