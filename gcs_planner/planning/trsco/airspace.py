@@ -22,6 +22,7 @@ from gcs_planner.world.world import World
 
 _TOO_LONG: list[tuple[float, float]] = []  # `_route`'s answer "longer than the caller's bound" (identity)
 _TINY = 1e-9
+_ON_LINE = np.array([-1e-9, 1e-9])  # an end within this of a grid line touches the cells on both sides
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,7 +42,8 @@ class Airspace:
     _graphs: dict[tuple[float, int], tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False,
                                                                              compare=False)
     _flat: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
-    _padded: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _padded: tuple[np.ndarray, float, np.ndarray, float, float, float, np.ndarray] | None = field(
+        default=None, repr=False, compare=False)
     _rects: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _routes: dict[tuple[float, ...], list[tuple[float, float]] | None] = field(default_factory=dict, repr=False,
                                                                                 compare=False)
@@ -197,52 +199,68 @@ class Airspace:
         res[ok] = np.isinf(self.blocked_m[u[ok], v[ok]])
         return res
 
+    def _ring(self) -> tuple[np.ndarray, float, np.ndarray, float, float, float, np.ndarray]:
+        """`deficits`' static data (built once): the raster with a ring of +inf around it, flattened, its row
+        stride, the origin, 1 / h, the raster's shape and column numbers 0, 1, 2, ..."""
+        if self._padded is None:
+            nu, nv = self.shape
+            grid = np.pad(self.floor_m, 1, constant_values=np.inf)
+            object.__setattr__(self, "_padded", (grid.ravel(), float(grid.shape[1]), np.asarray(self.origin_m, float),
+                                                 1.0 / self.h_m, float(nu), float(nv),
+                                                 np.arange(max(nu, nv) + 3, dtype=float)))
+        return self._padded  # type: ignore[return-value]
+
     def deficits(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Batched `segment_deficit` for segments a[i] -> b[i] (m x 3 arrays); same exact raster test."""
+        """Batched `segment_deficit` for segments a[i] -> b[i] (m x 3 arrays); same exact raster test.
+
+        Most callers pass a handful of segments, so the numpy call count is what it costs: grid units throughout,
+        one flat gather per part, the +inf ring instead of bounds tests (an end off the raster touches it; the
+        segment between two ends on it stays on it).
+        """
         a = np.asarray(a, float)
         b = np.asarray(b, float)
         m = a.shape[0]
         if m == 0:
             return np.zeros(0)
-        if self._padded is None:
-            object.__setattr__(self, "_padded", np.pad(self.floor_m, 1, constant_values=np.inf))
-        grid = self._padded
-        h = self.h_m
-        o2 = np.asarray(self.origin_m, float)
-        top = np.array([self.shape[0] + 1, self.shape[1] + 1], float)  # last index of the padded raster
-        d = b - a
-        # both axes at once (m x 2 x width): the call's fixed overhead is what most callers pay
-        lo2 = (np.minimum(a[:, :2], b[:, :2]) - o2) / h
-        hi2 = (np.maximum(a[:, :2], b[:, :2]) - o2) / h
-        first = np.ceil(lo2)
-        moving = np.abs(d[:, :2]) > 1e-12
-        count = np.where(moving, np.maximum(np.floor(hi2) - first + 1, 0), 0).astype(np.int64)
-        width = int(count.max())
-        if width:
-            col = np.arange(width)
-            dk = np.where(moving, d[:, :2], 1.0)
-            tc = ((first[:, :, None] + col) * h + o2[None, :, None] - a[:, :2, None]) / dk[:, :, None]
-            tc = np.minimum(np.maximum(np.where(col < count[:, :, None], tc, 1.0), 0.0), 1.0)
-            wx, wy = count.max(axis=0)  # each axis only as wide as it needs (the sort is the big cost)
-            t = np.concatenate([np.zeros((m, 1)), np.ones((m, 1)), tc[:, 0, :wx], tc[:, 1, :wy]], axis=1)
+        flat, stride, o2, inv, nu, nv, cols = self._ring()
+        e = np.concatenate((a, b))
+        g = (e[:, :2] - o2) * inv  # both ends in grid units
+        ga, gb = g[:m], g[m:]
+        dg = gb - ga
+        first = np.ceil(np.minimum(ga, gb))  # the first grid line crossed per axis, and how many
+        count = np.floor(np.maximum(ga, gb)) - first + 1.0
+        wx, wy = (int(w) for w in count.max(axis=0))
+        za = a[:, 2:3]
+        dz = b[:, 2:3] - za
+        base = stride + 1.0  # flat index of raster cell (0, 0) in the ringed grid
+        if wx or wy:
+            # breakpoints: 0, 1 and every grid-line crossing (the unused columns of a row at 1: empty pieces)
+            step = np.where(dg == 0.0, np.inf, dg)
+            t = np.empty((m, 2 + wx + wy))
+            t[:, :2] = (0.0, 1.0)
+            for k, lo, w in ((0, 2, wx), (1, 2 + wx, wy)):
+                if w:
+                    tk = t[:, lo:lo + w]
+                    np.divide(first[:, k:k + 1] + cols[:w] - ga[:, k:k + 1], step[:, k:k + 1], out=tk)
+                    tk[cols[:w] >= count[:, k:k + 1]] = 1.0
             t.sort(axis=1)
+            z = za + t * dz
+            zmin = np.minimum(z[:, :-1], z[:, 1:])  # the lowest point of each piece, and the cell it lies in
+            tm = (t[:, :-1] + t[:, 1:]) * 0.5
+            idx = np.floor(ga[:, 0:1] + tm * dg[:, 0:1]) * stride
+            idx += np.floor(ga[:, 1:2] + tm * dg[:, 1:2])
+            idx += base
+            worst = (flat.take(idx.astype(np.int64), mode="clip") - zmin).max(axis=1)
         else:
-            t = np.tile(np.array([0.0, 1.0]), (m, 1))
-        z = a[:, 2:3] + t * d[:, 2:3]
-        zmin = np.minimum(z[:, :-1], z[:, 1:])
-        tm = 0.5 * (t[:, :-1] + t[:, 1:])
-        # indices into the raster padded with one ring of +inf (off the raster = not clear)
-        ox, oy = self.origin_m
-        u = np.minimum(np.maximum(np.floor((a[:, 0:1] + tm * d[:, 0:1] - ox) / h) + 1, 0), top[0]).astype(np.int64)
-        v = np.minimum(np.maximum(np.floor((a[:, 1:2] + tm * d[:, 1:2] - oy) / h) + 1, 0), top[1]).astype(np.int64)
-        worst = np.max(grid[u, v] - zmin, axis=1)
-        # end points: every fine cell they touch (they may sit on a grid line)
-        ends = np.vstack([a, b])
-        g = (ends[:, :2] - o2) / h
-        lo_i = np.minimum(np.maximum(np.floor(g - 1e-9) + 1, 0), top).astype(np.int64)
-        hi_i = np.minimum(np.maximum(np.floor(g + 1e-9) + 1, 0), top).astype(np.int64)
-        f = np.maximum(np.maximum(grid[lo_i[:, 0], lo_i[:, 1]], grid[lo_i[:, 0], hi_i[:, 1]]),
-                       np.maximum(grid[hi_i[:, 0], lo_i[:, 1]], grid[hi_i[:, 0], hi_i[:, 1]])) - ends[:, 2]
+            idx = np.floor(ga[:, 0] + 0.5 * dg[:, 0]) * stride + np.floor(ga[:, 1] + 0.5 * dg[:, 1]) + base
+            worst = flat.take(idx.astype(np.int64), mode="clip") - np.minimum(a[:, 2], b[:, 2])
+        # end points: every fine cell they touch (they may sit on a grid line); off the raster: the ring
+        u = np.floor(g[:, 0:1] + _ON_LINE)
+        v = np.floor(g[:, 1:2] + _ON_LINE)
+        np.minimum(np.maximum(u, -1.0, out=u), nu, out=u)
+        np.minimum(np.maximum(v, -1.0, out=v), nv, out=v)
+        idx = (u * stride)[:, :, None] + v[:, None, :] + base
+        f = flat.take(idx.astype(np.int64)).reshape(2 * m, 4).max(axis=1) - e[:, 2]
         return np.maximum(worst, np.maximum(f[:m], f[m:]))
 
     def floor_profile(self, a_xy: np.ndarray, b_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
