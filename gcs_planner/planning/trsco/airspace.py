@@ -161,8 +161,7 @@ class Airspace:
         reach = self.clearance_m + 1e-6
         s_lo = np.minimum(a, b) - reach
         s_hi = np.maximum(a, b) + reach
-        seg, box = np.nonzero(np.all((lo[None, :, :] <= s_hi[:, None, :]) & (hi[None, :, :] >= s_lo[:, None, :]),
-                                     axis=2))
+        seg, box = np.nonzero(((lo <= s_hi[:, None, :]) & (hi >= s_lo[:, None, :])).all(axis=2))
         if seg.size:
             np.minimum.at(out, seg, np.sqrt(_segment_box_dist2(a[seg], b[seg], lo[box], hi[box])))
         return out
@@ -617,34 +616,30 @@ def _touch(lab: np.ndarray, u: int, v: int) -> set[int]:
 
 
 def _segment_box_dist2(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Exact squared distance from segment a[i]->b[i] to box [lo_i, hi_i], per row (a, b: rows or one 3-vector).
+    """Exact squared distance from segment a[i]->b[i] to box [lo_i, hi_i], per row (all m x 3).
 
     Along the segment the squared distance is a convex piecewise quadratic whose pieces change where the point
     crosses a face plane; its minimum is at an end, a break point, or a piece's own stationary point.
     """
     m = lo.shape[0]
-    a = np.broadcast_to(np.asarray(a, float), (m, 3))
-    b = np.broadcast_to(np.asarray(b, float), (m, 3))
     d = b - a
-    with np.errstate(divide="ignore", invalid="ignore"):
-        brk = np.concatenate([(lo - a) / d, (hi - a) / d], axis=1)  # m x 6
-    brk = np.where(np.isfinite(brk), np.minimum(np.maximum(brk, 0.0), 1.0), 0.0)
-    s = np.concatenate([np.zeros((m, 1)), brk, np.ones((m, 1))], axis=1)  # m x 8
+    d6 = np.concatenate((d, d), axis=1)
+    brk = np.divide(np.concatenate((lo - a, hi - a), axis=1), d6, out=np.zeros((m, 6)), where=d6 != 0.0)
+    s = np.empty((m, 8))  # 0, the six face crossings (clipped to the segment), 1
+    s[:, 0], s[:, 7] = 0.0, 1.0
+    np.minimum(np.maximum(brk, 0.0, out=s[:, 1:7]), 1.0, out=s[:, 1:7])
     s.sort(axis=1)
-    a3, d3 = a[:, None, :], d[:, None, :]
+    a3, d3, lo3, hi3 = a[:, None, :], d[:, None, :], lo[:, None, :], hi[:, None, :]
     mid = 0.5 * (s[:, :-1] + s[:, 1:])
-    pm = a3 + mid[:, :, None] * d3
-    below = pm < lo[:, None, :]
-    above = pm > hi[:, None, :]
-    bound = np.where(below, lo[:, None, :], np.where(above, hi[:, None, :], 0.0))
-    active = below | above
-    num = -np.sum(np.where(active, d3 * (a3 - bound), 0.0), axis=2)
-    den = np.sum(np.where(active, d3 ** 2, 0.0), axis=2)
-    star = np.where(den > 1e-18, num / np.where(den > 1e-18, den, 1.0), mid)
-    star = np.minimum(np.maximum(star, s[:, :-1]), s[:, 1:])
-    t = np.concatenate([s, star], axis=1)  # every candidate minimiser, evaluated at once
-    p = a3 + t[:, :, None] * d3
-    g = np.maximum(np.maximum(lo[:, None, :] - p, p - hi[:, None, :]), 0.0)
+    pm = a3 + mid[:, :, None] * d3  # per piece, which faces are active (the point below lo or above hi)
+    below = pm < lo3
+    active = below | (pm > hi3)
+    dd = np.where(active, d3, 0.0)
+    den = np.einsum("ijk,ijk->ij", dd, dd)
+    star = np.divide(-np.einsum("ijk,ijk->ij", dd, a3 - np.where(below, lo3, hi3)), den, out=mid, where=den > 1e-18)
+    np.minimum(np.maximum(star, s[:, :-1], out=star), s[:, 1:], out=star)
+    p = a3 + np.concatenate((s, star), axis=1)[:, :, None] * d3  # every candidate minimiser, evaluated at once
+    g = np.maximum(np.maximum(lo3 - p, p - hi3), 0.0)
     return np.einsum("ijk,ijk->ij", g, g).min(axis=1)
 
 
