@@ -268,3 +268,24 @@ def test_timing_gives_a_steep_leg_the_time_its_climb_or_descent_needs_but_not_th
     assert dt[4] == pytest.approx(math.hypot(7.0, 2.0) / 5.0)  # shallow: the speed decides
     _, t0 = build.timed(pts, 5.0)
     assert np.diff(t0)[1] == pytest.approx(math.hypot(2.0, 20.0) / 5.0)  # no rates given: speed only
+
+
+def test_the_routing_grid_graph_has_every_step_between_free_cells_and_no_cut_corner() -> None:
+    from gcs_planner.planning.trsco.airspace import _grid_graph
+
+    rng = np.random.default_rng(3)
+    free = rng.random((9, 7)) > 0.35
+    g = _grid_graph(free, 0.5).tocoo()
+    got = {(int(r), int(c)): float(w) for r, c, w in zip(g.row, g.col, g.data, strict=True)}
+    want = {}
+    nu, nv = free.shape
+    for u in range(nu):
+        for v in range(nv):
+            for du in (-1, 0, 1):
+                for dv in (-1, 0, 1):
+                    uu, vv = u + du, v + dv
+                    if (du or dv) and 0 <= uu < nu and 0 <= vv < nv and free[u, v] and free[uu, vv] \
+                            and (not (du and dv) or (free[uu, v] and free[u, vv])):
+                        want[(u * nv + v, uu * nv + vv)] = 0.5 * math.hypot(du, dv)
+    assert got == pytest.approx(want)
+    assert 40 < len(want) < 8 * free.size  # some steps exist, some are refused

@@ -643,33 +643,36 @@ def _segment_box_dist2(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndar
     return np.einsum("ijk,ijk->ij", g, g).min(axis=1)
 
 
+_STEPS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))  # in increasing flat offset
+
+
 def _grid_graph(free: np.ndarray, h: float) -> csr_matrix:
     """8-connected graph over free cells; a diagonal step needs both cells beside it free (no corner cutting).
 
-    Symmetric (each edge stored both ways), for `csgraph.dijkstra(..., directed=True)`.
+    Symmetric (each edge stored both ways), for `csgraph.dijkstra(..., directed=True)`. Built straight in CSR
+    form: per cell its usable steps in increasing neighbour order (no COO sort; the whole raster's graph is
+    built per routing level).
     """
     nu, nv = free.shape
-    idx = np.arange(nu * nv).reshape(nu, nv)
-
-    def src(n: int, d: int) -> slice:
-        return slice(max(0, -d), n - max(0, d))
-
-    def dst(n: int, d: int) -> slice:
-        return slice(max(0, d), n - max(0, -d))
-
-    rows, cols, w = [], [], []
-    for du, dv in ((1, 0), (0, 1), (1, 1), (1, -1)):
-        su, sv, tu, tv = src(nu, du), src(nv, dv), dst(nu, du), dst(nv, dv)
-        ok = free[su, sv] & free[tu, tv]
+    n = nu * nv
+    ring = np.zeros((nu + 2, nv + 2), bool)
+    ring[1:-1, 1:-1] = free
+    ok = np.empty((n, len(_STEPS)), bool)
+    weight = np.empty(len(_STEPS))
+    shift = np.empty(len(_STEPS), np.int64)
+    for k, (du, dv) in enumerate(_STEPS):
+        step = free & ring[1 + du:nu + 1 + du, 1 + dv:nv + 1 + dv]
         if du and dv:
-            ok &= free[tu, sv] & free[su, tv]
-        rows.append(idx[su, sv][ok])
-        cols.append(idx[tu, tv][ok])
-        w.append(np.full(int(ok.sum()), h * math.hypot(du, dv)))
-    r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
-    # both directions stored: Dijkstra runs as directed on it (undirected mode would symmetrise on every call)
-    return csr_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]), np.concatenate([c, r]))),
-                      shape=(nu * nv, nu * nv))
+            step &= ring[1 + du:nu + 1 + du, 1:-1] & ring[1:-1, 1 + dv:nv + 1 + dv]
+        ok[:, k] = step.ravel()
+        weight[k] = h * math.hypot(du, dv)
+        shift[k] = du * nv + dv
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(ok.sum(axis=1), out=indptr[1:])
+    cell, k = np.nonzero(ok)
+    graph = csr_matrix((weight[k], cell + shift[k], indptr), shape=(n, n))
+    graph.has_sorted_indices = True
+    return graph
 
 
 def build_airspace(world: World) -> Airspace:
