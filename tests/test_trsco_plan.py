@@ -90,12 +90,12 @@ def test_box_floors_from_the_sparse_table_equal_the_brute_force_max(tmp_path: Pa
 
 
 def test_building_boxes_cover_every_built_cell_once_at_its_height() -> None:
-    from gcs_planner.planning.trsco.airspace import _merge_cells
+    from gcs_planner.world.floors import building_boxes
 
     rng = np.random.default_rng(11)
     h = np.where(rng.random((40, 35)) < 0.3, rng.choice([12.0, 30.0, 47.0], (40, 35)), 0.0)
     h[5:12, 3:9] = 30.0  # a block of one height: one rectangle
-    lo, hi = _merge_cells(h, 2.0)
+    lo, hi = building_boxes(h, 2.0)
     count = np.zeros(h.shape, int)
     for a, b in zip(lo, hi, strict=True):
         i0, j0, i1, j1 = (int(round(v / 2.0)) for v in (a[0], a[1], b[0], b[1]))

@@ -155,3 +155,25 @@ def test_heights_csv_errors(tmp_path: Path) -> None:
     data["city"] = {"heights_csv": str(bad), "cell_m": 1.0, "density": 0.2}
     with pytest.raises(ScenarioError, match="city.density"):
         parse_scenario(data)
+
+
+def test_the_exact_floor_from_building_boxes_equals_the_cell_by_cell_maximum() -> None:
+    from gcs_planner.world.floors import boxes_floor, building_boxes
+
+    rng = np.random.default_rng(5)
+    heights = np.zeros((12, 10))
+    for _ in range(9):  # rectangular buildings, some overlapping (cells of two heights side by side)
+        i, j, w, d = rng.integers(0, 10), rng.integers(0, 8), rng.integers(1, 4), rng.integers(1, 4)
+        heights[i:i + w, j:j + d] = float(rng.integers(10, 50))
+    c, cell = 5.0, 2.0
+    x, y = rng.uniform(-8.0, 32.0, 400), rng.uniform(-8.0, 28.0, 400)
+    x[:20], y[:20] = 5.0, rng.uniform(0.0, 20.0, 20)  # on a cell boundary line
+    ii, jj = np.nonzero(heights)
+    dx = np.maximum(np.maximum(ii[None, :] * cell - x[:, None], x[:, None] - (ii[None, :] + 1) * cell), 0.0)
+    dy = np.maximum(np.maximum(jj[None, :] * cell - y[:, None], y[:, None] - (jj[None, :] + 1) * cell), 0.0)
+    d2 = dx * dx + dy * dy
+    want = np.where(d2 < c * c, heights[ii, jj][None, :] + np.sqrt(np.maximum(c * c - d2, 0.0)), 0.0).max(axis=1)
+    lo, hi = building_boxes(heights, cell)
+    assert len(lo) < len(ii)  # cells merged into fewer boxes
+    np.testing.assert_array_equal(boxes_floor(lo, hi, c, x, y), want)
+    assert (want > 0).sum() > 100 and (want == 0).sum() > 20

@@ -3,6 +3,8 @@
 d is the smallest distance between the two cells' boxes, so each value is the floor of the WORST point of its
 cell: an upper bound of the exact floor there. The world's per-cell bound (`World.clearance_floor_bound_m`, on
 the city grid) and the planner's airspace raster (`trsco.airspace`, on a finer grid) are both this dilation.
+The exact floor at points (`boxes_floor`) is the same maximum over the buildings as boxes, at the points
+themselves: the world's `clearance_floor_m` and the planner's exact second opinion.
 """
 
 from __future__ import annotations
@@ -60,3 +62,68 @@ def dilated_floor(heights: np.ndarray, factor: int, h: float, c: float,
     su, sv = -factor * i0 - lo_x, -factor * j0 - lo_y
     nu, nv = n_i * factor + lo_x + hi_x, n_j * factor + lo_y + hi_y
     return out[su:su + nu, sv:sv + nv]
+
+
+def building_boxes(heights: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cover the built cells exactly by rectangles of equal height, disjoint (vectorised): corners lo, hi (k x 3,
+    z from 0 to the roof).
+
+    Runs of equal height along j in every row, then equal runs (same columns and height) in consecutive rows
+    stacked into one rectangle.
+    """
+    n_i, n_j = heights.shape
+    h = np.asarray(heights, float)
+    pad = np.zeros((n_i, 1))
+    ext = np.hstack([pad, h, pad])
+    change = ext[:, 1:] != ext[:, :-1]  # n_i x (n_j + 1): a run starts or ends at column boundary k
+    ri, rk = np.nonzero(change)
+    # consecutive boundaries in a row delimit a run [rk[t], rk[t+1]); keep the built ones
+    same_row = ri[:-1] == ri[1:]
+    i_run, j0, j1 = ri[:-1][same_row], rk[:-1][same_row], rk[1:][same_row]
+    hv = h[i_run, j0]
+    built = hv > 0
+    i_run, j0, j1, hv = i_run[built], j0[built], j1[built], hv[built]
+    if i_run.size == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    order = np.lexsort((i_run, hv, j1, j0))
+    i_run, j0, j1, hv = i_run[order], j0[order], j1[order], hv[order]
+    new_box = np.ones(len(i_run), bool)
+    new_box[1:] = (j0[1:] != j0[:-1]) | (j1[1:] != j1[:-1]) | (hv[1:] != hv[:-1]) | (i_run[1:] != i_run[:-1] + 1)
+    first = np.flatnonzero(new_box)
+    last = np.concatenate([first[1:], [len(i_run)]]) - 1
+    lo = np.column_stack([i_run[first] * cell_m, j0[first] * cell_m, np.zeros(len(first))])
+    hi = np.column_stack([(i_run[last] + 1) * cell_m, j1[first] * cell_m, hv[first]])
+    return lo.astype(float), hi.astype(float)
+
+
+_BOX_BATCH = 2_000_000  # (point, box) pairs evaluated at once by `boxes_floor`
+
+
+def boxes_floor(lo: np.ndarray, hi: np.ndarray, clearance_m: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Exact clearance floor at points (x, y) (1-D arrays): max over the boxes within clearance_m horizontally of
+    roof + sqrt(c^2 - d^2), d the horizontal distance to the box (a point over a roof: d = 0); 0 where none is
+    that near.
+
+    Boxes of equal-height cells give the same maxima as the cells one by one (d to a box = the least d to its
+    cells), and only those near the points' bounding box are looked at: a share's few, not the whole city's.
+    """
+    out = np.zeros(x.shape)
+    if lo.shape[0] == 0 or x.size == 0:
+        return out
+    c2 = clearance_m * clearance_m
+    step = max(1, _BOX_BATCH // lo.shape[0])
+    for k in range(0, x.size, step):
+        px, py = x[k:k + step], y[k:k + step]
+        bl, bh = lo, hi
+        if np.isfinite(px).all() and np.isfinite(py).all():
+            near = ((lo[:, 0] <= px.max() + clearance_m) & (hi[:, 0] >= px.min() - clearance_m)
+                    & (lo[:, 1] <= py.max() + clearance_m) & (hi[:, 1] >= py.min() - clearance_m))
+            bl, bh = lo[near], hi[near]
+            if bl.shape[0] == 0:
+                continue
+        dx = np.maximum(np.maximum(bl[:, 0] - px[:, None], px[:, None] - bh[:, 0]), 0.0)
+        dy = np.maximum(np.maximum(bl[:, 1] - py[:, None], py[:, None] - bh[:, 1]), 0.0)
+        d2 = dx * dx + dy * dy
+        near_roof = (d2 < c2) | (d2 <= 0.0)
+        out[k:k + step] = np.where(near_roof, bh[:, 2] + np.sqrt(np.maximum(c2 - d2, 0.0)), 0.0).max(axis=1)
+    return out

@@ -24,7 +24,7 @@ from shapely.ops import unary_union
 
 from gcs_planner.errors import ScenarioError
 from gcs_planner.world.city import City, generate_city
-from gcs_planner.world.floors import dilated_floor
+from gcs_planner.world.floors import boxes_floor, building_boxes, dilated_floor
 from gcs_planner.world.scenario import Scenario
 
 Point2 = tuple[float, float]
@@ -56,6 +56,7 @@ class World:
     no_fly: shapely.Geometry
     forbidden: shapely.Geometry
     _floor_bound: tuple[np.ndarray, int] | None = field(default=None, repr=False, compare=False)
+    _boxes: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)  # buildings
 
     # --- convenience -----------------------------------------------------------------------------------
     @property
@@ -85,7 +86,11 @@ class World:
 
         Vectorised over numpy arrays of x and y (same shape); ignores the band, area and no-fly zones.
         """
-        return _clearance_floor(self.city, self.clearance_m, np.asarray(x_m, float), np.asarray(y_m, float))
+        x, y = np.broadcast_arrays(np.asarray(x_m, float), np.asarray(y_m, float))
+        if self._boxes is None:
+            object.__setattr__(self, "_boxes", building_boxes(self.city.heights_m, self.city.cell_m))
+        lo, hi = self._boxes  # type: ignore[misc]
+        return boxes_floor(lo, hi, self.clearance_m, x.ravel(), y.ravel()).reshape(x.shape)
 
     def clearance_floor_bound_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """An upper bound of `clearance_floor_m` per point, from a per-cell raster (cheap; built once).
@@ -162,67 +167,11 @@ class World:
         return ((i + 0.5) * c, (j + 0.5) * c)
 
 
-def _clearance_floor(city: City, clearance_m: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """max over nearby building cells of roof + sqrt(c^2 - d^2) (d = horizontal distance to the cell box)."""
-    shape = np.broadcast(x, y).shape
-    xf = np.broadcast_to(x, shape).ravel()
-    yf = np.broadcast_to(y, shape).ravel()
-    cell = city.cell_m
-    n = city.size_cells
-    k = int(math.ceil(clearance_m / cell)) + 1
-    di, dj = (a.ravel() for a in np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij"))
-    c2 = clearance_m * clearance_m
-    # a cell at offset (di, dj) is at least (|di| - 1, |dj| - 1) cells away from any point of the centre cell:
-    # offsets that far can never be within the clearance (about a third of the square)
-    reach = (np.maximum(np.abs(di) - 1, 0) ** 2 + np.maximum(np.abs(dj) - 1, 0) ** 2) * cell * cell < c2
-    di, dj = di[reach], dj[reach]
-    heights = city.heights_m
-    if len(xf) * len(di) > 200_000:  # many points: loop over the offsets, vectorised over points
-        return _clearance_floor_by_offset(city, clearance_m, xf, yf, k).reshape(shape)
-    px, py = xf[:, None], yf[:, None]  # few points: all (point, offset) pairs at once
-    ii = np.floor(px / cell).astype(np.int64) + di[None, :]
-    jj = np.floor(py / cell).astype(np.int64) + dj[None, :]
-    valid = (ii >= 0) & (ii < n) & (jj >= 0) & (jj < n)
-    h = np.where(valid, heights[np.clip(ii, 0, n - 1), np.clip(jj, 0, n - 1)], 0.0)
-    dx = np.maximum(np.maximum(ii * cell - px, px - (ii + 1) * cell), 0.0)
-    dy = np.maximum(np.maximum(jj * cell - py, py - (jj + 1) * cell), 0.0)
-    d2 = dx * dx + dy * dy
-    near = (h > 0) & ((d2 < c2) | (d2 <= 0.0))
-    out = np.where(near, h + np.sqrt(np.maximum(c2 - d2, 0.0)), 0.0).max(axis=1, initial=0.0)
-    return out.reshape(shape)
-
-
 def _floor_bound_raster(city: City, clearance_m: float) -> tuple[np.ndarray, int]:
     """Per cell of the city grid padded by k cells: the largest clearance floor over the closed cell (see
     `World.clearance_floor_bound_m`); beyond the padding no building is within clearance_m."""
     k = int(math.ceil(clearance_m / city.cell_m)) + 1
     return np.maximum(dilated_floor(city.heights_m, 1, city.cell_m, clearance_m, (k, k, k, k)), 0.0), k
-
-
-def _clearance_floor_by_offset(city: City, clearance_m: float, x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
-    cell = city.cell_m
-    n = city.size_cells
-    hp = np.pad(city.heights_m, k)
-    i0 = np.floor(x / cell).astype(np.int64)
-    j0 = np.floor(y / cell).astype(np.int64)
-    out = np.zeros(len(x))
-    c2 = clearance_m * clearance_m
-    for di in range(-k, k + 1):
-        ii = i0 + di
-        dx = np.maximum(np.maximum(ii * cell - x, x - (ii + 1) * cell), 0.0)
-        vi = (ii >= 0) & (ii < n)
-        for dj in range(-k, k + 1):
-            jj = j0 + dj
-            valid = vi & (jj >= 0) & (jj < n)
-            if not np.any(valid):
-                continue
-            dy = np.maximum(np.maximum(jj * cell - y, y - (jj + 1) * cell), 0.0)
-            d2 = dx * dx + dy * dy
-            h = np.where(valid, hp[np.clip(ii + k, 0, n + 2 * k - 1), np.clip(jj + k, 0, n + 2 * k - 1)], 0.0)
-            near = (h > 0) & ((d2 < c2) | (d2 <= 0.0))
-            if np.any(near):
-                out = np.maximum(out, np.where(near, h + np.sqrt(np.maximum(c2 - d2, 0.0)), 0.0))
-    return out
 
 
 def _cells_polygon(mask: np.ndarray, cell_m: float) -> shapely.Geometry:

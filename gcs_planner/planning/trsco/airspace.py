@@ -17,7 +17,7 @@ import shapely
 from scipy import ndimage
 from scipy.sparse import csgraph, csr_matrix
 
-from gcs_planner.world.floors import dilated_floor
+from gcs_planner.world.floors import boxes_floor, building_boxes, dilated_floor
 from gcs_planner.world.world import World
 
 _TOO_LONG: list[tuple[float, float]] = []  # `_route`'s answer "longer than the caller's bound" (identity)
@@ -144,7 +144,7 @@ class Airspace:
     def _boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """The buildings as few boxes: runs of equal-height cells merged into rectangles (cached)."""
         if self._rects is None:
-            object.__setattr__(self, "_rects", _merge_cells(self.heights_m, self.cell_m))
+            object.__setattr__(self, "_rects", building_boxes(self.heights_m, self.cell_m))
         return self._rects  # type: ignore[return-value]
 
     def exact_distance(self, a: np.ndarray, b: np.ndarray) -> float:
@@ -167,24 +167,12 @@ class Airspace:
         return out
 
     def point_floors(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
-        """Exact lowest clear z at points (inf where the area or a no-fly zone forbids it)."""
+        """Exact lowest clear z at points, 2 mm over the exact floor (inf where the area or a no-fly zone forbids
+        it)."""
         x = np.asarray(x_m, float)
         y = np.asarray(y_m, float)
         lo, hi = self._boxes()
-        c2 = (self.clearance_m + 2e-3) ** 2
-        out = np.zeros(x.shape)
-        if lo.shape[0] and x.size and np.isfinite(x).all() and np.isfinite(y).all():
-            # only boxes within clearance of the points' bounding box can matter
-            reach = self.clearance_m + 3e-3
-            near = ((lo[:, 0] <= x.max() + reach) & (hi[:, 0] >= x.min() - reach)
-                    & (lo[:, 1] <= y.max() + reach) & (hi[:, 1] >= y.min() - reach))
-            lo, hi = lo[near], hi[near]
-        if lo.shape[0]:
-            dx = np.maximum(np.maximum(lo[None, :, 0] - x[:, None], x[:, None] - hi[None, :, 0]), 0.0)
-            dy = np.maximum(np.maximum(lo[None, :, 1] - y[:, None], y[:, None] - hi[None, :, 1]), 0.0)
-            d2 = dx * dx + dy * dy
-            val = np.where(d2 < c2, hi[None, :, 2] + np.sqrt(np.maximum(c2 - d2, 0.0)), 0.0)
-            out = val.max(axis=1)
+        out = boxes_floor(lo, hi, self.clearance_m + 2e-3, x.ravel(), y.ravel()).reshape(x.shape)
         return np.where(self._blocked_at(x, y), np.inf, out)
 
     def _blocked_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -574,37 +562,6 @@ class Airspace:
                 return lo + int(np.argmin(vis)) - 1
             lo, size = hi, 2 * size
         return last - 1
-
-
-def _merge_cells(heights: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Cover the built cells exactly by rectangles of equal height, disjoint (vectorised).
-
-    Runs of equal height along j in every row, then equal runs (same columns and height) in consecutive rows
-    stacked into one rectangle.
-    """
-    n_i, n_j = heights.shape
-    h = np.asarray(heights, float)
-    pad = np.zeros((n_i, 1))
-    ext = np.hstack([pad, h, pad])
-    change = ext[:, 1:] != ext[:, :-1]  # n_i x (n_j + 1): a run starts or ends at column boundary k
-    ri, rk = np.nonzero(change)
-    # consecutive boundaries in a row delimit a run [rk[t], rk[t+1]); keep the built ones
-    same_row = ri[:-1] == ri[1:]
-    i_run, j0, j1 = ri[:-1][same_row], rk[:-1][same_row], rk[1:][same_row]
-    hv = h[i_run, j0]
-    built = hv > 0
-    i_run, j0, j1, hv = i_run[built], j0[built], j1[built], hv[built]
-    if i_run.size == 0:
-        return np.zeros((0, 3)), np.zeros((0, 3))
-    order = np.lexsort((i_run, hv, j1, j0))
-    i_run, j0, j1, hv = i_run[order], j0[order], j1[order], hv[order]
-    new_box = np.ones(len(i_run), bool)
-    new_box[1:] = (j0[1:] != j0[:-1]) | (j1[1:] != j1[:-1]) | (hv[1:] != hv[:-1]) | (i_run[1:] != i_run[:-1] + 1)
-    first = np.flatnonzero(new_box)
-    last = np.concatenate([first[1:], [len(i_run)]]) - 1
-    lo = np.column_stack([i_run[first] * cell_m, j0[first] * cell_m, np.zeros(len(first))])
-    hi = np.column_stack([(i_run[last] + 1) * cell_m, j1[first] * cell_m, hv[first]])
-    return lo.astype(float), hi.astype(float)
 
 
 def _touch(lab: np.ndarray, u: int, v: int) -> set[int]:
