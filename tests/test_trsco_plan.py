@@ -308,3 +308,22 @@ def test_separation_is_planned_with_a_tracking_margin() -> None:
     assert wide.metrics.min_separation_m >= scenario.limits.separation_m + margin
     # the margin is planned, not demanded: the same fleet with the margin inside separation_m still plans
     assert plan_scenario(tight).metrics.min_separation_m >= tight.limits.separation_m
+
+
+def test_the_floor_profile_is_the_raster_under_each_piece_of_the_leg(tmp_path: Path) -> None:
+    rng, air = random_airspace(tmp_path, 9, 0.25, N)
+    nu, nv = air.shape
+    for k in range(300):
+        a = rng.uniform(-25.0, 55.0, 2)
+        b = a + rng.uniform(-20.0, 20.0, 2)
+        if k % 5 == 0:
+            b[1] = a[1]  # axis-parallel
+        if k % 7 == 0:
+            a, b = np.round(a * 2.0) / 2.0, np.round(b * 2.0) / 2.0  # on grid lines (h = 0.5 m)
+        t, floors = air.floor_profile(a, b)
+        want_t, u, v = air._pieces(a, b)
+        inside = (u >= 0) & (v >= 0) & (u < nu) & (v < nv)
+        want = np.full(u.size, np.inf)
+        want[inside] = air.floor_m[u[inside], v[inside]]
+        np.testing.assert_array_equal(t, want_t)
+        np.testing.assert_array_equal(floors, want)

@@ -253,16 +253,33 @@ class Airspace:
     def floor_profile(self, a_xy: np.ndarray, b_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The raster floor under the horizontal line a -> b: breakpoints t (0 .. 1, where it crosses grid lines)
         and the floor over each piece between them (inf off the raster). Flying at or above the floor over each
-        piece is what `deficits` calls clear."""
-        a = np.asarray(a_xy, float)[:2]
-        t, u, v = self._pieces(a, np.asarray(b_xy, float)[:2])
+        piece is what `deficits` calls clear. The pieces of `_pieces`, with scalar set-up and one flat gather
+        (ridges ask for one profile per leg)."""
+        flat, stride, _, _, nu, nv, cols = self._ring()
+        h = self.h_m
+        ox, oy = self.origin_m
+        ax, ay, bx, by = float(a_xy[0]), float(a_xy[1]), float(b_xy[0]), float(b_xy[1])
+        parts = [np.array([0.0, 1.0])]
+        for a0, b0, o in ((ax, bx, ox), (ay, by, oy)):
+            d = b0 - a0
+            if abs(d) > 1e-12:
+                g0, g1 = sorted(((a0 - o) / h, (b0 - o) / h))
+                first = math.ceil(g0)
+                count = math.floor(g1) - first + 1
+                if count > 0:
+                    parts.append(((cols[:count] + first) * h + o - a0) / d)
+        t = np.concatenate(parts)
+        np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
+        t.sort()
+        t = t[np.concatenate(([True], t[1:] != t[:-1]))]
         if t.size < 2:
-            return np.array([0.0, 1.0]), np.array([self.floor_at(float(a[0]), float(a[1]))])
-        nu, nv = self.shape
-        inside = (u >= 0) & (v >= 0) & (u < nu) & (v < nv)
-        floors = np.full(u.size, np.inf)
-        floors[inside] = self.floor_m[u[inside], v[inside]]
-        return t, floors
+            return np.array([0.0, 1.0]), np.array([self.floor_at(ax, ay)])
+        tm = (t[:-1] + t[1:]) * 0.5
+        u = np.floor((ax + tm * (bx - ax) - ox) / h)
+        v = np.floor((ay + tm * (by - ay) - oy) / h)
+        np.minimum(np.maximum(u, -1.0, out=u), nu, out=u)  # off the raster: the ring of +inf
+        np.minimum(np.maximum(v, -1.0, out=v), nv, out=v)
+        return t, flat.take(((u + 1.0) * stride + (v + 1.0)).astype(np.int64))
 
     def _pieces(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The segment a -> b (x, y used) cut at every grid line it crosses: breakpoints t (0 .. 1) and, per piece
