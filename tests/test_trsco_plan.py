@@ -327,3 +327,24 @@ def test_the_floor_profile_is_the_raster_under_each_piece_of_the_leg(tmp_path: P
         want[inside] = air.floor_m[u[inside], v[inside]]
         np.testing.assert_array_equal(t, want_t)
         np.testing.assert_array_equal(floors, want)
+
+
+def test_objective_bands_equal_the_sparse_products_for_drones_of_every_length(tmp_path: Path) -> None:
+    import scipy.sparse as sp
+
+    world = synthetic_world(tmp_path, np.zeros((N, N)), 4, [[-5.0, 15.0], [15.0, -5.0], [-5.0, -5.0], [0.0, -5.0]])
+    air = build_airspace(world)
+    sizes = (6, 2, 9, 3)
+    rng = np.random.default_rng(4)
+    presets = [np.where(rng.random((n, 1)) < 0.5, rng.uniform(0.0, 20.0, (n, 2)), np.nan) for n in sizes]
+    fleet = make_fleet([np.arange(float(n)) for n in sizes], presets, [np.zeros(n, bool) for n in sizes], air,
+                       5.0, 5.0, 3.0)
+    x = rng.uniform(0.0, 30.0, 3 * sum(sizes))
+    p = build_subproblem(fleet, x, 1.0).qp.P[:x.size, :x.size]
+    ref = sp.diags(np.column_stack([np.where(np.isnan(np.vstack(presets)), 0.0, 2.0 * fleet.weights.track),
+                                    np.zeros(sum(sizes))]).ravel())
+    for d, weight in ((fleet.d1, fleet.weights.length), (fleet.d2, fleet.weights.smooth)):
+        a = np.maximum(np.linalg.norm((d @ x).reshape(-1, 3), axis=1), 1e-2)
+        ref = ref + d.T @ sp.diags(np.repeat(weight / a, 3)) @ d
+    assert abs(p - ref).max() < 1e-12
+    assert p.nnz == (abs(fleet.d1.T) @ abs(fleet.d1) + abs(fleet.d2.T) @ abs(fleet.d2) + sp.eye(x.size)).nnz

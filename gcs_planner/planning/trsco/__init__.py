@@ -228,12 +228,11 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     drones = []
     for k, pts in enumerate(fleet.split(x)):
         path = paths[k]
-        pre = tuple(None if np.isnan(p[0]) else (float(p[0]), float(p[1])) for p in fleet.presets[k])
-        wps = [(float(a), float(b), float(c)) for a, b, c in pts]
+        pre = tuple(None if p[0] != p[0] else (p[0], p[1]) for p in fleet.presets[k].tolist())  # NaN: none
+        wps = [tuple(p) for p in pts.tolist()]
         wps[0] = (path.pad_m[0], path.pad_m[1], 0.0)
         wps[-1] = (path.pad_m[0], path.pad_m[1], 0.0)
-        drones.append(DroneTrajectory(path.drone_id, path.pad_m, tuple(wps), tuple(float(t) for t in fleet.times[k]),
-                                      pre))
+        drones.append(DroneTrajectory(path.drone_id, path.pad_m, tuple(wps), tuple(fleet.times[k].tolist()), pre))
     return MethodResult(tuple(drones), status, iterations, tuple(iter_times), reason,
                         extra={"setup_time_s": setup_s, "delays_s": delays, "marks_s": marks,
                                "dropped_presets": sum(p.dropped_presets for p in paths), "solver": settings.solver,

@@ -15,6 +15,7 @@ screened area: the length term alone pulls neighbouring lanes together).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -66,15 +67,13 @@ class Fleet:
     separation_m: float
     deviation_m: float
     weights: Weights
-    d1: sp.csr_matrix  # (segments * 3) x 3n
-    d2: sp.csr_matrix
     seg_a: np.ndarray  # global waypoint index of each segment's start
+    acc_a: np.ndarray  # and of each run of three consecutive waypoints (the second differences)
     seg_dt: np.ndarray
     all_presets: np.ndarray
     all_fixed: np.ndarray
     p_pattern: sp.csc_matrix | None = field(default=None, repr=False, compare=False)  # see `_objective_pattern`
-    p_of_d1: sp.csr_matrix | None = field(default=None, repr=False, compare=False)
-    p_of_d2: sp.csr_matrix | None = field(default=None, repr=False, compare=False)
+    p_mask: np.ndarray | None = field(default=None, repr=False, compare=False)
     p_track: np.ndarray | None = field(default=None, repr=False, compare=False)
     pair_cache: dict[bytes, tuple[float, list[tuple[int, int, np.ndarray, np.ndarray]]]] = field(
         default_factory=dict, repr=False, compare=False)
@@ -87,6 +86,17 @@ class Fleet:
 
     def split(self, x: np.ndarray) -> list[np.ndarray]:
         return [x[o:o + 3 * n].reshape(n, 3) for o, n in zip(self.offsets, self.sizes, strict=True)]
+
+    @functools.cached_property
+    def d1(self) -> sp.csr_matrix:
+        """First differences within each drone, per coordinate: (segments * 3) x 3n, = kron(block_diag(diff_k),
+        eye(3)). The assembly takes the differences from the waypoints directly; this is the operator form."""
+        return _stencil(self.seg_a, (-1.0, 1.0), 3 * int(sum(self.sizes)))
+
+    @functools.cached_property
+    def d2(self) -> sp.csr_matrix:
+        """Second differences within each drone, per coordinate (see `d1`)."""
+        return _stencil(self.acc_a, (1.0, -2.0, 1.0), 3 * int(sum(self.sizes)))
 
 
 def make_fleet(times: list[np.ndarray], presets: list[np.ndarray], fixed: list[np.ndarray], air: Airspace,
@@ -103,18 +113,15 @@ def make_fleet(times: list[np.ndarray], presets: list[np.ndarray], fixed: list[n
         seg_dt.append(np.diff(t))
     if not total:
         return None  # type: ignore[return-value]
-    # first and second differences within each drone, per coordinate: the same matrices as
-    # kron(block_diag(diff_k), eye(3)), built from index arrays (sparse slicing per drone cost ~5 ms a plan)
-    d1 = _stencil(np.concatenate(seg_a).astype(np.int64), (-1.0, 1.0), 3 * total)
-    d2 = _stencil(np.concatenate(acc_a).astype(np.int64), (1.0, -2.0, 1.0), 3 * total)
     all_presets = np.vstack(presets)
-    pattern, of_d1, of_d2, track = _objective_pattern(d1, d2, all_presets, weights)
+    pattern, mask, track = _objective_pattern(sizes, all_presets, weights)
     origin = float(min(float(t[0]) for t in times))
     span = float(max(float(t[-1]) for t in times)) - origin + 1.0
     keys = np.concatenate([(t - origin) + k * span for k, t in enumerate(times)])
     return Fleet(tuple(times), tuple(presets), tuple(fixed), offsets, sizes, air, speed_mps, separation_m,
-                 deviation_m, weights, d1, d2, np.concatenate(seg_a).astype(int), np.concatenate(seg_dt),
-                 all_presets, np.concatenate(fixed), pattern, of_d1, of_d2, track, time_origin=origin, time_span=span,
+                 deviation_m, weights, np.concatenate(seg_a).astype(np.int64),
+                 np.concatenate(acc_a).astype(np.int64), np.concatenate(seg_dt), all_presets, np.concatenate(fixed),
+                 pattern, mask, track, time_origin=origin, time_span=span,
                  time_keys=keys, all_times=np.concatenate(times), climb_mps=climb_mps, descent_mps=descent_mps)
 
 
@@ -128,49 +135,50 @@ def _stencil(first: np.ndarray, coefs: tuple[float, ...], n: int) -> sp.csr_matr
     return sp.csr_matrix((v, (r, c)), shape=(len(rows), n))
 
 
-def _objective_pattern(d1: sp.csr_matrix, d2: sp.csr_matrix, presets: np.ndarray,
-                       weights: Weights) -> tuple[sp.csc_matrix, sp.csr_matrix, sp.csr_matrix, np.ndarray]:
-    """The fixed pattern of the objective's P = D1' W1 D1 + D2' W2 D2 + T, and linear maps row weights -> P data.
+def _objective_pattern(sizes: tuple[int, ...], presets: np.ndarray,
+                       weights: Weights) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+    """The fixed pattern of the objective's P = D1' W1 D1 + D2' W2 D2 + T, where the differences couple a
+    coordinate of waypoint g with the same coordinate of g - 2 .. g + 2 of the same drone.
 
-    Only the row weights W1, W2 change between iterations, so P's values are two sparse mat-vecs instead of four
-    sparse matrix products and a sum (most of the subproblem's assembly time).
+    Returns the CSC pattern (column 3 g + c holds rows 3 (g + k) + c, k = -2 .. 2 where in the same drone),
+    the mask of those (g, c, k) slots, and the tracking diagonal per (g, c): `_objective_data` fills the
+    slots from the row weights in a few array operations, every iteration.
     """
-    n = d1.shape[1]
-    m = ~np.isnan(presets[:, 0])
-    t_diag = np.zeros((len(presets), 3))
-    t_diag[m, :2] = 2.0 * weights.track
-    pattern = (abs(d1.T) @ abs(d1) + abs(d2.T) @ abs(d2) + sp.eye(n)).tocsc()
-    pattern.sort_indices()
-    cols = np.repeat(np.arange(n), np.diff(pattern.indptr))
-    keys = cols.astype(np.int64) * n + pattern.indices  # sorted: csc order is column, then row
+    total = int(sum(sizes))
+    drone = np.repeat(np.arange(len(sizes)), sizes)
+    near = np.arange(total)[:, None] + np.arange(-2, 3)[None, :]
+    same = (near >= 0) & (near < total)
+    same[same] = (drone[near[same]] == np.broadcast_to(drone[:, None], near.shape)[same])
+    mask = np.broadcast_to(same[:, None, :], (total, 3, 5))
+    rows = (3 * near[:, None, :] + np.arange(3)[None, :, None])[mask]
+    indptr = np.zeros(3 * total + 1, np.int64)
+    np.cumsum(mask.sum(axis=2).ravel(), out=indptr[1:])
+    pattern = sp.csc_matrix((np.ones(rows.size), rows, indptr), shape=(3 * total, 3 * total))
+    pattern.has_sorted_indices = True
+    track = np.zeros((total, 3))
+    track[~np.isnan(presets[:, 0]), :2] = 2.0 * weights.track
+    return pattern, mask, track
 
-    def weight_map(d: sp.csr_matrix) -> sp.csr_matrix:
-        coo = d.tocoo()
-        order = np.argsort(coo.row, kind="stable")
-        r, c, v = coo.row[order], coo.col[order], coo.data[order]
-        starts = np.searchsorted(r, np.arange(d.shape[0] + 1))
-        counts = np.diff(starts)
-        pr, pc, pv = [], [], []
-        for k in np.unique(counts):  # rows with the same number of nonzeros at once (2 for D1, 3 for D2)
-            if k == 0:
-                continue
-            rows = np.flatnonzero(counts == k)
-            idx = starts[rows][:, None] + np.arange(k)[None, :]
-            ci, vi = c[idx], v[idx]
-            for a in range(k):
-                for b in range(k):
-                    pr.append(np.searchsorted(keys, ci[:, b].astype(np.int64) * n + ci[:, a]))
-                    pc.append(rows)
-                    pv.append(vi[:, a] * vi[:, b])
-        if not pr:
-            return sp.csr_matrix((len(keys), d.shape[0]))
-        return sp.csr_matrix((np.concatenate(pv), (np.concatenate(pr), np.concatenate(pc))),
-                             shape=(len(keys), d.shape[0]))
 
-    diag_pos = np.searchsorted(keys, np.arange(n, dtype=np.int64) * n + np.arange(n))
-    track = np.zeros(len(keys))
-    track[diag_pos] = t_diag.ravel()
-    return pattern, weight_map(d1), weight_map(d2), track
+def _objective_data(fleet: Fleet, seg_w: np.ndarray, acc_w: np.ndarray) -> np.ndarray:
+    """P's values on the fixed pattern: D1' diag(seg_w) D1 + D2' diag(acc_w) D2 + tracking (weights per
+    segment / per second difference, shared by its three coordinates), as waypoint-level bands."""
+    total = len(fleet.all_fixed)
+    w = np.zeros(total + 2)  # w[g + 2]: the segment from g to g + 1; u: the difference over g, g + 1, g + 2
+    u = np.zeros(total + 2)
+    w[fleet.seg_a + 2] = seg_w
+    u[fleet.acc_a + 2] = acc_w
+    w0, w_1 = w[2:], w[1:-1]
+    u0, u_1, u_2 = u[2:], u[1:-1], u[:-2]
+    band = np.empty((total, 5))
+    band[:, 2] = w0 + w_1 + u0 + 4.0 * u_1 + u_2  # (g, g)
+    band[:, 3] = -w0 - 2.0 * (u0 + u_1)  # (g, g + 1)
+    band[:, 4] = u0  # (g, g + 2)
+    band[1:, 1] = band[:-1, 3]  # (g, g - 1): symmetric
+    band[2:, 0] = band[:-2, 4]
+    full = np.repeat(band[:, None, :], 3, axis=1)
+    full[:, :, 2] += fleet.p_track
+    return full[fleet.p_mask]
 
 
 # --- true objective and violations --------------------------------------------------------------------
@@ -376,14 +384,13 @@ def build_subproblem(fleet: Fleet, x: np.ndarray, r: float) -> Subproblem:
     lo, hi = _bounds(fleet, pts, r)
     # objective: majorised length and smoothness (weights 1/a per row), exact tracking
     const = 0.0
-    p_data = np.array(fleet.p_track)
-    for d, weight, of_d in ((fleet.d1, w.length, fleet.p_of_d1), (fleet.d2, w.smooth, fleet.p_of_d2)):
-        if d.shape[0] == 0:
-            continue
-        v = (d @ x).reshape(-1, 3)
-        a = np.maximum(np.linalg.norm(v, axis=1), 1e-2)
-        p_data += of_d @ np.repeat(weight / a, 3)  # D' diag(weight / a) D on the fixed pattern
+    row_w = []
+    for diff, weight in ((pts[fleet.seg_a + 1] - pts[fleet.seg_a], w.length),
+                         (pts[fleet.acc_a] - 2.0 * pts[fleet.acc_a + 1] + pts[fleet.acc_a + 2], w.smooth)):
+        a = np.maximum(np.linalg.norm(diff, axis=1), 1e-2)
+        row_w.append(weight / a)  # D' diag(weight / a) D on the fixed pattern
         const += float(0.5 * weight * a.sum())
+    p_data = _objective_data(fleet, *row_w)
     pre = fleet.all_presets
     m = ~np.isnan(pre[:, 0])
     qk = np.zeros((len(pts), 3))
