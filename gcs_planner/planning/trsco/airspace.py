@@ -641,9 +641,10 @@ def _grid_graph(free: np.ndarray, h: float) -> csr_matrix:
         ok[:, k] = step.ravel()
         weight[k] = h * math.hypot(du, dv)
         shift[k] = du * nv + dv
+    slot = np.flatnonzero(ok)  # cell-major, steps in order (8 a cell)
+    cell, k = slot >> 3, slot & 7
     indptr = np.zeros(n + 1, np.int64)
-    np.cumsum(ok.sum(axis=1), out=indptr[1:])
-    cell, k = np.nonzero(ok)
+    np.cumsum(np.bincount(cell, minlength=n), out=indptr[1:])
     graph = csr_matrix((weight[k], cell + shift[k], indptr), shape=(n, n))
     graph.has_sorted_indices = True
     return graph
