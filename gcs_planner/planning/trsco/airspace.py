@@ -41,7 +41,7 @@ class Airspace:
     _labels: dict[float, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
     _graphs: dict[tuple[float, int], tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False,
                                                                              compare=False)
-    _flat: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    _flat: tuple[np.ndarray, int] | None = field(default=None, repr=False, compare=False)
     _padded: tuple[np.ndarray, float, np.ndarray, float, float, float, np.ndarray] | None = field(
         default=None, repr=False, compare=False)
     _rects: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
@@ -49,43 +49,30 @@ class Airspace:
                                                                                 compare=False)
 
     def build_table(self) -> None:
-        """The 2-D sparse max table behind `box_floors` (static data: built once, at set-up).
+        """The row-wise sparse max table behind `box_floors` (static data: built once, at set-up).
 
-        Level (a, b) holds the max over 2^a x 2^b blocks; all levels live in ONE flat array (`_flat`, with each
-        level's offset and row stride) so a batch of queries of mixed sizes is four gathers, not one per size.
+        Level b holds, per fine cell (u, v), the max over cells v .. v + 2^b - 1 of row u; all levels live in ONE
+        flat array (`_flat`: the array and the size of a level). A box is the max of its rows' two overlapping
+        runs: ~log2(n) levels of the raster (a 2-D table would be log2(n)^2 of them, megabytes a plan).
         """
         if self._flat is not None:
             return
         nu, nv = self.shape
-        ka = max(1, int(math.floor(math.log2(nu))) + 1)
         kb = max(1, int(math.floor(math.log2(nv))) + 1)
-        shapes = {(a, b): (nu - (1 << a) + 1, nv - (1 << b) + 1) for a in range(ka) for b in range(kb)}
-        flat = np.empty(int(sum(r * c for r, c in shapes.values())))
-        offsets = np.zeros((ka, kb), np.int64)
-        strides = np.zeros((ka, kb), np.int64)
-        views: dict[tuple[int, int], np.ndarray] = {}
-        pos = 0
-        for (a, b), (r, c) in shapes.items():  # every level computed straight into its slot of the flat array
-            offsets[a, b], strides[a, b] = pos, c
-            views[a, b] = flat[pos:pos + r * c].reshape(r, c)
-            pos += r * c
-        views[0, 0][:] = self.floor_m
-        for a in range(ka):
-            if a:
-                step = 1 << (a - 1)
-                prev = views[a - 1, 0]
-                np.maximum(prev[:-step], prev[step:], out=views[a, 0])
-            for b in range(1, kb):
-                step = 1 << (b - 1)
-                prev = views[a, b - 1]
-                np.maximum(prev[:, :-step], prev[:, step:], out=views[a, b])
+        levels = np.empty((kb, nu, nv))  # level b is valid for v <= nv - 2^b (the rest is never read)
+        levels[0] = self.floor_m
+        for b in range(1, kb):
+            step, width = 1 << (b - 1), nv - (1 << b) + 1
+            np.maximum(levels[b - 1, :, :width], levels[b - 1, :, step:step + width], out=levels[b, :, :width])
+        flat = levels.ravel()
         flat.setflags(write=False)
-        object.__setattr__(self, "_flat", (flat, offsets, strides))
+        object.__setattr__(self, "_flat", (flat, nu * nv))
 
     def box_floors(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Vectorised `box_floor` for boxes lo[i] .. hi[i] (m x 2 arrays): a 2-D sparse max table, O(1) each."""
+        """Vectorised `box_floor` for boxes lo[i] .. hi[i] (m x 2 arrays): per box and row, two runs of the row
+        table (`build_table`), then the max over the box's rows."""
         self.build_table()
-        flat, offsets, strides = self._flat  # type: ignore[misc]
+        flat, size = self._flat  # type: ignore[misc]
         ox, oy = self.origin_m
         h = self.h_m
         nu, nv = self.shape
@@ -98,12 +85,17 @@ class Airspace:
         if not ok.any():
             return out
         u0, u1, v0, v1 = u0[ok], u1[ok], v0[ok], v1[ok]
-        ku = np.floor(np.log2(u1 - u0 + 1)).astype(np.int64)
+        if np.array_equal(u0, u1) and np.array_equal(v0, v1):  # points inside their cells: the raster itself
+            out[ok] = self.floor_m[u0, v0]
+            return out
         kv = np.floor(np.log2(v1 - v0 + 1)).astype(np.int64)
-        base, stride = offsets[ku, kv], strides[ku, kv]
-        ub, vb = u1 - (1 << ku) + 1, v1 - (1 << kv) + 1
-        out[ok] = np.maximum(np.maximum(flat[base + u0 * stride + v0], flat[base + u0 * stride + vb]),
-                             np.maximum(flat[base + ub * stride + v0], flat[base + ub * stride + vb]))
+        rows = u1 - u0 + 1
+        first = np.cumsum(rows) - rows  # where each box's rows start in the expanded list
+        box = np.repeat(np.arange(len(u0)), rows)
+        start = kv * size + u0 * nv - first * nv  # + (row number in the list) * nv: the row's start in its level
+        run = start[box] + np.arange(box.size) * nv
+        best = np.maximum(flat[run + v0[box]], flat[run + (v1 - (1 << kv) + 1)[box]])
+        out[ok] = np.maximum.reduceat(best, first)
         return out
 
     @property
