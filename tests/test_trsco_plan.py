@@ -348,3 +348,23 @@ def test_objective_bands_equal_the_sparse_products_for_drones_of_every_length(tm
         ref = ref + d.T @ sp.diags(np.repeat(weight / a, 3)) @ d
     assert abs(p - ref).max() < 1e-12
     assert p.nnz == (abs(fleet.d1.T) @ abs(fleet.d1) + abs(fleet.d2.T) @ abs(fleet.d2) + sp.eye(x.size)).nnz
+
+
+def test_interval_distances_are_the_closest_approach_over_each_interval() -> None:
+    from gcs_planner.planning.trsco.schedule import interval_distances
+
+    rng = np.random.default_rng(8)
+    for _ in range(40):
+        na, nb = rng.integers(1, 12, 2)
+        ta, tb = np.sort(rng.uniform(0.0, 60.0, na)), np.sort(rng.uniform(10.0, 70.0, nb))
+        tb[:min(na, nb) // 2] = ta[:min(na, nb) // 2]  # shared breakpoints
+        tb.sort()
+        pa, pb = rng.uniform(0.0, 30.0, (na, 3)), rng.uniform(0.0, 30.0, (nb, 3))
+        t, dist = interval_distances(ta, pa, tb, pb)
+        assert np.all(np.diff(t) > 0) and set(t) == set(ta) | set(tb)
+        for k in range(len(t) - 1):  # sampled densely: never closer than the interval's minimum, and reaching it
+            s = np.linspace(t[k], t[k + 1], 401)
+            rel = np.column_stack([np.interp(s, ta, pa[:, c]) - np.interp(s, tb, pb[:, c]) for c in range(3)])
+            sampled = np.linalg.norm(rel, axis=1)
+            assert sampled.min() >= dist[k] - 1e-9
+            assert sampled.min() <= dist[k] + 1e-3 * (1.0 + np.ptp(sampled))
