@@ -143,32 +143,32 @@ def _drape(air: Airspace, a: np.ndarray, b: np.ndarray,
     """
     top = _band(air)[1]
     xy = np.array([a[:2], *[(float(p[0]), float(p[1])) for p in via], b[:2]], float)
-    seg = np.hypot(*np.diff(xy, axis=0).T)
-    at = np.concatenate([[0.0], np.cumsum(seg)])  # arc length at each polyline point
+    d = xy[1:] - xy[:-1]
+    seg = np.hypot(d[:, 0], d[:, 1])
+    at = np.concatenate(([0.0], np.cumsum(seg)))  # arc length at each polyline point
     flat = float(at[-1])
     if flat < 1e-9:
         return None
     s0s, s1s, zs = [], [], []
-    for k in np.flatnonzero(seg > 1e-9):
+    for k in np.flatnonzero(seg > 1e-9).tolist():
         t, f = air.floor_profile(xy[k], xy[k + 1])
-        if not np.all(f <= top):  # as in `_one_corner`, floors up to the band top are flown at the top
+        if not f.max() <= top:  # as in `_one_corner`, floors up to the band top are flown at the top
             return None
         s0s.append(at[k] + t[:-1] * seg[k])
         s1s.append(at[k] + t[1:] * seg[k])
         zs.append(np.minimum(f + MARGIN_M, top))
-    s0, s1, z = np.concatenate(s0s), np.concatenate(s1s), np.concatenate(zs)
+    s0, s1, z = (v[0] if len(v) == 1 else np.concatenate(v) for v in (s0s, s1s, zs))
     # pieces merged into steps about RIDGE_STEP_M long (their highest floor over all of them): the hull has a
     # corner per step at most, not one per fine cell of a rounded clearance ring
-    first = np.flatnonzero(np.diff(np.floor(s0 / RIDGE_STEP_M), prepend=-1.0))
+    step = np.floor(s0 / RIDGE_STEP_M)
+    first = np.flatnonzero(np.concatenate(([True], step[1:] != step[:-1])))
     z = np.maximum.reduceat(z, first)
-    s0, s1 = s0[first], np.append(s0[first[1:]], s1[-1])
-
-    def chord(sv: np.ndarray) -> np.ndarray:
-        return a[2] + (b[2] - a[2]) * sv / flat
-
-    above = (z > chord(s0)) | (z > chord(s1))  # only what reaches above the straight line can shape the hull
-    sv = np.concatenate([s0[above], s1[above]])
-    zv = np.concatenate([z[above], z[above]])
+    s0, s1 = s0[first], np.concatenate((s0[first[1:]], s1[-1:]))
+    # only what reaches above the straight line from a to b (a[2] + rise * s / flat) can shape the hull
+    rise = b[2] - a[2]
+    above = (z > a[2] + rise * s0 / flat) | (z > a[2] + rise * s1 / flat)
+    sv = np.concatenate((s0[above], s1[above]))
+    zv = np.concatenate((z[above], z[above]))
     order = np.lexsort((zv, sv))
     hull: list[tuple[float, float]] = [(0.0, float(a[2]))]
     for p in [*zip(sv[order].tolist(), zv[order].tolist(), strict=True), (flat, float(b[2]))]:
@@ -180,17 +180,22 @@ def _drape(air: Airspace, a: np.ndarray, b: np.ndarray,
                 break
         hull.append(p)
     marks = np.array(hull[1:-1], float).reshape(-1, 2)  # never a or b: each is off a's column or above it
-    if len(at) > 2:  # the polyline's corners, at the hull's height there
+    out = np.empty((len(marks), 3))
+    out[:, 2] = marks[:, 1]
+    if len(at) == 2:  # one straight leg: the marks are along it
+        out[:, :2] = xy[0] + (marks[:, 0] / max(float(seg[0]), 1e-12))[:, None] * d[0]
+    else:
+        # the polyline's corners, at the hull's height there
         hs, hz = np.array([h[0] for h in hull]), np.array([h[1] for h in hull])
         corners = at[1:-1][np.min(np.abs(hs[None, :] - at[1:-1, None]), axis=1) > 1e-9]
         j = np.searchsorted(hs, corners)  # hs[j - 1] < corner < hs[j]
         w = (corners - hs[j - 1]) / (hs[j] - hs[j - 1])
         marks = np.vstack([marks, np.column_stack([corners, hz[j - 1] + w * (hz[j] - hz[j - 1])])])
         marks = marks[np.argsort(marks[:, 0], kind="stable")]  # a vertical pair of hull corners keeps its order
-    leg = np.clip(np.searchsorted(at, marks[:, 0], side="right") - 1, 0, len(seg) - 1)
-    w = np.where(seg[leg] > 1e-9, (marks[:, 0] - at[leg]) / np.maximum(seg[leg], 1e-12), 0.0)
-    out = np.column_stack([xy[leg] + w[:, None] * (xy[leg + 1] - xy[leg]), marks[:, 1]])
-    chain = np.vstack([a[None, :], out, b[None, :]])
+        leg = np.clip(np.searchsorted(at, marks[:, 0], side="right") - 1, 0, len(seg) - 1)
+        w = np.where(seg[leg] > 1e-9, (marks[:, 0] - at[leg]) / np.maximum(seg[leg], 1e-12), 0.0)
+        out = np.column_stack([xy[leg] + w[:, None] * (xy[leg + 1] - xy[leg]), marks[:, 1]])
+    chain = np.concatenate((a[None, :], out, b[None, :]))
     starts, ends = chain[:-1], chain[1:]
     if not air.clear_many(starts, ends).all():
         return None
