@@ -353,9 +353,15 @@ def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray, low: float,
     # the lowest level with MARGIN_M above the floors; at the top, the floors themselves (as `_connect` tests)
     level = np.maximum(np.maximum(need[:k], need[k:]), low)
     level = np.where((level > top) & (level - MARGIN_M <= top), top, level)
+    horiz_all = np.hypot(*(corners - a[:2]).T) + np.hypot(*(corners - b[:2]).T)
     if exact:  # the raster is conservative in gaps ~2 x clearance wide: corners it lifts, tested exactly at `low`
         up = np.flatnonzero((level > low + 1e-9) & (air.point_floors(corners[:, 0], corners[:, 1]) < low))
-        if up.size:
+        if up.size:  # only those that would be the shortest (or tie it) flown at `low` are worth the exact test
+            fine = level <= top
+            best = float((horiz_all[fine] + (level[fine] - a[2]) + (level[fine] - b[2])).min()) if fine.any() \
+                else math.inf
+            up = up[horiz_all[up] + (low - a[2]) + (low - b[2]) <= best]
+        if up.size:  # one batch: most fail, and a call costs more than its segments
             c_low = np.column_stack([corners[up], np.full(up.size, low)])
             a_low, b_low = np.tile([a[0], a[1], low], (up.size, 1)), np.tile([b[0], b[1], low], (up.size, 1))
             ok = air.clear_many(np.vstack([a_low, c_low]), np.vstack([c_low, b_low]))
@@ -364,7 +370,7 @@ def _one_corner(air: Airspace, a: np.ndarray, b: np.ndarray, low: float,
     if good.size == 0:
         return None
     lv = level[good]
-    horiz = np.hypot(*(corners[good] - a[:2]).T) + np.hypot(*(corners[good] - b[:2]).T)
+    horiz = horiz_all[good]
     total = horiz + (lv - a[2]) + (lv - b[2])
     g = int(np.argmin(total))
     z = float(lv[g])
