@@ -10,6 +10,7 @@ between drones is the scheduler's job (`schedule.py`).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -87,23 +88,11 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
     # lifted far above its wish (beside a wall: a preset exactly clearance_m from one is lifted over its roof by
     # our 2 mm margin) or unflyable: the spot within the deviation that costs least, lift plus sidestep
     reach = 0.95 * dev_m
-    # spots: half-cell steps out to 24 of them, and, for a wide deviation disc, 49 x 49 over all of it (bounded
-    # work whatever deviation_m is)
     near = min(reach, 24 * air.h_m / 2)
-    grids = [np.linspace(-near, near, 2 * max(2, int(math.ceil(near / (air.h_m / 2)))) + 1)]
-    if reach > near:
-        grids.append(np.linspace(-reach, reach, 49))
-    meshes = [[v.ravel() for v in np.meshgrid(g, g, indexing="ij")] for g in grids]  # each includes (0, 0)
-    gx, gy = np.concatenate([m[0] for m in meshes]), np.concatenate([m[1] for m in meshes])
-    ring = np.array([0.01, 0.02, 0.05, 0.1])  # off a wall by a hair first
-    angles = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
-    gx = np.concatenate([gx, np.outer(ring, np.cos(angles)).ravel()])
-    gy = np.concatenate([gy, np.outer(ring, np.sin(angles)).ravel()])
-    r = np.hypot(gx, gy)
-    inside = r <= reach
-    gx, gy, r = gx[inside], gy[inside], r[inside]
+    gx, gy, r = _spots(reach, air.h_m)
     px, py = x + gx, y + gy
-    raster = air.box_floors(np.column_stack([px, py]), np.column_stack([px, py]))
+    spots = np.column_stack([px, py])
+    raster = air.box_floors(spots, spots)
     floor = np.minimum(raster, air.point_floors(px, py))
     need_z = np.maximum(np.maximum(z, low), floor + MARGIN_M)
     ok = np.flatnonzero(need_z <= top)
@@ -116,6 +105,29 @@ def _lift_preset(air: Airspace, preset: tuple[float, float, float], dev_m: float
             f"(every column there is keep-out, a no-fly zone or outside the area)")
     k = int(ok[np.argmin(need_z[ok] + r[ok])])
     return np.array([px[k], py[k], need_z[k]])
+
+
+@functools.lru_cache(maxsize=16)
+def _spots(reach: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`_lift_preset`'s candidate offsets (x, y) and their distances, within `reach` (the same for every preset
+    of a plan: built once). Half-cell steps out to 24 of them and, for a wide deviation disc, 49 x 49 over all of
+    it (bounded work whatever deviation_m is); then rings a hair off the preset (off a wall by a hair first)."""
+    near = min(reach, 24 * h / 2)
+    grids = [np.linspace(-near, near, 2 * max(2, int(math.ceil(near / (h / 2)))) + 1)]
+    if reach > near:
+        grids.append(np.linspace(-reach, reach, 49))
+    meshes = [[v.ravel() for v in np.meshgrid(g, g, indexing="ij")] for g in grids]  # each includes (0, 0)
+    gx, gy = np.concatenate([m[0] for m in meshes]), np.concatenate([m[1] for m in meshes])
+    ring = np.array([0.01, 0.02, 0.05, 0.1])
+    angles = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
+    gx = np.concatenate([gx, np.outer(ring, np.cos(angles)).ravel()])
+    gy = np.concatenate([gy, np.outer(ring, np.sin(angles)).ravel()])
+    r = np.hypot(gx, gy)
+    inside = r <= reach
+    out = gx[inside], gy[inside], r[inside]
+    for v in out:
+        v.setflags(write=False)
+    return out
 
 
 def _horizontal_needs(air: Airspace, a: np.ndarray, b: np.ndarray) -> np.ndarray:
