@@ -507,28 +507,34 @@ def _shortcut(air: Airspace, pts: list[np.ndarray], pre: list[tuple[float, float
     placed (a detour that ends where the next one starts, a route back past the last preset). Each removal is
     a clear-tested leg, so the flight stays safe.
     """
+    seen: dict[bytes, bool] = {}  # a corner's test, by (previous, itself, next): later rounds test only new ones
     while True:  # rounds of one batched test; never a leg from or to the ground points (the pad columns)
         cand = [j for j in range(2, len(pts) - 2) if pre[j] is None and not fixed[j]]
         if not cand:
             return
-        a, b = np.array([pts[j - 1] for j in cand]), np.array([pts[j + 1] for j in cand])
-        dfc = air.deficits(a, b)
-        ok = dfc <= 0.0
-        # within the raster's slack beside walls the exact test decides (beyond SHORTCUT_EXACT_M it never passed
-        # on the paper class: the same worst-drone medians at 10/20/50 drones as testing every leg exactly)
-        # a corner above the line between its neighbours is a ridge's (`_drape`: set on a floor the raster
-        # holds; the exact test would gain centimetres): the raster alone decides for it
-        c = np.array([pts[j] for j in cand])
-        d = b[:, :2] - a[:, :2]
-        w = np.clip(np.einsum("ij,ij->i", c[:, :2] - a[:, :2], d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-12),
-                    0.0, 1.0)
-        peak = c[:, 2] > a[:, 2] + w * (b[:, 2] - a[:, 2]) + 1e-6
-        near = np.flatnonzero(~ok & (dfc <= SHORTCUT_EXACT_M) & ~peak)
-        if near.size:
-            ok[near] = air.clear_many(a[near], b[near], dfc[near])
+        keys = [pts[j - 1].tobytes() + pts[j].tobytes() + pts[j + 1].tobytes() for j in cand]
+        new = [k for k, key in enumerate(keys) if key not in seen]
+        if new:
+            js = [cand[k] for k in new]
+            a, b = np.array([pts[j - 1] for j in js]), np.array([pts[j + 1] for j in js])
+            dfc = air.deficits(a, b)
+            ok = dfc <= 0.0
+            # within the raster's slack beside walls the exact test decides (beyond SHORTCUT_EXACT_M it never
+            # passed on the paper class: the same worst-drone medians at 10/20/50 drones as testing every leg
+            # exactly); a corner above the line between its neighbours is a ridge's (`_drape`: set on a floor the
+            # raster holds; the exact test would gain centimetres): the raster alone decides for it
+            c = np.array([pts[j] for j in js])
+            d = b[:, :2] - a[:, :2]
+            w = np.clip(np.einsum("ij,ij->i", c[:, :2] - a[:, :2], d)
+                        / np.maximum(np.einsum("ij,ij->i", d, d), 1e-12), 0.0, 1.0)
+            peak = c[:, 2] > a[:, 2] + w * (b[:, 2] - a[:, 2]) + 1e-6
+            near = np.flatnonzero(~ok & (dfc <= SHORTCUT_EXACT_M) & ~peak)
+            if near.size:
+                ok[near] = air.clear_many(a[near], b[near], dfc[near])
+            seen.update(zip((keys[k] for k in new), ok.tolist(), strict=True))
         drop: list[int] = []
-        for j, good in zip(cand, ok, strict=True):
-            if good and (not drop or j > drop[-1] + 1):  # two neighbours: only one per round (one leg tested)
+        for j, key in zip(cand, keys, strict=True):
+            if seen[key] and (not drop or j > drop[-1] + 1):  # two neighbours: only one per round (one leg tested)
                 drop.append(j)
         if not drop:
             return
