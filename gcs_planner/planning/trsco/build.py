@@ -458,21 +458,23 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     if fail.size:
         needs[fail] = _horizontal_needs(air, froms[fail], sw[fail])
     last_kept = -1
+    clear_leg = direct_ok.tolist()
     for k, s in enumerate(sweep):
-        what = "transit to the first preset" if prev is start else f"sweep leg to preset {kept[k]}"
         s = s.copy()
-        z_prev = float(pts[-1][2])
-        try:
-            in_order = last_kept == k - 1  # else the leg starts at an earlier preset: nothing batched applies
-            mid = _connect(air, pts[-1], s, drone_id, what, bool(direct_ok[k]) and in_order,
-                           float(needs[k]) if in_order and not np.isnan(needs[k]) else None,
-                           exact_corners=prev is start)
-        except NoSafePoint as exc:
-            pts[-1][2] = z_prev
-            problems.append(str(exc))  # the preset is walled in on the raster: skip it
-            continue
-        for p in mid:
-            add(p, None)
+        in_order = last_kept == k - 1  # else the leg starts at an earlier preset: nothing batched applies
+        if not (clear_leg[k] and in_order):  # (a leg that passed the batched test needs nothing)
+            what = "transit to the first preset" if prev is start else f"sweep leg to preset {kept[k]}"
+            z_prev = float(pts[-1][2])
+            try:
+                mid = _connect(air, pts[-1], s, drone_id, what, False,
+                               float(needs[k]) if in_order and not np.isnan(needs[k]) else None,
+                               exact_corners=prev is start)
+            except NoSafePoint as exc:
+                pts[-1][2] = z_prev
+                problems.append(str(exc))  # the preset is walled in on the raster: skip it
+                continue
+            for p in mid:
+                add(p, None)
         add(s, (presets[k][0], presets[k][1]))
         prev = pts[-1]
         kept_sweep += 1
