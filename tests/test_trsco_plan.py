@@ -368,3 +368,24 @@ def test_interval_distances_are_the_closest_approach_over_each_interval() -> Non
             sampled = np.linalg.norm(rel, axis=1)
             assert sampled.min() >= dist[k] - 1e-9
             assert sampled.min() <= dist[k] + 1e-3 * (1.0 + np.ptp(sampled))
+
+
+def test_the_self_check_retests_only_moved_segments_of_every_drone_at_once(tmp_path: Path) -> None:
+    from gcs_planner.planning.trsco import _building_deficit
+
+    h = np.zeros((N, N))
+    h[10:14, 10:14] = 40.0  # a 40 m block: its floor is 45 m
+    air = build_airspace(synthetic_world(tmp_path, h, 2, [[-5.0, 2.0], [-5.0, 8.0]]))
+
+    def flight(z: float, y: float) -> np.ndarray:
+        return np.array([[-5.0, y, 0.0], [-5.0, y, z], [2.0, y, z], [25.0, 12.0, z], [30.0, 12.0, z],
+                         [-5.0, y, z], [-5.0, y, 0.0]])
+
+    high, low = flight(48.0, 2.0), flight(30.0, 8.0)  # the low one crosses the block
+    assert _building_deficit(air, [high, low], [high.copy(), low.copy()]) == -1.0  # nothing moved: nothing tested
+    moved = low.copy()
+    moved[3, 1] += 0.5  # a point of the low flight moved: its legs are tested, and clip the block
+    assert _building_deficit(air, [high, moved], [high, low]) == 1.0
+    raised = low.copy()
+    raised[2:6, 2] = 48.0  # moved, and clear
+    assert _building_deficit(air, [high, raised], [high, low]) == -1.0

@@ -118,20 +118,27 @@ def _swap_outliers(world: World, air: Airspace, allocation: Allocation, paths: l
     return allocation, paths
 
 
-def _building_deficit(air: Airspace, pts: np.ndarray, built: np.ndarray | None = None) -> float:
-    """1.0 if some non-pad segment of one flight is not clear of buildings / area / no-fly zones, else -1.0.
+def _building_deficit(air: Airspace, flights: list[np.ndarray], built: list[np.ndarray]) -> float:
+    """1.0 if some non-pad segment of some flight is not clear of buildings / area / no-fly zones, else -1.0.
 
-    With `built` (the constructed flight, every leg of which was tested when it was made), only segments with a
-    moved end point are tested again.
+    `built`: the constructed flights, every leg of which was tested when it was made: only segments with a moved
+    end point are tested again, all drones' in one batched test.
     """
-    if len(pts) < 4:
+    starts, ends = [], []
+    for pts, b in zip(flights, built, strict=True):
+        if len(pts) < 4:
+            continue
+        a, e = pts[1:-2], pts[2:-1]
+        if b.shape == pts.shape:
+            moved = np.any(np.abs(pts - b) > 0.0, axis=1)
+            sel = moved[1:-2] | moved[2:-1]
+            a, e = a[sel], e[sel]
+        starts.append(a)
+        ends.append(e)
+    if not starts:
         return -1.0
-    a, b = pts[1:-2], pts[2:-1]
-    if built is not None and built.shape == pts.shape:
-        moved = np.any(np.abs(pts - built) > 0.0, axis=1)
-        sel = moved[1:-2] | moved[2:-1]
-        a, b = a[sel], b[sel]
-    return 1.0 if len(a) and not air.clear_many(a, b).all() else -1.0
+    a, e = np.concatenate(starts), np.concatenate(ends)
+    return 1.0 if len(a) and not air.clear_many(a, e).all() else -1.0
 
 
 def plan(world: World, allocation: Allocation, *, progress: Progress | None = None,
@@ -202,8 +209,7 @@ def plan(world: World, allocation: Allocation, *, progress: Progress | None = No
     reason = ""
 
     def problems(xx: np.ndarray) -> tuple[float, float]:
-        return violation_of(xx), max(_building_deficit(air, p, b)
-                                         for p, b in zip(fleet.split(xx), fleet.split(x0), strict=True))
+        return violation_of(xx), _building_deficit(air, fleet.split(xx), fleet.split(x0))
 
     viol, deficit = problems(x)
     if (viol > 1e-6 or deficit > 0.0) and x is not x0:
