@@ -389,3 +389,42 @@ def test_the_self_check_retests_only_moved_segments_of_every_drone_at_once(tmp_p
     raised = low.copy()
     raised[2:6, 2] = 48.0  # moved, and clear
     assert _building_deficit(air, [high, raised], [high, low]) == -1.0
+
+
+def test_fleet_objective_and_violation_are_the_sums_of_each_drones_own(tmp_path: Path) -> None:
+    from gcs_planner.planning.trsco.schedule import interval_distances
+    from gcs_planner.planning.trsco.scp import objective
+    from gcs_planner.planning.verify import MIN_LEG_M, MIN_SPEED_MPS
+
+    world = synthetic_world(tmp_path, np.zeros((N, N)), 4, [[-5.0, 15.0], [15.0, -5.0], [-5.0, -5.0], [0.0, -5.0]])
+    air = build_airspace(world)
+    sizes = (6, 2, 9, 3)
+    rng = np.random.default_rng(6)
+    presets = [np.where(rng.random((n, 1)) < 0.5, rng.uniform(0.0, 20.0, (n, 2)), np.nan) for n in sizes]
+    fixed = [rng.random(n) < 0.3 for n in sizes]
+    times = [np.cumsum(rng.uniform(0.5, 3.0, n)) for n in sizes]
+    fleet = make_fleet(times, presets, fixed, air, 5.0, 5.0, 3.0, climb_mps=2.5, descent_mps=1.5)
+    x = rng.uniform(0.0, 60.0, 3 * sum(sizes))
+    w = fleet.weights
+    f_ref = v_ref = 0.0
+    for pts, t, pre, fx in zip(fleet.split(x), times, presets, fixed, strict=True):
+        d1 = np.diff(pts, axis=0)
+        length, dt = np.linalg.norm(d1, axis=1), np.diff(t)
+        f_ref += w.length * length.sum() + w.smooth * np.linalg.norm(np.diff(d1, axis=0), axis=1).sum()
+        m = ~np.isnan(pre[:, 0])
+        f_ref += w.track * ((pts[m, :2] - pre[m]) ** 2).sum()
+        legs = ~(fx[:-1] & fx[1:])
+        slow = (length >= MIN_LEG_M) & legs
+        v_ref += np.maximum(length - 5.0 * dt, 0.0).sum()
+        v_ref += np.maximum(MIN_SPEED_MPS * dt[slow] - length[slow], 0.0).sum()
+        rise, legs_dt = d1[legs, 2], dt[legs]
+        v_ref += np.maximum(rise - 2.5 * legs_dt, 0.0).sum() + np.maximum(-rise - 1.5 * legs_dt, 0.0).sum()
+        v_ref += np.maximum(np.linalg.norm(pts[m, :2] - pre[m], axis=1) - 3.0, 0.0).sum()
+        z = pts[1:-1, 2]
+        v_ref += np.maximum(20.0 - z, 0.0).sum() + np.maximum(z - 50.0, 0.0).sum()
+    split = fleet.split(x)
+    for i in range(len(sizes)):
+        for j in range(i + 1, len(sizes)):
+            v_ref += np.maximum(5.0 - interval_distances(times[i], split[i], times[j], split[j])[1], 0.0).sum()
+    assert objective(fleet, x) == pytest.approx(f_ref, rel=1e-12)
+    assert violation(fleet, x) == pytest.approx(v_ref, rel=1e-12) and v_ref > 1.0

@@ -184,17 +184,16 @@ def _objective_data(fleet: Fleet, seg_w: np.ndarray, acc_w: np.ndarray) -> np.nd
 # --- true objective and violations --------------------------------------------------------------------
 
 def objective(fleet: Fleet, x: np.ndarray) -> float:
-    """Paper-style length + smoothness (norms, not squares) + tracking, over all drones."""
+    """Paper-style length + smoothness (norms, not squares) + tracking, over all drones (all at once)."""
     w = fleet.weights
-    total = 0.0
-    for pts, pre in zip(fleet.split(x), fleet.presets, strict=True):
-        d1 = np.diff(pts, axis=0)
-        total += w.length * float(np.linalg.norm(d1, axis=1).sum())
-        if len(pts) > 2:
-            total += w.smooth * float(np.linalg.norm(np.diff(d1, axis=0), axis=1).sum())
-        m = ~np.isnan(pre[:, 0])
-        total += w.track * float(((pts[m, :2] - pre[m]) ** 2).sum())
-    return total
+    pts = x.reshape(-1, 3)
+    d1 = pts[fleet.seg_a + 1] - pts[fleet.seg_a]
+    second = np.searchsorted(fleet.seg_a, fleet.acc_a)  # the segment starting a second difference's triple
+    pre = fleet.all_presets
+    m = ~np.isnan(pre[:, 0])
+    return (w.length * float(np.linalg.norm(d1, axis=1).sum())
+            + w.smooth * float(np.linalg.norm(d1[second + 1] - d1[second], axis=1).sum())
+            + w.track * float(((pts[m, :2] - pre[m]) ** 2).sum()))
 
 
 def close_pairs(fleet: Fleet, x: np.ndarray, reach_m: float) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
@@ -235,24 +234,31 @@ def violation(fleet: Fleet, x: np.ndarray) -> float:
     for _, _, _, dist in close_pairs(fleet, x, fleet.separation_m):
         v += float(np.maximum(fleet.separation_m - dist, 0.0).sum())
     air = fleet.air
-    for pts, t, pre, fx in zip(fleet.split(x), fleet.times, fleet.presets, fleet.fixed, strict=True):
-        length = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        dt = np.diff(t)
-        v += float(np.maximum(length - fleet.speed_mps * dt, 0.0).sum())
-        # too slow: a leg of at least MIN_LEG_M below MIN_SPEED_MPS (legs between two pinned points are the
-        # constructed pad climb / descent and hover, as built)
-        legs = ~(fx[:-1] & fx[1:])
-        slow = (length >= MIN_LEG_M) & legs
-        v += float(np.maximum(MIN_SPEED_MPS * dt[slow] - length[slow], 0.0).sum())
-        rise = np.diff(pts[:, 2])[legs]
-        legs_dt = dt[legs]
-        v += float(np.maximum(rise - fleet.climb_mps * legs_dt, 0.0).sum()
-                   + np.maximum(-rise - fleet.descent_mps * legs_dt, 0.0).sum())
-        m = ~np.isnan(pre[:, 0])
-        dev = np.linalg.norm(pts[m, :2] - pre[m], axis=1)
-        v += float(np.maximum(dev - fleet.deviation_m, 0.0).sum())
-        z = pts[1:-1, 2]
-        v += float(np.maximum(air.altitude_min_m - z, 0.0).sum() + np.maximum(z - air.altitude_max_m, 0.0).sum())
+    pts = x.reshape(-1, 3)  # every drone at once: its segments, presets and inner points
+    sa = fleet.seg_a
+    d = pts[sa + 1] - pts[sa]
+    length = np.linalg.norm(d, axis=1)
+    dt = fleet.seg_dt
+    v += float(np.maximum(length - fleet.speed_mps * dt, 0.0).sum())
+    # too slow: a leg of at least MIN_LEG_M below MIN_SPEED_MPS (legs between two pinned points are the
+    # constructed pad climb / descent and hover, as built)
+    legs = ~(fleet.all_fixed[sa] & fleet.all_fixed[sa + 1])
+    slow = (length >= MIN_LEG_M) & legs
+    v += float(np.maximum(MIN_SPEED_MPS * dt[slow] - length[slow], 0.0).sum())
+    rise = d[legs, 2]
+    legs_dt = dt[legs]
+    v += float(np.maximum(rise - fleet.climb_mps * legs_dt, 0.0).sum()
+               + np.maximum(-rise - fleet.descent_mps * legs_dt, 0.0).sum())
+    pre = fleet.all_presets
+    m = ~np.isnan(pre[:, 0])
+    dev = np.linalg.norm(pts[m, :2] - pre[m], axis=1)
+    v += float(np.maximum(dev - fleet.deviation_m, 0.0).sum())
+    inner = np.ones(len(pts), bool)  # not a drone's first or last point (the pad)
+    starts = np.asarray(fleet.offsets) // 3
+    inner[starts] = False
+    inner[starts + np.asarray(fleet.sizes) - 1] = False
+    z = pts[inner, 2]
+    v += float(np.maximum(air.altitude_min_m - z, 0.0).sum() + np.maximum(z - air.altitude_max_m, 0.0).sum())
     return v
 
 
