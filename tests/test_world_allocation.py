@@ -150,19 +150,6 @@ def test_reference_flight_is_pad_to_pad_at_fleet_speed() -> None:
     assert reference_length_m(task) == pytest.approx(float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum()))
 
 
-def test_the_cheap_clearance_floor_bound_is_never_below_the_exact_floor() -> None:
-    from gcs_planner.planning.bench import paper_scenario
-    from gcs_planner.world.world import build_world
-
-    world = build_world(paper_scenario(5, 2))
-    rng = np.random.default_rng(2)
-    x, y = rng.uniform(-15.0, 65.0, 5000), rng.uniform(-15.0, 65.0, 5000)
-    x[:500], y[:500] = np.round(x[:500]), np.round(y[:500])  # on cell edges and corners
-    bound, exact = world.clearance_floor_bound_m(x, y), world.clearance_floor_m(x, y)
-    assert (bound >= exact - 1e-9).all()
-    assert (bound - exact).mean() < 2.0 and (exact > 0).mean() > 0.3  # tight enough to be useful, city built
-
-
 def test_presets_are_picked_by_arc_length_as_the_greedy_rule_says() -> None:
     from gcs_planner.world.allocation import _pick_by_arc
 

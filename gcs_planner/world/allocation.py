@@ -311,31 +311,18 @@ def _sweep_polyline(world: World, cells: np.ndarray, lane_m: float, pad: Point2 
 
 def _preset_z(world: World, pts: np.ndarray, layer_z: float) -> np.ndarray:
     """Preset altitude per (x, y) point: max(layer, clearance floor + margin)."""
-    # the exact floor only where even the per-cell upper bound reaches the layer (elsewhere z is the layer)
-    z = np.full(len(pts), float(layer_z))
-    near = world.clearance_floor_bound_m(pts[:, 0], pts[:, 1]) + PRESET_MARGIN_M > layer_z
-    if near.any():
-        z[near] = np.maximum(layer_z, world.clearance_floor_m(pts[near, 0], pts[near, 1]) + PRESET_MARGIN_M)
-    return z
+    return np.maximum(float(layer_z), world.clearance_floor_m(pts[:, 0], pts[:, 1]) + PRESET_MARGIN_M)
 
 
 def _flyable(world: World, pts: np.ndarray, layer_z: float) -> np.ndarray:
-    """Whether a preset at `_preset_z` is flyable per point (band, area, keep-out, no-fly zones).
-
-    With the layer in the band, z >= altitude_min holds and z <= altitude_max needs the exact floor only where the
-    per-cell bound is above it (beside the tallest buildings): the candidates' altitudes need not all be computed.
-    """
+    """Whether a preset at `_preset_z` is flyable per point (band, area, keep-out, no-fly zones)."""
     lim = world.scenario.limits
     (ax0, ay0), (ax1, ay1) = world.area_m
     x, y, eps = pts[:, 0], pts[:, 1], 1e-9
     ok = (x >= ax0 - eps) & (x <= ax1 + eps) & (y >= ay0 - eps) & (y <= ay1 + eps)
-    if layer_z < lim.altitude_min_m - eps or layer_z > lim.altitude_max_m + eps:  # not from `_layers`: all exact
-        z = _preset_z(world, pts, layer_z)
-        ok &= (z >= lim.altitude_min_m - eps) & (z <= lim.altitude_max_m + eps)
-    else:
-        high = ok & (world.clearance_floor_bound_m(x, y) + PRESET_MARGIN_M > lim.altitude_max_m + eps)
-        if high.any():
-            ok[high] = _preset_z(world, pts[high], layer_z) <= lim.altitude_max_m + eps
+    if ok.any():  # the exact floors of the candidates in the area (building boxes near the share: cheap)
+        z = _preset_z(world, pts[ok], layer_z)
+        ok[ok] = (z >= lim.altitude_min_m - eps) & (z <= lim.altitude_max_m + eps)
     if not world.forbidden.is_empty and ok.any():  # forbidden = keep-out | no-fly zones
         ok &= ~np.asarray(shapely.intersects_xy(world.forbidden, pts[:, 0], pts[:, 1]), bool)
     return ok

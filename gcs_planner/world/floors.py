@@ -1,8 +1,8 @@
 """Clearance floors of a height grid by grey dilation: max over building cells of roof + sqrt(c^2 - d^2).
 
 d is the smallest distance between the two cells' boxes, so each value is the floor of the WORST point of its
-cell: an upper bound of the exact floor there. The world's per-cell bound (`World.clearance_floor_bound_m`, on
-the city grid) and the planner's airspace raster (`trsco.airspace`, on a finer grid) are both this dilation.
+cell: an upper bound of the exact floor there. The planner's airspace raster (`trsco.airspace`, on a grid finer
+than the city's) is this dilation.
 The exact floor at points (`boxes_floor`) is the same maximum over the buildings as boxes, at the points
 themselves: the world's `clearance_floor_m` and the planner's exact second opinion.
 """

@@ -24,7 +24,7 @@ from shapely.ops import unary_union
 
 from gcs_planner.errors import ScenarioError
 from gcs_planner.world.city import City, generate_city
-from gcs_planner.world.floors import boxes_floor, building_boxes, dilated_floor
+from gcs_planner.world.floors import boxes_floor, building_boxes
 from gcs_planner.world.scenario import Scenario
 
 Point2 = tuple[float, float]
@@ -55,7 +55,6 @@ class World:
     keepout: shapely.Geometry
     no_fly: shapely.Geometry
     forbidden: shapely.Geometry
-    _floor_bound: tuple[np.ndarray, int] | None = field(default=None, repr=False, compare=False)
     _boxes: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)  # buildings
 
     # --- convenience -----------------------------------------------------------------------------------
@@ -91,23 +90,6 @@ class World:
             object.__setattr__(self, "_boxes", building_boxes(self.city.heights_m, self.city.cell_m))
         lo, hi = self._boxes  # type: ignore[misc]
         return boxes_floor(lo, hi, self.clearance_m, x.ravel(), y.ravel()).reshape(x.shape)
-
-    def clearance_floor_bound_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
-        """An upper bound of `clearance_floor_m` per point, from a per-cell raster (cheap; built once).
-
-        Cell (i, j) holds the floor of its worst point: max over building cells of roof + sqrt(c^2 - d^2) with
-        d the smallest box-to-box distance. Callers use it to skip the exact floor where even the bound is low.
-        """
-        if self._floor_bound is None:
-            object.__setattr__(self, "_floor_bound", _floor_bound_raster(self.city, self.clearance_m))
-        raster, k = self._floor_bound  # type: ignore[misc]
-        cell = self.city.cell_m
-        i = np.floor(np.asarray(x_m, float) / cell).astype(np.int64) + k
-        j = np.floor(np.asarray(y_m, float) / cell).astype(np.int64) + k
-        inside = (i >= 0) & (j >= 0) & (i < raster.shape[0]) & (j < raster.shape[1])
-        out = np.zeros(i.shape)
-        out[inside] = raster[i[inside], j[inside]]
-        return out
 
     def min_safe_z_m(self, x_m: float, y_m: float) -> float:
         """Lowest z (m) in the altitude band at (x, y) with >= clearance_m to all buildings; inf if none.
@@ -165,13 +147,6 @@ class World:
     def cell_center_m(self, i: int, j: int) -> Point2:
         c = self.city.cell_m
         return ((i + 0.5) * c, (j + 0.5) * c)
-
-
-def _floor_bound_raster(city: City, clearance_m: float) -> tuple[np.ndarray, int]:
-    """Per cell of the city grid padded by k cells: the largest clearance floor over the closed cell (see
-    `World.clearance_floor_bound_m`); beyond the padding no building is within clearance_m."""
-    k = int(math.ceil(clearance_m / city.cell_m)) + 1
-    return np.maximum(dilated_floor(city.heights_m, 1, city.cell_m, clearance_m, (k, k, k, k)), 0.0), k
 
 
 def _cells_polygon(mask: np.ndarray, cell_m: float) -> shapely.Geometry:
