@@ -49,8 +49,21 @@ def test_paper_methods_are_limited_and_said_so() -> None:
     assert aggregate(runs)[0].seeds == 2
 
 
+def test_repeats_keep_the_fastest_run_and_note_the_first_runs() -> None:
+    spec = BenchSpec((5,), 2, ("reference",), paper_seeds=0, paper_max_drones=10, repeat=3)
+    runs, rows = run_bench(spec)
+    assert len(runs) == 2  # one run per plan reported, whatever the repeats
+    assert all(r.wall_s <= r.first_wall_s for r in runs)
+    assert rows[0].median_wall_s <= rows[0].median_first_wall_s
+    assert "Each plan run 3 times back to back, the fastest kept" in render_markdown(rows, spec)
+    once = BenchSpec((5,), 1, ("reference",), paper_seeds=0, paper_max_drones=10)
+    single, single_rows = run_bench(once)
+    assert single[0].first_wall_s == single[0].wall_s
+    assert "back to back" not in render_markdown(single_rows, once)
+
+
 @pytest.mark.parametrize("argv", [["bench", "--drones", "five"], ["bench", "--methods", "nope"],
-                                  ["bench", "--seeds", "0"]])
+                                  ["bench", "--seeds", "0"], ["bench", "--repeat", "0"]])
 def test_bad_arguments_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert main(argv) == 2
     assert "bench" in capsys.readouterr().err

@@ -33,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="methods, comma-separated [trsco,paper-enhanced]")
     parser.add_argument("--paper-seeds", type=int, default=5, help="seeds for the slow paper-* methods [5]")
     parser.add_argument("--paper-max-drones", type=int, default=10, help="largest fleet for paper-* methods [10]")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="runs of each plan, the fastest kept; the first runs' median is noted [1]")
     parser.add_argument("--scenario", type=Path, default=None,
                         help="benchmark this scenario's class (city seeds 0..K-1) instead of the paper class")
     parser.add_argument("--out", type=Path, default=None, help="directory for bench.json and bench.md")
@@ -68,9 +70,11 @@ def run(args: argparse.Namespace) -> int:
             raise ScenarioError(f"bench: unknown method {m!r} (known: {', '.join(METHODS)})")
     if args.seeds < 1:
         raise ScenarioError(f"bench: --seeds must be >= 1, got {args.seeds}")
+    if args.repeat < 1:
+        raise ScenarioError(f"bench: --repeat must be >= 1, got {args.repeat}")
     scenario = load_scenario(args.scenario) if args.scenario is not None else None
     spec = BenchSpec(_ints(args.drones, "--drones"), args.seeds, methods, args.paper_seeds, args.paper_max_drones,
-                     scenario)
+                     scenario, args.repeat)
 
     def show(r: object) -> None:
         if not args.quiet:

@@ -73,6 +73,7 @@ class Run:
     status: str
     reason: str
     verify_s: float = math.nan  # the independent verifier on the returned plan (not part of wall_s)
+    first_wall_s: float = math.nan  # with repeats, the first run's wall time (wall_s is the fastest run's)
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,7 @@ class Row:
     verified_share: float
     statuses: dict[str, int]
     median_verify_s: float = math.nan
+    median_first_wall_s: float = math.nan  # median of each plan's first run (= median_wall_s without repeats)
 
 
 def _length(w: Sequence[Sequence[float]]) -> float:
@@ -222,7 +224,8 @@ def aggregate(runs: Sequence[Run]) -> list[Row]:
                         _median([r.worst_drone_transit_share for r in rs]), _sum([r.over_horizontal_m for r in rs]),
                         _sum([r.over_vertical_m for r in rs]), _median([r.smoothness for r in rs]),
                         _median([r.coverage_fraction for r in rs]),
-                        sum(r.verified for r in rs) / len(rs), statuses, _median([r.verify_s for r in rs])))
+                        sum(r.verified for r in rs) / len(rs), statuses, _median([r.verify_s for r in rs]),
+                        _median([r.first_wall_s for r in rs])))
     return rows
 
 
@@ -236,6 +239,19 @@ class BenchSpec:
     paper_seeds: int
     paper_max_drones: int
     scenario: Scenario | None = None
+    repeat: int = 1  # runs of each plan; the fastest is kept (every run makes the same plan: deterministic)
+
+
+def _repeated(method: str, scenario: Scenario, seed: int, repeat: int) -> Run:
+    """`run_one` `repeat` times back to back: the fastest run (time, and time per iteration, are its own), with
+    the first run's wall time beside it. On a shared machine the fastest is the plan's cost with the least
+    interference from other tenants; the first is what one plan on a cold call sees."""
+    first = best = run_one(method, scenario, seed)
+    for _ in range(repeat - 1):
+        again = run_one(method, scenario, seed)
+        if again.wall_s < best.wall_s:
+            best = again
+    return replace(best, first_wall_s=first.wall_s)
 
 
 def run_bench(spec: BenchSpec, on_run: Callable[[Run], None] | None = None) -> tuple[list[Run], list[Row]]:
@@ -248,7 +264,7 @@ def run_bench(spec: BenchSpec, on_run: Callable[[Run], None] | None = None) -> t
             for method in spec.methods:
                 if method.startswith("paper") and (seed >= spec.paper_seeds or n > spec.paper_max_drones):
                     continue
-                run = run_one(method, scen, seed)
+                run = _repeated(method, scen, seed, spec.repeat)
                 runs.append(run)
                 if on_run is not None:
                     on_run(run)
@@ -282,6 +298,10 @@ def render_markdown(rows: Sequence[Row], spec: BenchSpec) -> str:
     if any(m.startswith("paper") for m in spec.methods):
         notes.append(f"paper methods: first {spec.paper_seeds} seeds only, fleets <= {spec.paper_max_drones} drones.")
     notes.append("wall = world + allocation + method (setup included); time/iter = median SCP iteration.")
+    if spec.repeat > 1:
+        firsts = [f"{r.method} {r.drones}: {r.median_first_wall_s:.3f} s" for r in rows]
+        notes.append(f"Each plan run {spec.repeat} times back to back, the fastest kept (wall and time/iter); "
+                     "median wall of the first runs: " + "; ".join(firsts) + ".")
     checks = [f"{r.method} {r.drones}: {r.median_verify_s * 1000:.0f} ms" for r in rows
               if not math.isnan(r.median_verify_s)]
     if checks:
@@ -300,5 +320,6 @@ def to_json(runs: Sequence[Run], rows: Sequence[Row], spec: BenchSpec) -> dict[s
 
     return {"spec": {"drones": list(spec.drones), "seeds": spec.seeds, "methods": list(spec.methods),
                      "paper_seeds": spec.paper_seeds, "paper_max_drones": spec.paper_max_drones,
+                     "repeat": spec.repeat,
                      "scenario": spec.scenario.name if spec.scenario is not None else "paper-class"},
             "rows": [clean(asdict(r)) for r in rows], "runs": [clean(asdict(r)) for r in runs]}
