@@ -250,7 +250,8 @@ def _colour(owner: np.ndarray, n: int, colours: int) -> list[int]:
         a = owner
         b = padded[1 + di:1 + di + h, 1 + dj:1 + dj + w]
         m = (a >= 0) & (b >= 0) & (a != b)
-        for p, q in zip(a[m].tolist(), b[m].tolist(), strict=True):
+        for pair in np.unique(a[m] * n + b[m]).tolist():  # each touching pair once
+            p, q = divmod(pair, n)
             adj[p].add(q)
             adj[q].add(p)
     colour = [-1] * n

@@ -398,48 +398,46 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     flat_quantile: if given, every sweep point is first lifted to that quantile of the lifted sweep altitudes
     (1.0 = one flat sweep altitude): fewer climbs and descents over roofs, a wider camera footprint.
     """
-    sweep, kept = [], []
     problems = []
     xy = np.array([(p[0], p[1]) for p in presets], float).reshape(-1, 2)
     floors = air.box_floors(xy, xy)  # = floor_at of every preset, one batched query
     exact = air.point_floors(xy[:, 0], xy[:, 1])
     # `_lift_preset`'s common case for all presets at once; it sees only those lifted far or unflyable
     need, simple = _lift_needs(air, np.array([p[2] for p in presets], float).reshape(-1), floors, exact)
-    for k, p in enumerate(presets):
-        if simple[k]:
-            sweep.append(np.array([p[0], p[1], need[k]]))
-            kept.append(k)
-            continue
+    sw = np.column_stack([xy, need])  # the sweep: one row per preset kept
+    keep = np.ones(len(sw), bool)
+    for k in np.flatnonzero(~simple).tolist():
         try:
-            sweep.append(_lift_preset(air, p, dev_m, drone_id, k, float(floors[k]), float(exact[k])))
-            kept.append(k)
+            sw[k] = _lift_preset(air, presets[k], dev_m, drone_id, k, float(floors[k]), float(exact[k]))
         except NoSafePoint as exc:
             problems.append(str(exc))
-    if flat_quantile is not None and sweep:
-        zs = [q[2] for q in sweep]
-        level = max(zs) if flat_quantile >= 1.0 else float(np.quantile(zs, flat_quantile))
-        for q in sweep:
-            q[2] = max(q[2], level)
+            keep[k] = False
+    kept = np.flatnonzero(keep).tolist()
+    sw = sw[keep]
+    if flat_quantile is not None and len(sw):
+        level = sw[:, 2].max() if flat_quantile >= 1.0 else float(np.quantile(sw[:, 2], flat_quantile))
+        sw[:, 2] = np.maximum(sw[:, 2], level)
     presets = tuple(presets[k] for k in kept)
     pts: list[np.ndarray] = []
     pre: list[tuple[float, float] | None] = []
     fixed: list[bool] = []
 
     def add(p: np.ndarray, preset: tuple[float, float] | None, pin: bool = False) -> None:
-        q = pts[-1] if pts else None
-        if q is not None and abs(q[0] - p[0]) <= 1e-9 and abs(q[1] - p[1]) <= 1e-9 and abs(q[2] - p[2]) <= 1e-9:
-            if preset is not None:
-                pre[-1] = preset
-            return
+        if pts:
+            (qx, qy, qz), (px, py, pz) = pts[-1].tolist(), p.tolist()
+            if abs(qx - px) <= 1e-9 and abs(qy - py) <= 1e-9 and abs(qz - pz) <= 1e-9:
+                if preset is not None:
+                    pre[-1] = preset
+                return
         pts.append(np.array(p, dtype=float))
         pre.append(preset)
         fixed.append(pin)
 
-    if not sweep:
+    if not len(sw):
         raise NoSafePoint(f"drone {drone_id}: none of its {len(problems)} presets has a safe point; "
                           f"first: {problems[0] if problems else 'it has no presets'}")
     ground = np.array([pad[0], pad[1], 0.0])
-    climb, *lead = _pad_leg(air, pad, sweep[0])
+    climb, *lead = _pad_leg(air, pad, sw[0].copy())
     add(ground, None, True)
     add(climb, None, True)
     for p in lead:
@@ -449,7 +447,6 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
     # one batched test (raster, then exact where the raster says no) of every direct leg at its lifted altitude;
     # a leg that passes stays clear when its end points are raised later (monotonicity: buildings stand on the
     # ground, so raising a point never brings it nearer one), so only the failures take the slow path
-    sw = np.array(sweep)
     froms = np.vstack([start[None, :], sw[:-1]])
     direct_ok = air.clear_many(froms, sw)
     # the level each failing leg needs flown horizontally (depends on x, y only), one batched call
@@ -459,8 +456,8 @@ def build_path(air: Airspace, drone_id: int, pad: tuple[float, float],
         needs[fail] = _horizontal_needs(air, froms[fail], sw[fail])
     last_kept = -1
     clear_leg = direct_ok.tolist()
-    for k, s in enumerate(sweep):
-        s = s.copy()
+    for k in range(len(sw)):
+        s = sw[k].copy()
         in_order = last_kept == k - 1  # else the leg starts at an earlier preset: nothing batched applies
         if not (clear_leg[k] and in_order):  # (a leg that passed the batched test needs nothing)
             what = "transit to the first preset" if prev is start else f"sweep leg to preset {kept[k]}"
