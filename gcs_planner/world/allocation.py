@@ -430,8 +430,8 @@ def _blocked_raster(world: World) -> _Blocked | None:
 
 
 def _raster_index(bl: _Blocked, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    i = np.clip(((xy[..., 0] - bl.x0) / bl.res).astype(np.int64), 0, bl.mask.shape[0] - 1)
-    j = np.clip(((xy[..., 1] - bl.y0) / bl.res).astype(np.int64), 0, bl.mask.shape[1] - 1)
+    i = np.minimum(np.maximum(((xy[..., 0] - bl.x0) / bl.res).astype(np.int64), 0), bl.mask.shape[0] - 1)
+    j = np.minimum(np.maximum(((xy[..., 1] - bl.y0) / bl.res).astype(np.int64), 0), bl.mask.shape[1] - 1)
     return i, j
 
 
