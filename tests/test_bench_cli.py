@@ -49,13 +49,28 @@ def test_paper_methods_are_limited_and_said_so() -> None:
     assert aggregate(runs)[0].seeds == 2
 
 
-def test_repeats_keep_the_fastest_run_and_note_the_first_runs() -> None:
+def test_repeats_keep_the_fastest_run_and_note_the_first_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    import dataclasses
+
+    import gcs_planner.planning.bench as bench
+
+    real = bench.run_one
+    walls = iter([0.30, 0.10, 0.20, 0.05, 0.40, 0.06])  # two plans, three runs each
+    calls: list[int] = []
+
+    def timed(method: str, scenario: object, seed: int) -> object:
+        calls.append(seed)
+        run = real(method, scenario, seed)  # type: ignore[arg-type]
+        return dataclasses.replace(run, wall_s=next(walls))
+
+    monkeypatch.setattr(bench, "run_one", timed)
     spec = BenchSpec((5,), 2, ("reference",), paper_seeds=0, paper_max_drones=10, repeat=3)
     runs, rows = run_bench(spec)
-    assert len(runs) == 2  # one run per plan reported, whatever the repeats
-    assert all(r.wall_s <= r.first_wall_s for r in runs)
-    assert rows[0].median_wall_s <= rows[0].median_first_wall_s
+    assert calls == [0, 0, 0, 1, 1, 1]  # three runs of each plan, one reported
+    assert [(r.wall_s, r.first_wall_s) for r in runs] == [(0.10, 0.30), (0.05, 0.05)]
+    assert rows[0].median_wall_s == pytest.approx(0.075) and rows[0].median_first_wall_s == pytest.approx(0.175)
     assert "Each plan run 3 times back to back, the fastest kept" in render_markdown(rows, spec)
+    monkeypatch.undo()
     once = BenchSpec((5,), 1, ("reference",), paper_seeds=0, paper_max_drones=10)
     single, single_rows = run_bench(once)
     assert single[0].first_wall_s == single[0].wall_s

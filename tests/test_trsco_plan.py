@@ -428,3 +428,38 @@ def test_fleet_objective_and_violation_are_the_sums_of_each_drones_own(tmp_path:
             v_ref += np.maximum(5.0 - interval_distances(times[i], split[i], times[j], split[j])[1], 0.0).sum()
     assert objective(fleet, x) == pytest.approx(f_ref, rel=1e-12)
     assert violation(fleet, x) == pytest.approx(v_ref, rel=1e-12) and v_ref > 1.0
+
+
+def test_raster_tests_on_an_inexact_cell_and_legs_longer_than_the_raster(tmp_path: Path) -> None:
+    from gcs_planner.world.city import write_heights_csv
+    from gcs_planner.world.scenario import parse_scenario
+    from gcs_planner.world.world import build_world
+
+    rng = np.random.default_rng(12)
+    heights = np.where(rng.random((12, 10)) < 0.3, rng.uniform(10.0, 50.0, (12, 10)), 0.0)
+    (tmp_path / "h.csv").write_text(write_heights_csv(np.pad(heights, ((0, 0), (0, 2)))))
+    world = build_world(parse_scenario({
+        "name": "inexact", "origin": {"lat": 52.5, "lon": 13.4, "alt_amsl_m": 30.0},
+        "city": {"heights_csv": str(tmp_path / "h.csv"), "cell_m": 3.5}, "area": {"margin_m": 10.0},
+        "fleet": {"drones": 1, "waypoints": 10, "speed_mps": 5.0, "pads": [[-5.0, 5.0]]},
+        "limits": {"altitude_min_m": 20.0, "altitude_max_m": 50.0, "clearance_m": 5.0, "separation_m": 5.0,
+                   "deviation_m": 3.0, "max_path_m": 2000.0}}))
+    air = build_airspace(world)
+    assert air.h_m == pytest.approx(3.5 / 3)  # a cell whose inverse is not exact in binary
+    ox, oy = air.origin_m
+    a = np.column_stack([rng.uniform(-15.0, 55.0, (300, 2)), rng.uniform(15.0, 55.0, 300)])
+    b = np.column_stack([a[:, :2] + rng.uniform(-20.0, 20.0, (300, 2)), rng.uniform(15.0, 55.0, 300)])
+    k = rng.integers(0, air.shape[0], 60)
+    a[:60, 0] = b[:60, 0] = ox + k * air.h_m  # legs lying on a grid line
+    b[60:80] = a[60:80] + np.array([400.0, -300.0, 0.0])  # far off the raster: more lines than it has cells
+    batched = air.deficits(a, b)
+    scalar = np.array([air.segment_deficit(p, q, raster=air.floor_m) for p, q in zip(a, b, strict=True)])
+    assert np.array_equal(np.isfinite(batched), np.isfinite(scalar)) and np.isinf(batched[60:80]).all()
+    finite = np.isfinite(scalar)
+    np.testing.assert_allclose(batched[finite], scalar[finite], rtol=0, atol=1e-9)
+    assert finite.sum() > 50
+    for p, q in zip(a[60:65], b[60:65], strict=True):  # every crossing of a long leg is a breakpoint
+        t, floors = air.floor_profile(p, q)
+        np.testing.assert_array_equal(t, air._pieces(p, q)[0])
+        assert np.isinf(floors).any()
+    assert np.isinf(air.floor_profile(np.array([np.nan, 1.0]), np.array([3.0, 4.0]))[1]).all()  # NaN: blocked

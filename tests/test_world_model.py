@@ -167,7 +167,8 @@ def test_the_exact_floor_from_building_boxes_equals_the_cell_by_cell_maximum() -
         heights[i:i + w, j:j + d] = float(rng.integers(10, 50))
     c, cell = 5.0, 2.0
     x, y = rng.uniform(-8.0, 32.0, 400), rng.uniform(-8.0, 28.0, 400)
-    x[:20], y[:20] = 5.0, rng.uniform(0.0, 20.0, 20)  # on a cell boundary line
+    x[:20], y[:20] = 4.0, rng.uniform(0.0, 20.0, 20)  # on a cell boundary line
+    x[20:30], y[20:30] = 6.0, 8.0  # on a cell corner
     ii, jj = np.nonzero(heights)
     dx = np.maximum(np.maximum(ii[None, :] * cell - x[:, None], x[:, None] - (ii[None, :] + 1) * cell), 0.0)
     dy = np.maximum(np.maximum(jj[None, :] * cell - y[:, None], y[:, None] - (jj[None, :] + 1) * cell), 0.0)
@@ -177,3 +178,8 @@ def test_the_exact_floor_from_building_boxes_equals_the_cell_by_cell_maximum() -
     assert len(lo) < len(ii)  # cells merged into fewer boxes
     np.testing.assert_array_equal(boxes_floor(lo, hi, c, x, y), want)
     assert (want > 0).sum() > 100 and (want == 0).sum() > 20
+    # no clearance at all: over a roof (its edges included) the roof itself, elsewhere the ground
+    over = (d2 <= 0.0)
+    roof = np.where(over, heights[ii, jj][None, :], 0.0).max(axis=1)
+    np.testing.assert_array_equal(boxes_floor(lo, hi, 0.0, x, y), roof)
+    assert (roof > 0).any()

@@ -243,13 +243,14 @@ class BenchSpec:
 
 
 def _repeated(method: str, scenario: Scenario, seed: int, repeat: int) -> Run:
-    """`run_one` `repeat` times back to back: the fastest run (time, and time per iteration, are its own), with
-    the first run's wall time beside it. On a shared machine the fastest is the plan's cost with the least
-    interference from other tenants; the first is what one plan on a cold call sees."""
+    """`run_one` `repeat` times back to back: the fastest run that ended as the first did (its time and time per
+    iteration; the plans are the same, the methods being deterministic), with the first run's wall time beside it.
+    On a shared machine the fastest is the plan's cost with the least interference from other tenants; the first
+    is what a single run of the benchmark would have recorded (the process is warm either way)."""
     first = best = run_one(method, scenario, seed)
     for _ in range(repeat - 1):
         again = run_one(method, scenario, seed)
-        if again.wall_s < best.wall_s:
+        if again.status == first.status and again.wall_s < best.wall_s:
             best = again
     return replace(best, first_wall_s=first.wall_s)
 
@@ -300,8 +301,8 @@ def render_markdown(rows: Sequence[Row], spec: BenchSpec) -> str:
     notes.append("wall = world + allocation + method (setup included); time/iter = median SCP iteration.")
     if spec.repeat > 1:
         firsts = [f"{r.method} {r.drones}: {r.median_first_wall_s:.3f} s" for r in rows]
-        notes.append(f"Each plan run {spec.repeat} times back to back, the fastest kept (wall and time/iter); "
-                     "median wall of the first runs: " + "; ".join(firsts) + ".")
+        notes.append(f"Each plan run {spec.repeat} times back to back, the fastest kept (median and max wall, "
+                     "time/iter); median wall of the first runs: " + "; ".join(firsts) + ".")
     checks = [f"{r.method} {r.drones}: {r.median_verify_s * 1000:.0f} ms" for r in rows
               if not math.isnan(r.median_verify_s)]
     if checks:

@@ -42,7 +42,7 @@ class Airspace:
     _graphs: dict[tuple[float, int], tuple[csr_matrix, np.ndarray]] = field(default_factory=dict, repr=False,
                                                                              compare=False)
     _flat: tuple[np.ndarray, int] | None = field(default=None, repr=False, compare=False)
-    _padded: tuple[np.ndarray, float, np.ndarray, float, float, float, np.ndarray] | None = field(
+    _padded: tuple[np.ndarray, float, np.ndarray, float, float, np.ndarray] | None = field(
         default=None, repr=False, compare=False)
     _rects: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _routes: dict[tuple[float, ...], list[tuple[float, float]] | None] = field(default_factory=dict, repr=False,
@@ -178,15 +178,15 @@ class Airspace:
         res[ok] = np.isinf(self.blocked_m[u[ok], v[ok]])
         return res
 
-    def _ring(self) -> tuple[np.ndarray, float, np.ndarray, float, float, float, np.ndarray]:
+    def _ring(self) -> tuple[np.ndarray, float, np.ndarray, float, float, np.ndarray]:
         """`deficits`' static data (built once): the raster with a ring of +inf around it, flattened, its row
-        stride, the origin, 1 / h, the raster's shape and column numbers 0, 1, 2, ..."""
+        stride, the origin, the raster's shape and column numbers 0, 1, 2, ... (as many as a leg across it
+        crosses grid lines; a longer one makes its own)."""
         if self._padded is None:
             nu, nv = self.shape
             grid = np.pad(self.floor_m, 1, constant_values=np.inf)
             object.__setattr__(self, "_padded", (grid.ravel(), float(grid.shape[1]), np.asarray(self.origin_m, float),
-                                                 1.0 / self.h_m, float(nu), float(nv),
-                                                 np.arange(max(nu, nv) + 3, dtype=float)))
+                                                 float(nu), float(nv), np.arange(max(nu, nv) + 3, dtype=float)))
         return self._padded  # type: ignore[return-value]
 
     def deficits(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -201,14 +201,16 @@ class Airspace:
         m = a.shape[0]
         if m == 0:
             return np.zeros(0)
-        flat, stride, o2, inv, nu, nv, cols = self._ring()
+        flat, stride, o2, nu, nv, cols = self._ring()
         e = np.concatenate((a, b))
-        g = (e[:, :2] - o2) * inv  # both ends in grid units
+        g = (e[:, :2] - o2) / self.h_m  # both ends in grid units (divided, as `_pieces` does: the same cells)
         ga, gb = g[:m], g[m:]
         dg = gb - ga
         first = np.ceil(np.minimum(ga, gb))  # the first grid line crossed per axis, and how many
         count = np.floor(np.maximum(ga, gb)) - first + 1.0
         wx, wy = (int(w) for w in count.max(axis=0))
+        if max(wx, wy) > cols.size:  # a leg longer than the raster is wide (one end far off it)
+            cols = np.arange(max(wx, wy), dtype=float)
         za = a[:, 2:3]
         dz = b[:, 2:3] - za
         base = stride + 1.0  # flat index of raster cell (0, 0) in the ringed grid
@@ -247,10 +249,12 @@ class Airspace:
         and the floor over each piece between them (inf off the raster). Flying at or above the floor over each
         piece is what `deficits` calls clear. The pieces of `_pieces`, with scalar set-up and one flat gather
         (ridges ask for one profile per leg)."""
-        flat, stride, _, _, nu, nv, cols = self._ring()
+        flat, stride, _, nu, nv, cols = self._ring()
         h = self.h_m
         ox, oy = self.origin_m
         ax, ay, bx, by = float(a_xy[0]), float(a_xy[1]), float(b_xy[0]), float(b_xy[1])
+        if not math.isfinite(ax + ay + bx + by):  # no such place: not flyable
+            return np.array([0.0, 1.0]), np.array([np.inf])
         parts = [np.array([0.0, 1.0])]
         for a0, b0, o in ((ax, bx, ox), (ay, by, oy)):
             d = b0 - a0
@@ -259,7 +263,8 @@ class Airspace:
                 first = math.ceil(g0)
                 count = math.floor(g1) - first + 1
                 if count > 0:
-                    parts.append(((cols[:count] + first) * h + o - a0) / d)
+                    lines = cols[:count] if count <= cols.size else np.arange(count, dtype=float)
+                    parts.append(((lines + first) * h + o - a0) / d)
         t = np.concatenate(parts)
         np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
         t.sort()
