@@ -179,7 +179,7 @@ class Airspace:
         return res
 
     def _ring(self) -> tuple[np.ndarray, float, np.ndarray, float, float, np.ndarray]:
-        """`deficits`' static data (built once): the raster with a ring of +inf around it, flattened, its row
+        """The raster tests' static data (built once): the raster with a ring of +inf around it, flattened, its row
         stride, the origin, the raster's shape and column numbers 0, 1, 2, ... (as many as a leg across it
         crosses grid lines; a longer one makes its own)."""
         if self._padded is None:
@@ -247,14 +247,27 @@ class Airspace:
     def floor_profile(self, a_xy: np.ndarray, b_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The raster floor under the horizontal line a -> b: breakpoints t (0 .. 1, where it crosses grid lines)
         and the floor over each piece between them (inf off the raster). Flying at or above the floor over each
-        piece is what `deficits` calls clear. The pieces of `_pieces`, with scalar set-up and one flat gather
-        (ridges ask for one profile per leg)."""
-        flat, stride, _, nu, nv, cols = self._ring()
+        piece is what `deficits` calls clear. The pieces of `_pieces`, read in one flat gather through the ring
+        of +inf (ridges ask for one profile per leg)."""
+        if not math.isfinite(float(a_xy[0]) + float(a_xy[1]) + float(b_xy[0]) + float(b_xy[1])):
+            return np.array([0.0, 1.0]), np.array([np.inf])  # no such place: not flyable
+        t, u, v = self._pieces(a_xy, b_xy)
+        if t.size < 2:
+            return np.array([0.0, 1.0]), np.array([self.floor_at(float(a_xy[0]), float(a_xy[1]))])
+        nu, nv = self.shape
+        flat = self._ring()[0]
+        np.minimum(np.maximum(u, -1, out=u), nu, out=u)  # off the raster: the ring
+        np.minimum(np.maximum(v, -1, out=v), nv, out=v)
+        return t, flat.take((u + 1) * (nv + 2) + (v + 1))
+
+    def _pieces(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The segment a -> b (x, y used) cut at every grid line it crosses: breakpoints t (0 .. 1) and, per piece
+        between them, the fine cell (u, v) it lies in (its midpoint's; may be off the raster). Scalar set-up:
+        one segment a call (`floor_profile`, the scalar `segment_deficit`)."""
         h = self.h_m
         ox, oy = self.origin_m
-        ax, ay, bx, by = float(a_xy[0]), float(a_xy[1]), float(b_xy[0]), float(b_xy[1])
-        if not math.isfinite(ax + ay + bx + by):  # no such place: not flyable
-            return np.array([0.0, 1.0]), np.array([np.inf])
+        cols = self._ring()[5]
+        ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
         parts = [np.array([0.0, 1.0])]
         for a0, b0, o in ((ax, bx, ox), (ay, by, oy)):
             d = b0 - a0
@@ -268,33 +281,10 @@ class Airspace:
         t = np.concatenate(parts)
         np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
         t.sort()
-        t = t[np.concatenate(([True], t[1:] != t[:-1]))]
-        if t.size < 2:
-            return np.array([0.0, 1.0]), np.array([self.floor_at(ax, ay)])
+        t = t[np.concatenate(([True], t[1:] != t[:-1]))]  # np.unique, without its overhead
         tm = (t[:-1] + t[1:]) * 0.5
-        u = np.floor((ax + tm * (bx - ax) - ox) / h)
-        v = np.floor((ay + tm * (by - ay) - oy) / h)
-        np.minimum(np.maximum(u, -1.0, out=u), nu, out=u)  # off the raster: the ring of +inf
-        np.minimum(np.maximum(v, -1.0, out=v), nv, out=v)
-        return t, flat.take(((u + 1.0) * stride + (v + 1.0)).astype(np.int64))
-
-    def _pieces(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The segment a -> b (x, y used) cut at every grid line it crosses: breakpoints t (0 .. 1) and, per piece
-        between them, the fine cell (u, v) it lies in (its midpoint's; may be off the raster)."""
-        ox, oy = self.origin_m
-        h = self.h_m
-        d = b - a
-        ts = [np.array([0.0, 1.0])]
-        for k, o in ((0, ox), (1, oy)):
-            if abs(d[k]) > 1e-12:
-                g0, g1 = sorted(((a[k] - o) / h, (b[k] - o) / h))
-                lines = np.arange(math.ceil(g0), math.floor(g1) + 1, dtype=float)
-                if lines.size:
-                    ts.append((lines * h + o - a[k]) / d[k])
-        t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
-        tm = 0.5 * (t[:-1] + t[1:])
-        u = np.floor((a[0] + tm * d[0] - ox) / h).astype(np.int64)
-        v = np.floor((a[1] + tm * d[1] - oy) / h).astype(np.int64)
+        u = np.floor((ax + tm * (bx - ax) - ox) / h).astype(np.int64)
+        v = np.floor((ay + tm * (by - ay) - oy) / h).astype(np.int64)
         return t, u, v
 
     def clear_many(self, a: np.ndarray, b: np.ndarray, deficits: np.ndarray | None = None) -> np.ndarray:
