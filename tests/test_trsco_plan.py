@@ -12,7 +12,7 @@ from trsco_helpers import random_airspace, synthetic_world
 from gcs_planner.planning.qp import solve
 from gcs_planner.planning.trajectories import Plan
 from gcs_planner.planning.trsco import plan
-from gcs_planner.planning.trsco.airspace import build_airspace
+from gcs_planner.planning.trsco.airspace import Airspace, build_airspace
 from gcs_planner.planning.trsco.region import RegionSettings, trust_region
 from gcs_planner.planning.trsco.scp import build_subproblem, make_fleet, solve_step, violation
 from gcs_planner.planning.verify import verify_plan
@@ -329,14 +329,21 @@ def test_the_floor_profile_is_the_raster_under_each_piece_of_the_leg(tmp_path: P
         np.testing.assert_array_equal(floors, want)
 
 
+def _four_drones(tmp_path: Path, seed: int) -> tuple[Airspace, tuple[int, ...], np.random.Generator,
+                                                      list[np.ndarray]]:
+    """An open city's airspace, four drones of 6, 2, 9 and 3 waypoints, a generator, and presets on about half
+    of their waypoints (NaN elsewhere): fleets whose every drone length the stacked operators must handle."""
+    world = synthetic_world(tmp_path, np.zeros((N, N)), 4, [[-5.0, 15.0], [15.0, -5.0], [-5.0, -5.0], [0.0, -5.0]])
+    sizes = (6, 2, 9, 3)
+    rng = np.random.default_rng(seed)
+    presets = [np.where(rng.random((n, 1)) < 0.5, rng.uniform(0.0, 20.0, (n, 2)), np.nan) for n in sizes]
+    return build_airspace(world), sizes, rng, presets
+
+
 def test_objective_bands_equal_the_sparse_products_for_drones_of_every_length(tmp_path: Path) -> None:
     import scipy.sparse as sp
 
-    world = synthetic_world(tmp_path, np.zeros((N, N)), 4, [[-5.0, 15.0], [15.0, -5.0], [-5.0, -5.0], [0.0, -5.0]])
-    air = build_airspace(world)
-    sizes = (6, 2, 9, 3)
-    rng = np.random.default_rng(4)
-    presets = [np.where(rng.random((n, 1)) < 0.5, rng.uniform(0.0, 20.0, (n, 2)), np.nan) for n in sizes]
+    air, sizes, rng, presets = _four_drones(tmp_path, 4)
     fleet = make_fleet([np.arange(float(n)) for n in sizes], presets, [np.zeros(n, bool) for n in sizes], air,
                        5.0, 5.0, 3.0)
     x = rng.uniform(0.0, 30.0, 3 * sum(sizes))
@@ -396,11 +403,7 @@ def test_fleet_objective_and_violation_are_the_sums_of_each_drones_own(tmp_path:
     from gcs_planner.planning.trsco.scp import objective
     from gcs_planner.planning.verify import MIN_LEG_M, MIN_SPEED_MPS
 
-    world = synthetic_world(tmp_path, np.zeros((N, N)), 4, [[-5.0, 15.0], [15.0, -5.0], [-5.0, -5.0], [0.0, -5.0]])
-    air = build_airspace(world)
-    sizes = (6, 2, 9, 3)
-    rng = np.random.default_rng(6)
-    presets = [np.where(rng.random((n, 1)) < 0.5, rng.uniform(0.0, 20.0, (n, 2)), np.nan) for n in sizes]
+    air, sizes, rng, presets = _four_drones(tmp_path, 6)
     fixed = [rng.random(n) < 0.3 for n in sizes]
     times = [np.cumsum(rng.uniform(0.5, 3.0, n)) for n in sizes]
     fleet = make_fleet(times, presets, fixed, air, 5.0, 5.0, 3.0, climb_mps=2.5, descent_mps=1.5)
