@@ -55,7 +55,8 @@ def test_closed_stdout_pipe_is_not_a_traceback(tmp_path: Path) -> None:
 def _fake_planner(monkeypatch: pytest.MonkeyPatch, plan) -> None:  # type: ignore[no-untyped-def]
     monkeypatch.setattr(plan_cmd, "load_scenario", lambda path: SimpleNamespace(name="strips"))
     monkeypatch.setattr(plan_cmd, "plan_scenario_full",
-                        lambda scenario, method, progress=None: SimpleNamespace(plan=plan, report=verify_plan(plan)))
+                        lambda scenario, method, progress=None, firmware=None: SimpleNamespace(
+                            plan=plan, report=verify_plan(plan)))
 
 
 def test_plan_into_an_old_plan_dir_removes_stale_vehicle_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,

@@ -358,7 +358,7 @@ def test_objective_bands_equal_the_sparse_products_for_drones_of_every_length(tm
 
 
 def test_interval_distances_are_the_closest_approach_over_each_interval() -> None:
-    from gcs_planner.planning.trsco.schedule import interval_distances
+    from gcs_planner.planning.timed import interval_distances
 
     rng = np.random.default_rng(8)
     for _ in range(40):
@@ -399,7 +399,7 @@ def test_the_self_check_retests_only_moved_segments_of_every_drone_at_once(tmp_p
 
 
 def test_fleet_objective_and_violation_are_the_sums_of_each_drones_own(tmp_path: Path) -> None:
-    from gcs_planner.planning.trsco.schedule import interval_distances
+    from gcs_planner.planning.timed import interval_distances
     from gcs_planner.planning.trsco.scp import objective
     from gcs_planner.planning.verify import MIN_LEG_M, MIN_SPEED_MPS
 

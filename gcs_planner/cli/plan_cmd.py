@@ -59,9 +59,9 @@ def run(args: argparse.Namespace) -> int:
 
         console = Console(stderr=True)
         with console.status(f"planning {scenario.name} with {args.method} ...") as status:
-            outcome = plan_scenario_full(scenario, args.method, _progress(status))
+            outcome = plan_scenario_full(scenario, args.method, _progress(status), args.firmware)
     else:
-        outcome = plan_scenario_full(scenario, args.method)
+        outcome = plan_scenario_full(scenario, args.method, firmware=args.firmware)
     plan = outcome.plan
     # rendered in memory, then written with trajectories.json last; a failed export leaves no stale fleet files
     written = write_plan_dir(plan, out, args.firmware)
@@ -90,10 +90,19 @@ def run(args: argparse.Namespace) -> int:
                 print(f"    drone {v.drone_id} {v.kind}: {v.detail}")
             if len(vs) > MAX_SHOWN:
                 print(f"    ... {len(vs) - MAX_SHOWN} more (gcs-planner verify {out})")
+        fl = plan.flight
+        if fl is not None:
+            legs = sum(len(d.waypoints_m) for d in fl.drones)
+            print(f"  flown as {args.firmware} missions ({fl.model}): {legs} waypoints in all, modelled flight "
+                  f"{fl.duration_s:.1f} s, min separation {_fmt(fl.min_separation_m)} m, min clearance "
+                  f"{_fmt(fl.min_clearance_m)} m: {'verified' if fl.verified else 'NOT verified'}")
+            for line in fl.violations[:MAX_SHOWN]:
+                print(f"    {line}")
         print(f"  wrote {out}/: {', '.join(files[:3])}{' ...' if len(files) > 3 else ''}")
         if export_note:
             print(f"  note: {export_note}")
-    return 0 if m.verified and not export_failed else 1
+    flight_ok = plan.flight is None or plan.flight.verified
+    return 0 if m.verified and flight_ok and not export_failed else 1
 
 
 def _fmt(v: float) -> str:

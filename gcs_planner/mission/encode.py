@@ -48,18 +48,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from gcs_planner.errors import EncodingError
+from gcs_planner.flight.path import shape_of, takeoff_geometry
 from gcs_planner.geo import Origin, enu_to_geodetic
 from gcs_planner.mission.items import Command, Firmware, Frame, MissionItem, MissionType, deg_to_e7
-from gcs_planner.planning.trajectories import DroneTrajectory, Plan
+from gcs_planner.planning.trajectories import DroneFlight, DroneTrajectory, Plan
 
 # The verifier's numbers, so the two agree: legs shorter than MIN_LEG_M (PX4 refuses closer waypoints) are
 # encoded as holds; MIN_SPEED_MPS is ArduPilot's floor for a waypoint speed (WPNAV_WP_SPEED_MIN, 20 cm/s).
 from gcs_planner.planning.verify import MIN_LEG_M, MIN_SPEED_MPS
-from gcs_planner.world.scenario import altitude_problem, xy_problem
+from gcs_planner.world.scenario import altitude_problem
 
-PAD_TOL_M = 0.05  # a waypoint this close (horizontally) to the pad is "above the pad"
-GROUND_Z_M = 0.01  # at or below this, a waypoint is on the ground
-SYNC_DZ_M = 1.0  # the sync waypoint is this far above the takeoff target
 CLIMB_MPS = 2.5  # assumed takeoff climb rate: ArduPilot WPNAV_SPEED_UP default, sitl_stub (PX4 default: 3.0)
 ACCEL_MPS2 = 3.0  # assumed horizontal acceleration: PX4 MPC_ACC_HOR, sitl_stub (ArduPilot WPNAV_ACCEL: 2.5)
 FLOOR_AHEAD_TOL_M = 0.2  # a leg flown at the floor may run this far ahead of the plan (a sub-second hold
@@ -113,65 +111,8 @@ def _number(items: Sequence[MissionItem], mission_type: int = MissionType.MISSIO
     return tuple(replace(it, seq=k, mission_type=mission_type) for k, it in enumerate(items))
 
 
-def _hdist(a: Sequence[float], b: Sequence[float]) -> float:
-    return math.hypot(a[0] - b[0], a[1] - b[1])
-
-
 def _dist(a: Sequence[float], b: Sequence[float]) -> float:
     return math.dist(a[:3], b[:3])
-
-
-@dataclass(frozen=True)
-class _Shape:
-    """Where a trajectory climbs, flies and descends (indices into its waypoints)."""
-
-    wps: tuple[tuple[float, float, float], ...]
-    times: tuple[float, ...]
-    pad: tuple[float, float]
-    start_index: int  # the timed legs start after this waypoint (the top of the climb, or the last ground point)
-    descent_start: int  # the last waypoint flown as NAV_WAYPOINT; the landing covers the rest
-    top_z: float  # the altitude the takeoff climbs to
-
-
-def _shape(drone: DroneTrajectory) -> _Shape:
-    wps = tuple((float(w[0]), float(w[1]), float(w[2])) for w in drone.waypoints_m)
-    times = tuple(float(t) for t in drone.times_s)
-    where = f"drone {drone.id}"
-    for t, w in enumerate(wps):
-        if not all(math.isfinite(c) for c in w) or not math.isfinite(times[t]):
-            raise EncodingError(f"{where}: waypoint {t} {w} at {times[t]} s is not finite")
-        if xy_problem(w):
-            raise EncodingError(f"{where}: waypoint {t} {xy_problem(w)}")
-    if times and times[0] != 0.0:  # every drone's climb starts at the mission start (read_plan enforces it too)
-        raise EncodingError(f"{where}: times_s[0] is {times[0]} s; a flight starts at the mission start, 0 s")
-    pad = (float(drone.pad_m[0]), float(drone.pad_m[1]))
-    airborne = [t for t, w in enumerate(wps) if w[2] > GROUND_Z_M]
-    if not airborne:
-        raise EncodingError(f"{where}: no waypoint above the ground (z > {GROUND_Z_M} m); nothing to fly")
-    first, last = airborne[0], airborne[-1]
-    if len(airborne) != last - first + 1:
-        gap = next(t for t in range(first, last + 1) if wps[t][2] <= GROUND_Z_M)
-        raise EncodingError(f"{where}: waypoint {gap} is on the ground between airborne waypoints; "
-                            "a mission cannot land and take off again")
-    for t in (*range(0, first), *range(last + 1, len(wps))):
-        if _hdist(wps[t], pad) > PAD_TOL_M:
-            raise EncodingError(f"{where}: ground waypoint {t} {wps[t][:2]} is not on the pad {pad}; "
-                                "the flight must start and end on the pad")
-    # Vertical climb above the pad: the takeoff covers it and goes to the highest of those waypoints.
-    climb_end = first
-    while climb_end + 1 <= last and _hdist(wps[climb_end + 1], pad) <= PAD_TOL_M:
-        climb_end += 1
-    if climb_end > first and climb_end == last:
-        climb_end = first  # the whole flight is above the pad: climb to the first, fly the rest as waypoints
-    if _hdist(wps[first], pad) <= PAD_TOL_M:
-        top_z, start_index = max(w[2] for w in wps[first:climb_end + 1]), climb_end
-    else:  # takeoff straight up to the first airborne waypoint's altitude, then fly to it
-        top_z, start_index = wps[first][2], first - 1
-    # Vertical descent above the pad: the landing covers it.
-    descent_start = last
-    while descent_start - 1 > climb_end and _hdist(wps[descent_start - 1], pad) <= PAD_TOL_M:
-        descent_start -= 1
-    return _Shape(wps, times, pad, start_index, descent_start, top_z)
 
 
 def _floor_ahead_m(length_m: float, leave_s: float, plan_leave_s: float, arrive_s: float) -> float:
@@ -187,14 +128,6 @@ def _floor_ahead_m(length_m: float, leave_s: float, plan_leave_s: float, arrive_
         return abs(flown - planned)
 
     return max(gap(t) for t in (leave_s, plan_leave_s, fly_end_s, arrive_s))
-
-
-def _takeoff_geometry(plan: Plan, top_z: float) -> tuple[float, float]:
-    """(takeoff altitude, sync waypoint altitude): the sync waypoint is SYNC_DZ_M above the takeoff target (a
-    waypoint on the takeoff point itself is refused by PX4); below the top when the band allows it."""
-    if top_z - SYNC_DZ_M >= plan.limits.altitude_min_m - 1e-9:
-        return top_z - SYNC_DZ_M, top_z
-    return top_z, top_z + SYNC_DZ_M
 
 
 def _check_rates(climb_mps: float, accel_mps2: float) -> None:
@@ -214,8 +147,8 @@ def sync_shift_s(plan: Plan, climb_mps: float = CLIMB_MPS, accel_mps2: float = A
 
 
 def _needed_shift_s(plan: Plan, drone: DroneTrajectory, climb_mps: float) -> float:
-    sh = _shape(drone)
-    to_z, _ = _takeoff_geometry(plan, sh.top_z)
+    sh = shape_of(drone)
+    to_z, _ = takeoff_geometry(plan, sh.top_z)
     return to_z / climb_mps - sh.times[sh.start_index]
 
 
@@ -227,7 +160,7 @@ def encode_mission(plan: Plan, drone: DroneTrajectory, *, climb_mps: float = CLI
     _check_rates(climb_mps, accel_mps2)
     if altitude_problem(plan.origin.alt_amsl_m):
         raise EncodingError(f"origin.alt_amsl_m {altitude_problem(plan.origin.alt_amsl_m)}")
-    sh = _shape(drone)
+    sh = shape_of(drone)
     wps, times, pad, where = sh.wps, sh.times, sh.pad, f"drone {drone.id}"
     if shift_s is None:
         shift = sync_shift_s(plan, climb_mps, accel_mps2)
@@ -236,7 +169,7 @@ def encode_mission(plan: Plan, drone: DroneTrajectory, *, climb_mps: float = CLI
                         + plan.speed_mps / (2.0 * accel_mps2))
     else:
         shift = float(shift_s)
-    to_z, sync_z = _takeoff_geometry(plan, sh.top_z)
+    to_z, sync_z = takeoff_geometry(plan, sh.top_z)
     items: list[MissionItem] = [_nav(Command.NAV_TAKEOFF, plan.origin, pad[0], pad[1], to_z), _mount_item()]
     # P: where the drone is; at_s: the plan time at which it gets there. It reaches the sync waypoint after its
     # climb (to_z / climb_mps after the start, i.e. plan time that - shift) and holds there until its schedule.
@@ -343,11 +276,45 @@ def encode_rally(plan: Plan, drone: DroneTrajectory) -> tuple[MissionItem, ...]:
     return _number([item], MissionType.RALLY)
 
 
-def encode_vehicle(plan: Plan, drone: DroneTrajectory, *, return_point: bool = False,
+def _capture_item(command: int) -> MissionItem:
+    return MissionItem(seq=0, frame=Frame.MISSION, command=command)  # param1 0: every stream of the camera
+
+
+def encode_flight_mission(plan: Plan, drone: DroneTrajectory, flight: DroneFlight) -> tuple[MissionItem, ...]:
+    """The mission of a drone's fitted flight (gcs_planner.flight.fit), profile-neutral: NAV_TAKEOFF at the pad,
+    DO_MOUNT_CONTROL (nadir), DO_CHANGE_SPEED (one cruise speed), the commanded NAV_WAYPOINTs with their holds
+    (VIDEO_START_CAPTURE once the sweep's first waypoint is reached, VIDEO_STOP_CAPTURE once its last one is:
+    a DO item runs when the waypoint before it completes), NAV_LAND on the pad. Raises EncodingError for a flight
+    that does not belong to this drone."""
+    if flight.id != drone.id:
+        raise EncodingError(f"the flight of drone {flight.id} cannot be encoded for drone {drone.id}")
+    if altitude_problem(plan.origin.alt_amsl_m):
+        raise EncodingError(f"origin.alt_amsl_m {altitude_problem(plan.origin.alt_amsl_m)}")
+    pad = drone.pad_m
+    items = [_nav(Command.NAV_TAKEOFF, plan.origin, pad[0], pad[1], flight.takeoff_alt_m), _mount_item(),
+             _speed_item(flight.cruise_mps)]
+    for k, (w, hold) in enumerate(zip(flight.waypoints_m, flight.holds_s, strict=True)):
+        if not (math.isfinite(hold) and hold >= 0 and float(hold).is_integer()):
+            raise EncodingError(f"drone {drone.id}: hold {hold!r} s at waypoint {k} is not a whole number of "
+                                "seconds (ArduPilot stores holds as whole seconds)")
+        items.append(_nav(Command.NAV_WAYPOINT, plan.origin, w[0], w[1], w[2], param1=float(hold)))
+        if flight.capture is not None and k == flight.capture[0]:
+            items.append(_capture_item(Command.VIDEO_START_CAPTURE))
+        if flight.capture is not None and k == flight.capture[1]:
+            items.append(_capture_item(Command.VIDEO_STOP_CAPTURE))
+    items.append(_nav(Command.NAV_LAND, plan.origin, pad[0], pad[1], 0.0))
+    return _number(items)
+
+
+def encode_vehicle(plan: Plan, drone: DroneTrajectory, *, return_point: bool = False, firmware: str | None = None,
                    climb_mps: float = CLIMB_MPS, accel_mps2: float = ACCEL_MPS2) -> VehicleMissions:
-    """Mission, fence and rally of one drone; raises EncodingError when the trajectory cannot be flown."""
-    return VehicleMissions(vehicle_id=drone.id,
-                           mission=encode_mission(plan, drone, climb_mps=climb_mps, accel_mps2=accel_mps2),
+    """Mission, fence and rally of one drone: from its fitted flight when the plan has one for `firmware` (None:
+    whichever it has), else from the trajectory itself; raises EncodingError when it cannot be flown."""
+    fitted = plan.flight is not None and (firmware is None or plan.flight.firmware == firmware)
+    flight = plan.flight.of(drone.id) if fitted and plan.flight is not None else None
+    mission = (encode_flight_mission(plan, drone, flight) if flight is not None
+               else encode_mission(plan, drone, climb_mps=climb_mps, accel_mps2=accel_mps2))
+    return VehicleMissions(vehicle_id=drone.id, mission=mission,
                            fence=encode_fence(plan, drone, return_point=return_point),
                            rally=encode_rally(plan, drone))
 

@@ -57,7 +57,7 @@ def render_plan_dir(plan: Plan, firmware: str = Firmware.ARDUPILOT,
     fleet = fleet_for_plan(plan, firmware, max_items)
     files: dict[str, str] = {}
     for drone, entry in zip(plan.drones, fleet.vehicles, strict=True):
-        missions = encode_vehicle(plan, drone)
+        missions = encode_vehicle(plan, drone, firmware=firmware)
         home: Home = entry.home
         files[entry.plan_file] = plan_to_text(missions, home, firmware, cruise_speed_mps=plan.speed_mps,
                                               hover_speed_mps=plan.speed_mps, scenario=plan.scenario)

@@ -32,8 +32,13 @@ class PlanOutcome:
     verify_s: float  # how long the verifier took (not part of metrics.solve_time_s)
 
 
-def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Progress | None = None) -> PlanOutcome:
-    """Plan, verify and measure; PlanningError if the method returns no trajectories (with its reason)."""
+def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Progress | None = None,
+                       firmware: str | None = None) -> PlanOutcome:
+    """Plan, verify and measure; PlanningError if the method returns no trajectories (with its reason).
+
+    firmware "ardupilot": a verified plan is also fitted to ArduCopter's motion (gcs_planner.flight.fit: the
+    missions it is flown as and its modelled flight, verified on its own; `plan.flight`, time in
+    metrics.extra["flight_fit_s"]). Other firmware: no fitted flight (the missions follow the trajectories)."""
     t0 = time.perf_counter()
     world = build_world(scenario)
     allocation = allocate(world)
@@ -74,9 +79,22 @@ def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Prog
     }
     metrics = compute_metrics(plan, report, fov_deg=scenario.fov_deg, solve_time_s=t_end - t0,
                               iterations=result.iterations, extra=extra)
-    return PlanOutcome(plan.with_metrics(metrics), report, world, allocation, result, verify_s)
+    plan = plan.with_metrics(metrics)
+    if firmware == "ardupilot" and report.ok:
+        from dataclasses import replace
+
+        from gcs_planner.flight.fit import fit_flight
+
+        fitted = time.perf_counter()
+        flight = fit_flight(plan)
+        extra["flight_fit_s"] = time.perf_counter() - fitted
+        extra["flight_verified"] = flight.verified
+        plan = replace(plan, flight=flight)
+    return PlanOutcome(plan, report, world, allocation, result, verify_s)
 
 
-def plan_scenario(scenario: Scenario, method: str = "trsco", progress: Progress | None = None) -> Plan:
-    """The plan with metrics; ``plan.metrics.verified`` is the independent verifier's verdict."""
-    return plan_scenario_full(scenario, method, progress).plan
+def plan_scenario(scenario: Scenario, method: str = "trsco", progress: Progress | None = None,
+                  firmware: str | None = None) -> Plan:
+    """The plan with metrics; ``plan.metrics.verified`` is the independent verifier's verdict on the
+    trajectories, ``plan.flight.verified`` (firmware "ardupilot") its verdict on the modelled flight."""
+    return plan_scenario_full(scenario, method, progress, firmware).plan

@@ -9,7 +9,13 @@ Format (keys exactly; more are fine)::
      "drones": [{"id", "pad_m": [x, y], "waypoints_m": [[x, y, z], ...], "times_s": [...],
                  "presets_m": [[x, y] or null per waypoint]}],
      "metrics": {path_length_m, smoothness, coverage_m2, coverage_fraction, paper_coverage_m2,
-                 solve_time_s, iterations, verified, min_clearance_m, min_separation_m}}
+                 solve_time_s, iterations, verified, min_clearance_m, min_separation_m},
+     "flight": {...}}                                   # optional: how the plan is flown (FlightPlan)
+
+`flight` (written for the ardupilot profile) holds, per drone, the mission the vehicle is told to fly (take-off
+altitude, the waypoints after the climb with their holds, one cruise speed, where the camera records) and the
+motion a model of the firmware predicts for it (when each waypoint is reached, the whole track); its own verdict
+says whether that modelled flight, not only the trajectories above, keeps every rule of the verifier.
 
 All drones share one mission start: waypoint t of a drone is reached at its times_s[t] (times_s[0] = 0, enforced
 by the reader: the encoder starts every drone's climb at the mission start).
@@ -66,6 +72,79 @@ class DroneTrajectory:
 
 
 @dataclass(frozen=True)
+class DroneFlight:
+    """One drone's mission as flown: commanded waypoints after the take-off (the first above the pad at the top
+    of the climb, the last above the pad where the landing starts), their holds (whole seconds), one cruise speed,
+    the camera's capture span (on when waypoint capture[0] is left, off when capture[1] is), and the modelled
+    motion: when each waypoint is reached, landing start, touch-down, disarm (s from the mission start) and the
+    track (times, points)."""
+
+    id: int
+    takeoff_alt_m: float
+    waypoints_m: tuple[Point3, ...]
+    holds_s: tuple[float, ...]
+    cruise_mps: float
+    capture: tuple[int, int] | None
+    reach_s: tuple[float, ...]
+    land_start_s: float
+    touchdown_s: float
+    disarm_s: float
+    track_times_s: tuple[float, ...]
+    track_m: tuple[Point3, ...]
+
+    def __post_init__(self) -> None:
+        n = len(self.waypoints_m)
+        if n < 1 or len(self.holds_s) != n or len(self.reach_s) != n:
+            raise FileFormatError(f"flight of drone {self.id}: waypoints_m, holds_s and reach_s must have the same "
+                                  f"non-zero length ({n}, {len(self.holds_s)}, {len(self.reach_s)})")
+        if len(self.track_times_s) != len(self.track_m) or len(self.track_m) < 2:
+            raise FileFormatError(f"flight of drone {self.id}: track_times_s and track_m must have the same length "
+                                  f">= 2 ({len(self.track_times_s)}, {len(self.track_m)})")
+        if self.capture is not None and not 0 <= self.capture[0] <= self.capture[1] < n:
+            raise FileFormatError(f"flight of drone {self.id}: capture {self.capture} is not a span of its {n} "
+                                  "waypoints")
+
+    def to_json(self) -> dict[str, Any]:
+        return {"id": self.id, "takeoff_alt_m": self.takeoff_alt_m,
+                "waypoints_m": [list(w) for w in self.waypoints_m], "holds_s": list(self.holds_s),
+                "cruise_mps": self.cruise_mps, "capture": None if self.capture is None else list(self.capture),
+                "reach_s": list(self.reach_s), "land_start_s": self.land_start_s, "touchdown_s": self.touchdown_s,
+                "disarm_s": self.disarm_s, "track_times_s": list(self.track_times_s),
+                "track_m": [list(p) for p in self.track_m]}
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """The fleet's missions as a firmware flies them, and the verifier's verdict on that modelled flight."""
+
+    firmware: str
+    model: str
+    motion: dict[str, float]
+    drones: tuple[DroneFlight, ...]
+    verified: bool
+    min_separation_m: float
+    min_clearance_m: float
+    violations: tuple[str, ...] = ()
+
+    def of(self, drone_id: int) -> DroneFlight | None:
+        return next((d for d in self.drones if d.id == drone_id), None)
+
+    @property
+    def duration_s(self) -> float:
+        """Mission start to the last vehicle disarmed, as modelled (s)."""
+        return max((d.disarm_s for d in self.drones), default=0.0)
+
+    def to_json(self) -> dict[str, Any]:
+        def fin(v: float) -> float | None:
+            return v if math.isfinite(v) else None
+
+        return {"firmware": self.firmware, "model": self.model, "motion": dict(self.motion),
+                "verified": self.verified, "min_separation_m": fin(self.min_separation_m),
+                "min_clearance_m": fin(self.min_clearance_m), "violations": list(self.violations),
+                "drones": [d.to_json() for d in self.drones]}
+
+
+@dataclass(frozen=True)
 class Metrics:
     path_length_m: float
     smoothness: float
@@ -105,6 +184,7 @@ class Plan:
     drones: tuple[DroneTrajectory, ...]
     metrics: Metrics | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    flight: FlightPlan | None = None
 
     def with_metrics(self, metrics: Metrics) -> Plan:
         return replace(self, metrics=metrics)
@@ -130,6 +210,8 @@ class Plan:
             ],
             "metrics": self.metrics.to_json() if self.metrics is not None else None,
         }
+        if self.flight is not None:
+            out["flight"] = self.flight.to_json()
         out.update(self.extra)
         return out
 
@@ -274,7 +356,8 @@ def plan_from_json(data: Any) -> Plan:
     if isinstance(m, dict) and all(k in m for k in _METRIC_KEYS):
         metrics = Metrics(**{k: (float("nan") if m[k] is None else m[k]) for k in _METRIC_KEYS},
                           extra={k: v for k, v in m.items() if k not in _METRIC_KEYS})
-    known = {"scenario", "method", "origin", "city", "limits", "area", "no_fly_zones", "drones", "metrics"}
+    known = {"scenario", "method", "origin", "city", "limits", "area", "no_fly_zones", "drones", "metrics", "flight"}
+    flight = None if data.get("flight") is None else _flight_from_json(data["flight"], {d.id for d in drones})
     return Plan(
         scenario=str(data.get("scenario", "")),
         method=str(data.get("method", "")),
@@ -288,4 +371,65 @@ def plan_from_json(data: Any) -> Plan:
         drones=tuple(drones),
         metrics=metrics,
         extra={k: v for k, v in data.items() if k not in known},
+        flight=flight,
     )
+
+
+def _flight_from_json(raw: Any, drone_ids: set[int]) -> FlightPlan:
+    where = "flight"
+    if not isinstance(raw, dict):
+        raise FileFormatError("flight must be an object")
+    motion = _get(raw, "motion", where)
+    if not isinstance(motion, dict):
+        raise FileFormatError("flight.motion must be an object of numbers")
+    motion_f = {str(k): _f(v, f"flight.motion.{k}") for k, v in motion.items()}
+    drones_raw = _get(raw, "drones", where)
+    if not isinstance(drones_raw, list):
+        raise FileFormatError("flight.drones must be a list")
+    drones = []
+    for k, d in enumerate(drones_raw):
+        w = f"flight.drones[{k}]"
+        did = _get(d, "id", w)
+        if isinstance(did, bool) or not isinstance(did, int) or did not in drone_ids:
+            raise FileFormatError(f"{w}.id {did!r} is not a drone of the plan")
+
+        def nums(key: str, w: str = w, d: Any = d) -> tuple[float, ...]:
+            vals = _get(d, key, w)
+            if not isinstance(vals, list):
+                raise FileFormatError(f"{w}.{key} must be a list of numbers")
+            return tuple(_f(v, f"{w}.{key}[{m}]") for m, v in enumerate(vals))
+
+        def pts(key: str, w: str = w, d: Any = d) -> tuple[Point3, ...]:
+            vals = _get(d, key, w)
+            if not isinstance(vals, list):
+                raise FileFormatError(f"{w}.{key} must be a list of [x, y, z]")
+            return tuple(_pt(p, 3, f"{w}.{key}[{m}]") for m, p in enumerate(vals))  # type: ignore[misc]
+
+        cap = d.get("capture")
+        if cap is not None and not (isinstance(cap, list) and len(cap) == 2
+                                    and all(isinstance(c, int) and not isinstance(c, bool) for c in cap)):
+            raise FileFormatError(f"{w}.capture must be null or [first, last] waypoint indices, got {cap!r}")
+        times = nums("track_times_s")
+        if any(b < a for a, b in zip(times, times[1:], strict=False)):
+            raise FileFormatError(f"{w}.track_times_s must be non-decreasing")
+        drones.append(DroneFlight(
+            id=did, takeoff_alt_m=_f(_get(d, "takeoff_alt_m", w), f"{w}.takeoff_alt_m"), waypoints_m=pts("waypoints_m"),
+            holds_s=nums("holds_s"), cruise_mps=_f(_get(d, "cruise_mps", w), f"{w}.cruise_mps"),
+            capture=None if cap is None else (cap[0], cap[1]), reach_s=nums("reach_s"),
+            land_start_s=_f(_get(d, "land_start_s", w), f"{w}.land_start_s"),
+            touchdown_s=_f(_get(d, "touchdown_s", w), f"{w}.touchdown_s"),
+            disarm_s=_f(_get(d, "disarm_s", w), f"{w}.disarm_s"), track_times_s=times, track_m=pts("track_m")))
+    if sorted(d.id for d in drones) != sorted(drone_ids):
+        raise FileFormatError(f"flight.drones must hold one entry per drone of the plan ({sorted(drone_ids)})")
+    viol = raw.get("violations", [])
+    if not isinstance(viol, list):
+        raise FileFormatError("flight.violations must be a list of strings")
+    verified = raw.get("verified")
+    if not isinstance(verified, bool):
+        raise FileFormatError(f"flight.verified must be true or false, got {verified!r}")
+    sep, clear = raw.get("min_separation_m"), raw.get("min_clearance_m")
+    return FlightPlan(firmware=str(_get(raw, "firmware", where)), model=str(_get(raw, "model", where)),
+                      motion=motion_f, drones=tuple(drones), verified=verified,
+                      min_separation_m=math.inf if sep is None else _f(sep, "flight.min_separation_m"),
+                      min_clearance_m=math.inf if clear is None else _f(clear, "flight.min_clearance_m"),
+                      violations=tuple(str(v) for v in viol))

@@ -84,12 +84,17 @@ class VerifyReport:
                 "min_clearance_m": fin(self.min_clearance_m), "min_separation_m": fin(self.min_separation_m)}
 
 
-def verify_plan(plan: Plan) -> VerifyReport:
-    """Check every rule above on the whole flight of every drone; never raises for an unsafe plan."""
+def verify_plan(plan: Plan, *, flown: bool = False) -> VerifyReport:
+    """Check every rule above on the whole flight of every drone; never raises for an unsafe plan.
+
+    `flown`: the trajectories are a modelled flight (densely sampled motion, gcs_planner.flight), not waypoints
+    to fly: the samples of the vertical climb and descent at the pad may be below the band, the speed cap is on
+    the horizontal speed (as a vehicle's cruise speed is; it climbs at its own rate on top) and the slowest-leg
+    rule does not apply (a vehicle speeding up from rest is slower than any leg's floor)."""
     out: list[Violation] = []
     for d in plan.drones:
         out += _check_waypoints(plan, d.id, d.pad_m, np.asarray(d.waypoints_m, float), np.asarray(d.times_s, float),
-                                d.presets_m)
+                                d.presets_m, flown)
     clear_v, min_clear = _check_clearance(plan)
     sep_v, min_sep = _check_separation(plan)
     out += clear_v + sep_v + _check_no_fly(plan)
@@ -100,10 +105,13 @@ def verify_plan(plan: Plan) -> VerifyReport:
 # --- per-drone, waypoint and segment rules --------------------------------------------------------------
 
 def _check_waypoints(plan: Plan, did: int, pad: tuple[float, float], w: np.ndarray, t: np.ndarray,
-                     presets: tuple[tuple[float, float] | None, ...]) -> list[Violation]:
+                     presets: tuple[tuple[float, float] | None, ...], flown: bool = False) -> list[Violation]:
     lim = plan.limits
     out: list[Violation] = []
     n = len(w)
+    over_pad = np.hypot(w[:, 0] - pad[0], w[:, 1] - pad[1]) <= CLIMB_TOL_M
+    lead = int(np.argmin(over_pad)) if not over_pad.all() else n
+    trail = int(np.argmin(over_pad[::-1])) if not over_pad.all() else n
     for k in (0, n - 1):
         off = math.hypot(w[k, 0] - pad[0], w[k, 1] - pad[1])
         if off > PAD_TOL_M or abs(w[k, 2]) > PAD_TOL_M:
@@ -113,6 +121,8 @@ def _check_waypoints(plan: Plan, did: int, pad: tuple[float, float], w: np.ndarr
                                  f"({pad[0]:.2f}, {pad[1]:.2f}) at z = 0"))
     z = w[1:-1, 2]
     for k in np.nonzero(z < lim.altitude_min_m - TOL_M)[0]:
+        if flown and (k + 1 < lead or k + 1 >= n - trail):
+            continue  # a sample of the vertical climb / descent at the pad
         out.append(Violation(did, int(k) + 1, "band", float(lim.altitude_min_m - z[k]),
                              f"waypoint {k + 1} at {z[k]:.2f} m is below altitude_min_m {lim.altitude_min_m}"))
     for k in np.nonzero(z > lim.altitude_max_m + TOL_M)[0]:
@@ -128,13 +138,15 @@ def _check_waypoints(plan: Plan, did: int, pad: tuple[float, float], w: np.ndarr
                                  f"{lim.altitude_min_m} (take-off/landing must be vertical at the pad)"))
     seg = np.diff(w, axis=0)
     length = np.linalg.norm(seg, axis=1)
+    # a vehicle's speed cap is horizontal (it climbs at its own rate on top): a modelled flight is held to that
+    moved = np.hypot(seg[:, 0], seg[:, 1]) if flown else length
     dt = np.diff(t)
     if t[0] < -TOL_M:
         out.append(Violation(did, 0, "time", float(-t[0]), f"times_s[0] = {t[0]:.3f} s is before the mission start"))
     for s in np.nonzero(dt < 0)[0]:
         out.append(Violation(did, int(s), "time", float(-dt[s]), f"segment {s} goes back in time by {-dt[s]:.3f} s"))
     with np.errstate(divide="ignore", invalid="ignore"):
-        speed = np.where(dt > 0, length / np.where(dt > 0, dt, 1.0), np.where(length > TOL_M, np.inf, 0.0))
+        speed = np.where(dt > 0, moved / np.where(dt > 0, dt, 1.0), np.where(moved > TOL_M, np.inf, 0.0))
     for s in np.nonzero(speed > plan.speed_mps + SPEED_TOL_MPS)[0]:
         if math.isfinite(speed[s]):
             out.append(Violation(did, int(s), "speed", float(speed[s] - plan.speed_mps),
@@ -142,11 +154,8 @@ def _check_waypoints(plan: Plan, did: int, pad: tuple[float, float], w: np.ndarr
         else:
             out.append(Violation(did, int(s), "speed", float(length[s]),
                                  f"segment {s} moves {length[s]:.3f} m in zero time"))
-    over_pad = np.hypot(w[:, 0] - pad[0], w[:, 1] - pad[1]) <= CLIMB_TOL_M
-    lead = int(np.argmin(over_pad)) if not over_pad.all() else n
-    trail = int(np.argmin(over_pad[::-1])) if not over_pad.all() else n
     for s in np.nonzero((length >= MIN_LEG_M) & (dt > 0) & (speed < MIN_SPEED_MPS - SPEED_TOL_MPS))[0]:
-        if s + 1 < lead or s >= n - trail:  # the take-off climb / landing descent: the vehicle's own rate
+        if flown or s + 1 < lead or s >= n - trail:  # the take-off climb / landing descent: the vehicle's own rate
             continue
         out.append(Violation(did, int(s), "speed", float(MIN_SPEED_MPS - speed[s]),
                              f"segment {s} flies {speed[s]:.3f} m/s over {length[s]:.2f} m, slower than the "

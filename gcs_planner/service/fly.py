@@ -72,9 +72,9 @@ class FlyReport:
                 "fleet": self.fleet.to_json(), "stub": self.stub_report}
 
 
-def plan_for(scenario_path: Path | None, method: str,
-             progress: Callable[[Any], None] | None = None) -> tuple[Plan, str]:
-    """Load and plan the scenario (default missions/paper-5.toml); returns (plan, scenario name)."""
+def plan_for(scenario_path: Path | None, method: str, progress: Callable[[Any], None] | None = None,
+             firmware: str = Firmware.ARDUPILOT) -> tuple[Plan, str]:
+    """Load and plan the scenario (default missions/paper-5.toml) for `firmware`; returns (plan, name)."""
     from gcs_planner.planning.service import plan_scenario
     from gcs_planner.world.scenario import load_scenario
 
@@ -82,7 +82,7 @@ def plan_for(scenario_path: Path | None, method: str,
     if not Path(path).is_file():
         raise ScenarioError(f"scenario file {path} not found (default: {DEFAULT_SCENARIO} in the repository)")
     scenario = load_scenario(path)
-    return plan_scenario(scenario, method, progress), scenario.name
+    return plan_scenario(scenario, method, progress, firmware), scenario.name
 
 
 def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, method: str = "trsco",
@@ -106,7 +106,7 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     t0 = time.monotonic()
     name = plan.scenario if plan is not None else ""
     if plan is None:
-        plan, name = plan_for(scenario_path, method)
+        plan, name = plan_for(scenario_path, method, firmware=profile)
     timings["plan_s"] = time.monotonic() - t0
     out = Path(out_dir) if out_dir is not None else Path("out") / f"fly-{name or 'plan'}"
     if out.exists() and not out.is_dir():
@@ -116,6 +116,9 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     if plan.metrics is None or plan.metrics.verified is not True:
         raise PlanningError(f"the plan for {name!r} did not pass the independent verifier; written to {out} but "
                             f"never uploaded or flown (see gcs-planner verify {out})")
+    if plan.flight is not None and not plan.flight.verified:
+        raise PlanningError(f"the plan for {name!r}, flown as {profile} missions (modelled), breaks the rules: "
+                            f"{'; '.join(plan.flight.violations[:3])}; written to {out} but never uploaded or flown")
     if written.export_error:
         raise EncodingError(f"the plan for {name!r} cannot become missions: {written.export_error}; nothing "
                             f"was uploaded or flown")

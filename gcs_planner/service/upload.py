@@ -17,6 +17,7 @@ from gcs_planner.errors import FileFormatError, PlannerError, PlanningError
 from gcs_planner.mission.checks import check_missions
 from gcs_planner.mission.encode import VehicleMissions, encode_vehicle, pad_home
 from gcs_planner.mission.fleet_file import FLEET_FILE, FleetFile, read_fleet
+from gcs_planner.mission.items import Firmware
 from gcs_planner.planning.trajectories import Plan, read_plan
 from gcs_planner.planning.verify import verify_plan
 from gcs_planner.service.backend import Backend, NativeBackend
@@ -67,7 +68,7 @@ def prepare_upload(plan_dir: str | Path) -> PreparedUpload:
                             f"true; nothing was sent (see gcs-planner verify {d})")
     fleet = read_fleet(d / FLEET_FILE)
     check_fleet_matches_plan(plan, fleet, where=str(d / FLEET_FILE))
-    return prepare_from(plan, fleet)
+    return prepare_from(flight_for(plan, fleet.firmware), fleet)
 
 
 def check_fleet_matches_plan(plan: Plan, fleet: FleetFile, where: str = FLEET_FILE) -> None:
@@ -119,8 +120,45 @@ def check_fleet_matches_plan(plan: Plan, fleet: FleetFile, where: str = FLEET_FI
             fail(f"vehicle {v.id} home", list(v.home), [round(c, 8) for c in home])
 
 
+def flight_for(plan: Plan, firmware: str) -> Plan:
+    """The plan with a verified fitted flight for an ArduPilot fleet (gcs_planner.flight.fit): fitted now when
+    the plan has none, else the stored missions modelled and verified again. PlanningError (nothing is sent)
+    when the modelled flight breaks a rule. Other firmware: the plan as it is."""
+    if firmware != Firmware.ARDUPILOT:
+        return plan
+    from gcs_planner.flight.fit import check_flight
+
+    plan = _fitted(plan, firmware)
+    report = check_flight(plan)
+    if not report.ok:
+        failures = [f"drone {v.drone_id} {v.kind}: {v.detail}" for v in report.violations[:3]]
+        raise PlanningError(f"the plan's missions, flown as {firmware} flies them (modelled), break the rules "
+                            f"({len(report.violations)} violation(s), e.g. {'; '.join(failures)}); nothing was "
+                            f"sent (re-plan it)")
+    return plan
+
+
+def _fitted(plan: Plan, firmware: str) -> Plan:
+    if plan.flight is not None and plan.flight.firmware == firmware:
+        return plan
+    from gcs_planner.flight.fit import fit_flight
+
+    return replace(plan, flight=fit_flight(plan, firmware=firmware))
+
+
 def prepare_from(plan: Plan, fleet: FleetFile) -> PreparedUpload:
-    """Encode and check `plan` for the vehicles of `fleet` (a verified plan; see prepare_upload)."""
+    """Encode and check `plan` for the vehicles of `fleet` (a verified plan; see prepare_upload). An ArduPilot
+    fleet gets the missions of the plan's fitted flight (fitted here if the plan has none); a drone whose
+    modelled flight breaks a rule has that as a check problem."""
+    flight_problems: dict[int, list[str]] = {}
+    if fleet.firmware == Firmware.ARDUPILOT:
+        plan = _fitted(plan, fleet.firmware)
+        if plan.flight is not None and not plan.flight.verified:
+            from gcs_planner.flight.fit import check_flight
+
+            for v in check_flight(plan).violations:
+                flight_problems.setdefault(v.drone_id, []).append(
+                    f"vehicle {v.drone_id}: modelled flight: {v.kind}: {v.detail}")
     drones = {dr.id: dr for dr in plan.drones}
     missions: dict[int, VehicleMissions] = {}
     problems: dict[int, tuple[str, ...]] = {}
@@ -128,13 +166,13 @@ def prepare_from(plan: Plan, fleet: FleetFile) -> PreparedUpload:
         if v.id not in drones:
             raise FileFormatError(f"fleet.json vehicle {v.id} has no trajectory in trajectories.json")
         try:
-            vm = encode_vehicle(plan, drones[v.id])
+            vm = encode_vehicle(plan, drones[v.id], firmware=fleet.firmware)
         except PlannerError as exc:
             missions[v.id] = VehicleMissions(v.id, (), (), ())
             problems[v.id] = (f"vehicle {v.id}: cannot encode: {exc}",)
             continue
         missions[v.id] = vm
-        problems[v.id] = tuple(p.text for p in check_missions(vm, fleet))
+        problems[v.id] = (*flight_problems.get(v.id, [])[:3], *(p.text for p in check_missions(vm, fleet)))
     return PreparedUpload(plan, fleet, missions, problems)
 
 

@@ -24,8 +24,8 @@ import scipy.sparse as sp
 
 from gcs_planner.planning.qp import QPProblem
 from gcs_planner.planning.qp import solve as qp_solve
+from gcs_planner.planning.timed import interval_distances
 from gcs_planner.planning.trsco.airspace import Airspace
-from gcs_planner.planning.trsco.schedule import interval_distances
 from gcs_planner.planning.verify import MIN_LEG_M, MIN_SPEED_MPS
 
 CORRIDOR_MARGIN_M = 0.05

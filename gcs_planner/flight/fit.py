@@ -1,0 +1,247 @@
+"""Turn a verified plan into missions a firmware flies on the plan's clock, and verify the motion it will fly.
+
+Why: a time-coordinated plan is only safe if the vehicles keep its times, and they do not keep a planner's times:
+ArduCopter flew paper-5's 1.5 m legs in ~2 s each whatever DO_CHANGE_SPEED said (581 s of legs for 221 s
+planned) and the drones drifted apart by 75-91 s. So the plan's schedule is made from what the vehicle will do:
+
+1. each trajectory is thinned to long legs (`path.thin_path`, `MERGE_TOL_M`), the camera's start and stop kept;
+2. the mission flies them at one cruise speed (the plan's speed limit) and its motion is modelled
+   (`wpnav.ModelledFlight`: take-off, jerk-limited legs, blended corners, landing, from `MotionParams`);
+3. every drone holds at its sync waypoint above its pad until one common departure (whole seconds, as ArduPilot
+   stores holds), so the fleet leaves together whatever each climb took;
+4. the modelled flights are checked by the independent verifier (`verify_plan(flown=True)`: clearance, band,
+   area, no-fly zones, range, separation in continuous time), and what fails is mended and modelled again:
+   a turn that cuts too close becomes a stop, a leg that strays too far is split back towards the trajectory,
+   and two drones that meet leave at different times (the later one holds longer at its sync waypoint).
+   Separation is mended up to `SEPARATION_MARGIN_M` beyond separation_m (the room the vehicles' own tracking and
+   timing errors need), but the verdict is on separation_m itself.
+
+The result, `FlightPlan`, says per drone what to command and when each waypoint will be reached; its `verified`
+is the verifier's verdict on the modelled flight.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gcs_planner.errors import PlanningError
+from gcs_planner.flight.params import ARDUCOPTER, MotionParams
+from gcs_planner.flight.path import Shape, shape_of, takeoff_geometry, thin_path
+from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, sync_arrival_s
+from gcs_planner.planning.timed import interval_distances
+from gcs_planner.planning.trajectories import DroneFlight, DroneTrajectory, FlightPlan, Plan
+from gcs_planner.planning.verify import VerifyReport, Violation, verify_plan
+
+MODEL = "arducopter-wpnav-scurve"
+MERGE_TOL_M = 0.25  # a dropped waypoint lies this close (3-D) to its leg
+SYNC_MIN_HOLD_S = 1.0  # every drone holds at least this long at its sync waypoint
+SEPARATION_MARGIN_M = 1.0  # mended separation target beyond separation_m (tracking and timing errors)
+STOP_HOLD_S = 1.0  # a turn made a stop: the shortest hold ArduPilot stores
+MAX_ROUNDS = 80
+MAX_EXTRA_WAIT_S = 180.0  # per drone, added to its sync hold to keep it apart from the others
+TRACK_STEP_S = 0.1
+TRACK_TOL_M = 0.02
+_TURN_WINDOW_S = 3.0  # a violation this close in time to a blended waypoint is the turn's
+
+
+@dataclass
+class _Drone:
+    traj: DroneTrajectory
+    shape: Shape
+    points: np.ndarray  # sync waypoint, then the trajectory's waypoints from the climb's top to the descent
+    keep: set[int]  # indices into points always kept (camera start/stop, mended legs)
+    capture: tuple[int, int] | None  # indices into points
+    stops: set[int] = field(default_factory=set)  # indices into points flown as stops
+    extra_wait_s: float = 0.0
+    takeoff_alt_m: float = 0.0
+    index: list[int] = field(default_factory=list)  # points kept, in order (commanded waypoints)
+    _thinned: dict[frozenset[int], list[int]] = field(default_factory=dict)
+
+    def thinned(self, tol_m: float) -> list[int]:
+        forced = frozenset(self.keep | self.stops)
+        if forced not in self._thinned:
+            self._thinned[forced] = thin_path(self.points, tol_m, sorted(forced))
+        return self._thinned[forced]
+
+
+def _prepare(plan: Plan, d: DroneTrajectory) -> _Drone:
+    sh = shape_of(d)
+    to_z, sync_z = takeoff_geometry(plan, sh.top_z)
+    body = [sh.wps[t] for t in range(sh.start_index + 1, sh.descent_start + 1)]
+    points = np.array([(sh.pad[0], sh.pad[1], sync_z), *body], dtype=float)
+    swept = [t for t in range(sh.start_index + 1, sh.descent_start + 1) if d.presets_m[t] is not None]
+    capture = None
+    keep: set[int] = set()
+    if swept:
+        capture = (swept[0] - sh.start_index, swept[-1] - sh.start_index)  # body index t -> points index t - start
+        keep |= set(capture)
+    return _Drone(d, sh, points, keep, capture, takeoff_alt_m=to_z)
+
+
+def _path(dr: _Drone, cruise_mps: float, sync_hold_s: float, tol_m: float) -> MissionPath:
+    dr.index = dr.thinned(tol_m)
+    holds = [STOP_HOLD_S if i in dr.stops else 0.0 for i in dr.index]
+    holds[0] = sync_hold_s
+    holds[-1] = 0.0
+    return MissionPath(dr.shape.pad, dr.takeoff_alt_m, tuple(tuple(map(float, dr.points[i])) for i in dr.index),
+                       tuple(holds), cruise_mps)
+
+
+def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str = "ardupilot",
+               tol_m: float = MERGE_TOL_M, margin_m: float = SEPARATION_MARGIN_M) -> FlightPlan:
+    """The fleet's missions and their modelled, verified flight (see the module docstring). Raises
+    EncodingError for a trajectory that cannot be flown as a mission; an unsafe modelled flight is returned
+    with verified False and the verifier's findings in `violations`."""
+    if plan.metrics is not None and plan.metrics.verified is not True:
+        raise PlanningError("only a verified plan is fitted to a vehicle's motion (the trajectories failed the "
+                            "verifier)")
+    drones = [_prepare(plan, d) for d in plan.drones]
+    cruise = float(plan.speed_mps)
+    report: VerifyReport | None = None
+    flights: list[ModelledFlight] = []
+    for _round in range(MAX_ROUNDS):
+        # arrival at each sync waypoint (the hold does not change it), then one common departure
+        arrivals = [sync_arrival_s(_path(dr, cruise, 0.0, tol_m), params) for dr in drones]
+        depart = max(arrivals) + SYNC_MIN_HOLD_S
+        flights = [ModelledFlight(_path(dr, cruise, float(math.ceil(depart + dr.extra_wait_s - a - 1e-6)), tol_m),
+                                  params) for dr, a in zip(drones, arrivals, strict=True)]
+        tracks = [fl.samples(TRACK_STEP_S) for fl in flights]
+        report = verify_plan(_flown_plan(plan, tracks), flown=True)
+        need = _separation_shortfall(plan, tracks, margin_m)
+        if report.ok and need is None:
+            break
+        if not _mend(drones, flights, tracks, report, need):
+            break
+    assert report is not None
+    out = []
+    for dr, fl in zip(drones, flights, strict=True):
+        times, pts = fl.track(TRACK_STEP_S, TRACK_TOL_M)
+        cap = None
+        if dr.capture is not None:
+            cap = (dr.index.index(dr.capture[0]), dr.index.index(dr.capture[1]))
+        out.append(DroneFlight(
+            id=dr.traj.id, takeoff_alt_m=dr.takeoff_alt_m, waypoints_m=fl.path.waypoints_m, holds_s=fl.path.holds_s,
+            cruise_mps=cruise, capture=cap, reach_s=tuple(float(r) for r in fl.reach_s),
+            land_start_s=float(fl.land_start_s), touchdown_s=float(fl.touchdown_s), disarm_s=float(fl.disarm_s),
+            track_times_s=tuple(float(t) for t in times), track_m=tuple(tuple(map(float, p)) for p in pts)))
+    return FlightPlan(firmware=firmware, model=MODEL, motion=params.to_json(), drones=tuple(out), verified=report.ok,
+                      min_separation_m=report.min_separation_m, min_clearance_m=report.min_clearance_m,
+                      violations=tuple(f"drone {v.drone_id} {v.kind}: {v.detail}" for v in report.violations[:10]))
+
+
+Track = tuple[np.ndarray, np.ndarray]
+
+
+def _flown_plan(plan: Plan, tracks: list[Track]) -> Plan:
+    """The plan with each drone's trajectory replaced by its modelled flight (no presets: nothing to deviate)."""
+    drones = []
+    for d, (t, p) in zip(plan.drones, tracks, strict=True):
+        drones.append(DroneTrajectory(d.id, d.pad_m, tuple(map(tuple, p)), tuple(t), (None,) * len(t)))
+    return replace(plan, drones=tuple(drones), metrics=None, flight=None)
+
+
+def _separation_shortfall(plan: Plan, tracks: list[Track], margin_m: float) -> tuple[int, int, float] | None:
+    """(i, j, time) of the closest pair whose modelled distance is below separation_m + margin_m, else None."""
+    target = plan.limits.separation_m + margin_m
+    worst: tuple[float, int, int, float] | None = None
+    for i in range(len(tracks)):
+        for j in range(i + 1, len(tracks)):
+            (ta, pa), (tb, pb) = tracks[i], tracks[j]
+            t, dist = interval_distances(ta, pa, tb, pb)
+            k = int(np.argmin(dist))
+            if dist[k] < target and (worst is None or dist[k] < worst[0]):
+                worst = (float(dist[k]), i, j, float(t[k]))
+    return None if worst is None else (worst[1], worst[2], worst[3])
+
+
+def _leg_at(fl: ModelledFlight, t_s: float) -> int:
+    """Index of the commanded waypoint the vehicle is flying towards (or holding at) at time t_s."""
+    for k, r in enumerate(fl.reach_s):
+        if t_s <= fl.depart_s[k] + 1e-9 or t_s <= r:
+            return k
+    return len(fl.reach_s) - 1
+
+
+def _mend(drones: list[_Drone], flights: list[ModelledFlight], tracks: list[Track], report: VerifyReport,
+          need: tuple[int, int, float] | None) -> bool:
+    """Change one thing per violation found; False when nothing can be changed any more."""
+    changed = False
+    by_id = {dr.traj.id: k for k, dr in enumerate(drones)}
+    done: set[tuple[int, int]] = set()
+    for v in report.violations:
+        if v.kind == "separation":
+            continue
+        k = by_id.get(v.drone_id)
+        if k is None:
+            continue
+        changed |= _mend_drone(drones[k], flights[k], tracks[k][0], v, done)
+    if need is not None:
+        i, j, _t = need
+        late = max(i, j, key=lambda n: drones[n].traj.id)
+        if drones[late].extra_wait_s + 1.0 <= MAX_EXTRA_WAIT_S:
+            drones[late].extra_wait_s += 1.0
+            changed = True
+    return changed
+
+
+def _mend_drone(dr: _Drone, fl: ModelledFlight, times: np.ndarray, v: Violation,
+                done: set[tuple[int, int]]) -> bool:
+    seg = min(max(v.segment, 0), len(times) - 1)
+    t = float(times[seg])
+    leg = _leg_at(fl, t)
+    key = (dr.traj.id, leg)
+    if key in done:
+        return False
+    done.add(key)
+    # a blended turn near the violation: fly it as a stop (no corner is cut)
+    for k in (leg - 1, leg):
+        if 0 < k < len(fl.reach_s) - 1 and fl.path.holds_s[k] == 0 and abs(t - fl.reach_s[k]) <= _TURN_WINDOW_S:
+            point = dr.index[k]
+            if point not in dr.stops:
+                dr.stops.add(point)
+                return True
+    # otherwise put the trajectory's own waypoints of that leg back
+    if leg <= 0:
+        return False
+    a, b = dr.index[leg - 1], dr.index[leg]
+    missing = set(range(a + 1, b)) - dr.keep
+    if not missing:
+        return False
+    dr.keep |= missing
+    return True
+
+
+def motion_of(flight: FlightPlan) -> MotionParams:
+    """The motion parameters a stored flight was fitted with (PlanningError for a model this code lacks)."""
+    if flight.model != MODEL:
+        raise PlanningError(f"flight model {flight.model!r} is not known here (known: {MODEL}); re-plan")
+    try:
+        return MotionParams(**flight.motion)
+    except TypeError as exc:
+        raise PlanningError(f"flight.motion does not fit model {MODEL}: {exc}; re-plan") from None
+
+
+def modelled_flights(plan: Plan) -> list[ModelledFlight]:
+    """The modelled flight of every drone, rebuilt from the stored missions (not from the stored tracks), in
+    plan.drones order; PlanningError when the plan has no flight."""
+    if plan.flight is None:
+        raise PlanningError("the plan has no fitted flight (plan it with --firmware ardupilot)")
+    params = motion_of(plan.flight)
+    out = []
+    for d in plan.drones:
+        f = plan.flight.of(d.id)
+        if f is None:
+            raise PlanningError(f"the plan's flight has no mission for drone {d.id}")
+        path = MissionPath(d.pad_m, f.takeoff_alt_m, f.waypoints_m, f.holds_s, f.cruise_mps)
+        out.append(ModelledFlight(path, params))
+    return out
+
+
+def check_flight(plan: Plan) -> VerifyReport:
+    """The verifier's verdict on the plan's stored missions as the model flies them (the stored tracks and
+    verdict are only claims: both are made again)."""
+    flights = modelled_flights(plan)
+    return verify_plan(_flown_plan(plan, [fl.samples(TRACK_STEP_S) for fl in flights]), flown=True)

@@ -1,0 +1,98 @@
+"""How a vehicle moves when it flies a mission: its navigation parameters and our calibration of them.
+
+The values are ArduCopter 4.7's defaults (`copter.parm` plus the firmware defaults, read from the SITL build in
+`../shared/ardupilot/` with PARAM_REQUEST_LIST), in SI units; `from_vehicle_params` reads the same names from a
+vehicle's parameter list so a plan can be fitted to a vehicle whose tuning differs. The calibration constants
+(`*_s`, `time_scale`) are what the physics of a real vehicle adds to its navigator's target motion; they were
+fitted on ArduCopter SITL flights (`python -m gcs_planner.flight.calibrate`, results in `docs/bench/`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
+
+from gcs_planner.errors import EncodingError
+
+
+@dataclass(frozen=True)
+class MotionParams:
+    """One vehicle's mission motion. Speeds m/s, accelerations m/s^2, jerk m/s^3, times s, distances m."""
+
+    speed_up_mps: float = 2.5  # WPNAV_SPEED_UP
+    speed_down_mps: float = 1.5  # WPNAV_SPEED_DN
+    accel_mps2: float = 2.5  # WPNAV_ACCEL
+    accel_z_mps2: float = 1.0  # WPNAV_ACCEL_Z
+    jerk_mps3: float = 1.0  # WPNAV_JERK
+    jerk_z_mps3: float = 5.0  # PSC_JERK_Z: the take-off climb's jerk
+    rise_s: float = 0.15  # ATC_INPUT_TC: the raised-cosine jerk rise time
+    radius_m: float = 2.0  # WPNAV_RADIUS: how far from a waypoint the middle of a blended turn may be
+    corner_accel_mps2: float = 5.0  # WPNAV_ACCEL_C (0 means 2 x WPNAV_ACCEL)
+    land_speed_mps: float = 0.5  # LAND_SPEED
+    land_speed_high_mps: float = 0.0  # LAND_SPEED_HIGH (0: WPNAV_SPEED_DN)
+    land_alt_low_m: float = 10.0  # LAND_ALT_LOW
+    max_speed_mps: float = 20.0  # the navigator's own cap on a commanded speed
+    # calibration: what the vehicle adds to its navigator's target motion (fitted, see the module docstring)
+    time_scale: float = 1.0  # horizontal legs take this many times their profile's time
+    takeoff_delay_s: float = 3.7  # MISSION_START (armed) to lift-off: spool-up
+    takeoff_settle_s: float = 0.0  # added to the climb profile before the take-off counts as done
+    land_extra_s: float = 1.8  # a descent takes its two constant-rate phases plus this
+    disarm_delay_s: float = 2.1  # touch-down to disarmed
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            zero_ok = f.name in ("land_speed_high_mps", "takeoff_settle_s", "takeoff_delay_s", "land_extra_s",
+                                 "disarm_delay_s")
+            if not (isinstance(value, int | float) and math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
+                raise EncodingError(f"motion parameter {f.name} must be a finite number "
+                                    f"{'>= 0' if zero_ok else '> 0'}, got {value!r}")
+
+    @property
+    def descent_mps(self) -> float:
+        """Landing descent rate above land_alt_low_m."""
+        return self.land_speed_high_mps if self.land_speed_high_mps > 0 else self.speed_down_mps
+
+    def to_json(self) -> dict[str, float]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+ARDUCOPTER = MotionParams()
+
+# ArduPilot parameter name -> (field, scale to SI). WPNAV_* are in cm, cm/s, cm/s/s; LAND_ALT_LOW in cm.
+ARDUPILOT_PARAM_FIELDS: dict[str, tuple[str, float]] = {
+    "WPNAV_SPEED_UP": ("speed_up_mps", 0.01), "WPNAV_SPEED_DN": ("speed_down_mps", 0.01),
+    "WPNAV_ACCEL": ("accel_mps2", 0.01), "WPNAV_ACCEL_Z": ("accel_z_mps2", 0.01), "WPNAV_JERK": ("jerk_mps3", 1.0),
+    "PSC_JERK_Z": ("jerk_z_mps3", 1.0),
+    "ATC_INPUT_TC": ("rise_s", 1.0), "WPNAV_RADIUS": ("radius_m", 0.01), "LAND_SPEED": ("land_speed_mps", 0.01),
+    "LAND_SPEED_HIGH": ("land_speed_high_mps", 0.01), "LAND_ALT_LOW": ("land_alt_low_m", 0.01),
+}
+
+
+def from_vehicle_params(values: Mapping[str, float], base: MotionParams = ARDUCOPTER) -> MotionParams:
+    """MotionParams with the ArduPilot parameters found in `values` (others from `base`). WPNAV_ACCEL_C = 0
+    means twice WPNAV_ACCEL, as in the navigator. Raises EncodingError for a value that is not usable."""
+    changes: dict[str, float] = {}
+    for name, (field_name, scale) in ARDUPILOT_PARAM_FIELDS.items():
+        if name in values:
+            changes[field_name] = float(values[name]) * scale
+    if "WPNAV_ACCEL_C" in values:
+        c = float(values["WPNAV_ACCEL_C"]) * 0.01
+        changes["corner_accel_mps2"] = c if c > 0 else 2.0 * changes.get("accel_mps2", base.accel_mps2)
+    elif "accel_mps2" in changes:
+        changes["corner_accel_mps2"] = 2.0 * changes["accel_mps2"]
+    return replace(base, **changes)
+
+
+def motion_differences(a: MotionParams, b: MotionParams, rel_tol: float = 1e-3) -> list[str]:
+    """Names (field: a vs b) of the navigation parameters that differ; calibration constants are not compared."""
+    skip = {"time_scale", "takeoff_delay_s", "takeoff_settle_s", "land_extra_s", "disarm_delay_s"}
+    out = []
+    for f in fields(MotionParams):
+        if f.name in skip:
+            continue
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if abs(x - y) > rel_tol * max(1.0, abs(x), abs(y)):
+            out.append(f"{f.name}: {x:g} vs {y:g}")
+    return out

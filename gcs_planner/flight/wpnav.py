@@ -1,0 +1,289 @@
+"""The motion of a multicopter flying a take-off / waypoints / land mission, as ArduCopter's navigator flies it.
+
+What is modelled (each from a measured ArduCopter SITL behaviour, `../shared/ardupilot/README.md` and
+`docs/bench/arducopter-calibration`):
+
+* take-off: nothing moves for `takeoff_delay_s` after the start (spool-up), then a vertical climb at
+  WPNAV_SPEED_UP / WPNAV_ACCEL_Z; it counts as done `takeoff_settle_s` after its profile ends;
+* every leg is a rest-to-rest jerk-limited profile (`scurve.leg_profile`) towards the next waypoint, its speed and
+  acceleration caps projected onto the leg's direction (horizontal caps for the horizontal part, climb / descent
+  caps for the vertical part, whichever binds first);
+* a waypoint without a hold is flown through: the next leg's profile starts while this one is still slowing down,
+  as soon as the middle of the resulting turn lies within WPNAV_RADIUS of the waypoint, is slower than either leg's
+  speed cap and needs no more than the corner / vertical acceleration; the vehicle's position is the sum of both
+  legs' motions, and the waypoint counts as reached half-way through the overlap (the middle of the turn). If the
+  turn never qualifies, the vehicle stops at the waypoint and the next leg starts from rest;
+* a hold (NAV_WAYPOINT param1) stops the vehicle at the waypoint for that many whole seconds; so does the last
+  waypoint before the landing;
+* the landing descends at WPNAV_SPEED_DN (or LAND_SPEED_HIGH) down to LAND_ALT_LOW, then at LAND_SPEED, plus
+  `land_extra_s`; the vehicle disarms `disarm_delay_s` after touching down.
+
+`time_scale` stretches every horizontal leg's profile in time (a real vehicle trails its navigator's target by a
+speed-dependent amount that shows as slightly longer legs).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs_planner.errors import EncodingError
+from gcs_planner.flight.params import MotionParams
+from gcs_planner.flight.scurve import LegProfile, leg_profile
+
+BLEND_STEP_S = 0.01  # the navigator's corner test runs every loop (400 Hz); 10 ms resolves the start well enough
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class MissionPath:
+    """What a vehicle is told to fly: take off at the pad to takeoff_alt_m, then each waypoint (x, y, z, hold_s),
+    the last one above the pad, then land there. All in local metres (z above the pad)."""
+
+    pad_m: tuple[float, float]
+    takeoff_alt_m: float
+    waypoints_m: tuple[tuple[float, float, float], ...]
+    holds_s: tuple[float, ...]
+    cruise_mps: float
+
+    def __post_init__(self) -> None:
+        if len(self.waypoints_m) != len(self.holds_s) or not self.waypoints_m:
+            raise EncodingError("a mission path needs at least one waypoint and one hold per waypoint")
+        if not (math.isfinite(self.cruise_mps) and self.cruise_mps > 0):
+            raise EncodingError(f"cruise speed must be > 0 m/s, got {self.cruise_mps!r}")
+        if not (math.isfinite(self.takeoff_alt_m) and self.takeoff_alt_m > 0):
+            raise EncodingError(f"take-off altitude must be > 0 m, got {self.takeoff_alt_m!r}")
+
+
+def kinematic_limit(h_m: float, z_m: float, horizontal: float, up: float, down: float) -> float:
+    """The largest magnitude along direction (h horizontal, z vertical) whose horizontal part stays within
+    `horizontal` and whose vertical part within `up` (climbing) or `down` (descending)."""
+    n = math.hypot(h_m, z_m)
+    if n <= _EPS:
+        return horizontal
+    out = math.inf
+    if h_m / n > 1e-9:
+        out = min(out, horizontal * n / h_m)
+    if z_m / n > 1e-9:
+        out = min(out, up * n / z_m)
+    if -z_m / n > 1e-9:
+        out = min(out, down * n / -z_m)
+    return out
+
+
+@dataclass(frozen=True)
+class _Leg:
+    origin: np.ndarray
+    unit: np.ndarray
+    length_m: float
+    profile: LegProfile
+    scale: float  # time stretch of the profile
+    speed_cap_mps: float
+    start_s: float  # global time the profile starts
+
+    @property
+    def duration_s(self) -> float:
+        return self.profile.duration_s * self.scale
+
+    def state(self, tau_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distance, speed, acceleration) at local times tau_s (s), with the time stretch applied."""
+        s, v, a = self.profile.at(np.asarray(tau_s, dtype=float) / self.scale)
+        return s, v / self.scale, a / (self.scale * self.scale)
+
+
+def _make_leg(origin: np.ndarray, dest: np.ndarray, cruise_mps: float, p: MotionParams, start_s: float,
+              scale: float) -> _Leg:
+    delta = dest - origin
+    length = float(np.linalg.norm(delta))
+    unit = delta / length if length > _EPS else np.zeros(3)
+    h, z = math.hypot(delta[0], delta[1]), float(delta[2])
+    speed = kinematic_limit(h, z, min(cruise_mps, p.max_speed_mps), p.speed_up_mps, p.speed_down_mps)
+    accel = kinematic_limit(h, z, p.accel_mps2, p.accel_z_mps2, p.accel_z_mps2)
+    prof = leg_profile(length, speed, accel, p.jerk_mps3, p.rise_s)
+    return _Leg(origin, unit, length, prof, scale, speed, start_s)
+
+
+def _blend_start(leg: _Leg, nxt: _Leg, earliest_tau_s: float, p: MotionParams) -> float | None:
+    """Local time (s) in `leg` at which `nxt` starts (the first test instant at which the turn qualifies), or
+    None when it never does and the vehicle stops at the waypoint."""
+    d = leg.duration_s
+    first = max(earliest_tau_s, leg.profile.decel_start_s * leg.scale, d - nxt.profile.accel_end_s * nxt.scale)
+    if first > d - _EPS:
+        return None
+    tau = np.arange(first, d, BLEND_STEP_S)
+    if tau.size == 0:
+        return None
+    rem = d - tau
+    s1, v1, a1 = leg.state(tau + 0.5 * rem)
+    s2, v2, a2 = nxt.state(0.5 * rem)
+    pos = leg.unit[None, :] * (s1 - leg.length_m)[:, None] + nxt.unit[None, :] * s2[:, None]
+    vel = leg.unit[None, :] * v1[:, None] + nxt.unit[None, :] * v2[:, None]
+    acc = leg.unit[None, :] * a1[:, None] + nxt.unit[None, :] * a2[:, None]
+    ok = ((np.linalg.norm(pos, axis=1) < p.radius_m)
+          & (np.linalg.norm(vel, axis=1) < min(leg.speed_cap_mps, nxt.speed_cap_mps) / leg.scale - 1e-6)
+          & (np.hypot(acc[:, 0], acc[:, 1]) < p.corner_accel_mps2) & (np.abs(acc[:, 2]) < p.accel_z_mps2))
+    hit = np.flatnonzero(ok)
+    return float(tau[hit[0]]) if hit.size else None
+
+
+def _climb(path: MissionPath, p: MotionParams) -> tuple[LegProfile, float]:
+    """The take-off climb's profile and when the take-off counts as done (s from the start)."""
+    climb = leg_profile(path.takeoff_alt_m, p.speed_up_mps, p.accel_z_mps2, p.jerk_z_mps3, p.rise_s)
+    return climb, p.takeoff_delay_s + climb.duration_s + p.takeoff_settle_s
+
+
+def sync_arrival_s(path: MissionPath, params: MotionParams) -> float:
+    """When the vehicle arrives at its first waypoint, flown as a stop (s from the start): the cheap part of
+    ModelledFlight that does not depend on the first waypoint's hold."""
+    _, done = _climb(path, params)
+    top = np.array([path.pad_m[0], path.pad_m[1], path.takeoff_alt_m])
+    leg = _make_leg(top, np.asarray(path.waypoints_m[0], dtype=float), path.cruise_mps, params, done,
+                    params.time_scale)
+    return done + leg.duration_s
+
+
+class ModelledFlight:
+    """The modelled motion of one vehicle from the mission start (t = 0, armed on the pad) to disarming."""
+
+    def __init__(self, path: MissionPath, params: MotionParams) -> None:
+        self.path = path
+        self.params = params
+        p = params
+        pad = np.array([path.pad_m[0], path.pad_m[1], 0.0])
+        top = np.array([path.pad_m[0], path.pad_m[1], path.takeoff_alt_m])
+        climb, self.takeoff_done_s = _climb(path, p)
+        self._climb = _Leg(pad, np.array([0.0, 0.0, 1.0]), path.takeoff_alt_m, climb, 1.0, p.speed_up_mps,
+                           p.takeoff_delay_s)
+        legs: list[_Leg] = []
+        reach: list[float] = []
+        depart: list[float] = []
+        origin = top
+        start = self.takeoff_done_s
+        earliest = 0.0  # local time in the current leg at which it became the current one
+        wps = [np.asarray(w, dtype=float) for w in path.waypoints_m]
+        leg = _make_leg(origin, wps[0], path.cruise_mps, p, start, p.time_scale)
+        for i in range(len(wps)):
+            legs.append(leg)
+            last = i == len(wps) - 1
+            hold = float(path.holds_s[i])
+            nxt = None if last else _make_leg(wps[i], wps[i + 1], path.cruise_mps, p, 0.0, p.time_scale)
+            tau = None if (last or hold > 0 or nxt is None) else _blend_start(leg, nxt, earliest, p)
+            if tau is None:  # stop at the waypoint (and hold there)
+                arrive = leg.start_s + leg.duration_s
+                reach.append(arrive)
+                depart.append(arrive + hold)
+                if nxt is not None:
+                    leg = _Leg(nxt.origin, nxt.unit, nxt.length_m, nxt.profile, nxt.scale, nxt.speed_cap_mps,
+                               arrive + hold)
+                earliest = 0.0
+            else:
+                nstart = leg.start_s + tau
+                finished = 0.5 * (leg.start_s + leg.duration_s + nstart)  # the middle of the turn
+                reach.append(finished)
+                depart.append(finished)
+                assert nxt is not None
+                leg = _Leg(nxt.origin, nxt.unit, nxt.length_m, nxt.profile, nxt.scale, nxt.speed_cap_mps, nstart)
+                earliest = finished - nstart
+        self._legs = legs
+        self.reach_s = tuple(reach)
+        self.depart_s = tuple(depart)
+        self.land_start_s = depart[-1]
+        last_z = float(wps[-1][2])
+        high = max(0.0, last_z - p.land_alt_low_m)
+        low = last_z - high
+        self._descent = (self.land_start_s, last_z, high / p.descent_mps, low / p.land_speed_mps)
+        self.touchdown_s = self.land_start_s + high / p.descent_mps + low / p.land_speed_mps + p.land_extra_s
+        self.disarm_s = self.touchdown_s + p.disarm_delay_s
+        self._last = wps[-1]
+
+    @property
+    def duration_s(self) -> float:
+        """Mission start to disarmed (s)."""
+        return self.disarm_s
+
+    def positions(self, t_s: np.ndarray | Sequence[float]) -> np.ndarray:
+        """Modelled positions (N x 3, local metres) at times t_s (s from the mission start)."""
+        t = np.asarray(t_s, dtype=float)
+        out = np.empty((t.size, 3))
+        pad = self._climb.origin
+        out[:] = pad
+        s, _, _ = self._climb.state(t - self._climb.start_s)
+        out[:, 2] = s
+        airborne = t >= self.takeoff_done_s
+        if np.any(airborne):
+            ta = t[airborne]
+            pos = np.tile(np.array([pad[0], pad[1], self.path.takeoff_alt_m]), (ta.size, 1))
+            for leg in self._legs:
+                d, _, _ = leg.state(ta - leg.start_s)
+                pos += leg.unit[None, :] * d[:, None]
+            out[airborne] = pos
+        land = t >= self.land_start_s
+        if np.any(land):
+            t0, z0, t_high, t_low = self._descent
+            dt = t[land] - t0
+            p = self.params
+            z = np.where(dt < t_high, z0 - dt * p.descent_mps,
+                         np.maximum(0.0, z0 - t_high * p.descent_mps - (dt - t_high) * p.land_speed_mps))
+            out[land, 0], out[land, 1] = self._last[0], self._last[1]
+            out[land, 2] = np.where(t[land] >= self.touchdown_s, 0.0, z)
+        return out
+
+    def samples(self, step_s: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+        """(times, points): the modelled motion every step_s (s) from the start to disarming, plus the instants
+        where it changes character (take-off done, each waypoint reached, landing start, touch-down)."""
+        end = self.disarm_s
+        n = int(math.ceil(end / step_s)) + 1
+        t = np.linspace(0.0, end, n)
+        keys = np.unique(np.concatenate([t, [self.takeoff_done_s, self.land_start_s, self.touchdown_s],
+                                         self.reach_s, self.depart_s]))
+        keys = keys[(keys >= 0) & (keys <= end)]
+        return keys, self.positions(keys)
+
+    def track(self, step_s: float = 0.1, tol_m: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+        """samples(step_s) thinned to those a linear interpolation in time needs to stay within tol_m (m) of
+        every dropped sample (what is stored in trajectories.json)."""
+        keys, pts = self.samples(step_s)
+        keep = thin(keys, pts, tol_m)
+        return keys[keep], pts[keep]
+
+
+def thin(t: np.ndarray, pts: np.ndarray, tol_m: float) -> np.ndarray:
+    """Indices of the samples to keep so that linear interpolation in time between kept samples is within tol_m
+    of every sample (greedy: each run extended as far as it holds, found by doubling then bisection)."""
+    n = len(t)
+    if n <= 2:
+        return np.arange(n)
+
+    def fits(a: int, b: int) -> bool:
+        if b - a < 2:
+            return True
+        w = (t[a + 1:b] - t[a]) / max(t[b] - t[a], _EPS)
+        lerp = pts[a][None, :] + w[:, None] * (pts[b] - pts[a])[None, :]
+        return bool(np.all(np.linalg.norm(pts[a + 1:b] - lerp, axis=1) <= tol_m))
+
+    keep = [0]
+    a = 0
+    while a < n - 1:
+        step = 2
+        good = a + 1
+        while a + step < n and fits(a, a + step):
+            good = a + step
+            step *= 2
+        hi = min(a + step, n - 1)
+        if hi > good and fits(a, hi):
+            good = hi
+        else:
+            lo = good
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if fits(a, mid):
+                    lo = mid
+                else:
+                    hi = mid
+            good = lo
+        keep.append(good)
+        a = good
+    return np.asarray(keep)
