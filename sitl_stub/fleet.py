@@ -237,7 +237,7 @@ class StubFleet:
                 for v in flying:
                     if late and late.get(id(v), 0.0) >= (k + 1) * h:
                         continue
-                    v.sim_step(h, now)
+                    v.sim_step(h, now, self.sim_time_s + h)
                 self.sim_time_s += h
                 self._sample_separation()
         else:

@@ -115,8 +115,8 @@ class Flight:
         return self.home[2] + alt
 
     def step(self, dt: float) -> list[tuple[str, int]]:
-        """Advance dt simulated seconds; events: ("reached", seq), ("current", seq), ("landed", 0),
-        ("complete", 0)."""
+        """Advance dt simulated seconds; events: ("reached", seq), ("current", seq), ("do", seq) when a DO item
+        runs, ("landed", 0), ("complete", 0)."""
         events: list[tuple[str, int]] = []
         if self.phase in ("ground", "done", "hover"):
             return events
@@ -147,6 +147,7 @@ class Flight:
             st = self.steps[self.index]
             if st.kind == "speed" and st.speed_mps > 0:
                 self.cruise_mps = st.speed_mps
+            events.append(("do", st.seq))
             self._advance(events)
         if self.index >= len(self.steps):
             self.phase = "done"

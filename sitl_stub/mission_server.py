@@ -4,7 +4,9 @@
 and retries are plain state driven by `now_s` (real seconds, monotonic), so every branch is testable.
 
 Profiles:
-- ardupilot: seq 0 is home (the uploaded seq 0 is replaced by the vehicle's home), items requested with legacy
+- ardupilot: seq 0 is home (the uploaded seq 0 is replaced by the vehicle's home), items stored and read back the
+  way ArduCopter stores them (validation.ardupilot_stored: frames, centimetre altitudes, whole-second holds, the
+  params each command keeps), items requested with legacy
   MISSION_REQUEST, NO_SPACE for `no_space_s` after boot, per-item validation, mission and rally uploads are not
   atomic (the stored list is truncated at MISSION_COUNT and overwritten item by item), the fence is validated at
   the end and stored only if valid, mission messages with target_system 0 are processed (ArduPilot's routing treats
@@ -21,8 +23,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from sitl_stub.proto import (
-    AP_FRAME_RENUMBER,
-    POSITIONAL_COMMANDS,
     Addr,
     Item,
     MissionType,
@@ -32,7 +32,7 @@ from sitl_stub.proto import (
     mavlink2,
     result_name,
 )
-from sitl_stub.validation import check_item, validate_fence
+from sitl_stub.validation import ardupilot_stored, check_item, validate_fence
 
 Out = tuple[mavlink2.MAVLink_message, bytes, Addr]
 _M = mavlink2
@@ -266,6 +266,8 @@ class MissionServer:
             return self._fail(up, rejection[0], rejection[1])
         if self.profile == "ardupilot" and mission_type == MissionType.MISSION and seq == 0:
             item = self.home_item()  # seq 0 is home: the vehicle keeps its own
+        elif self.profile == "ardupilot":
+            item = ardupilot_stored(item)  # stored (and read back) the way ArduCopter stores it
         up.items.append(item)
         up.last_rx_s = up.last_request_s = now_s
         up.retries = 0
@@ -331,10 +333,7 @@ class MissionServer:
             self.statustexts.append(f"requested item {seq} does not exist")
             return [self._ack(addr, partner, mission_type, Result.INVALID_SEQUENCE)]
         it = items[seq]
-        frame = it.frame
-        if self.profile == "ardupilot" and it.command in POSITIONAL_COMMANDS:
-            frame = AP_FRAME_RENUMBER.get(frame, frame)
-        msg = self.codec.mission_item_int_encode(partner[0], partner[1], seq, frame, it.command, it.current,
+        msg = self.codec.mission_item_int_encode(partner[0], partner[1], seq, it.frame, it.command, it.current,
                                                  it.autocontinue, it.param1, it.param2, it.param3, it.param4,
                                                  it.x, it.y, it.z, mission_type)
         return [(msg, b"", addr)]

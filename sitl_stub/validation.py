@@ -7,12 +7,14 @@ they arrive and the whole mission after the ACK (FeasibilityChecker). The reason
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+import numpy as np
 import pymap3d
 
 from sitl_stub.proto import (
     ABSOLUTE_FRAMES,
+    AP_FRAME_RENUMBER,
     FENCE_COMMANDS,
     POSITIONAL_COMMANDS,
     RALLY_COMMANDS,
@@ -250,3 +252,41 @@ def px4_feasibility(mission: list[Item], fence: Fence, ceiling_m: float | None, 
                     f"{PX4_MIN_WAYPOINT_DISTANCE_M} m")
         previous = (it.seq, pos)
     return None
+
+
+def _int_times(z: float, scale: float) -> float:
+    """z (a float32 off the wire) times scale in float32 arithmetic, truncated to an integer as ArduPilot's
+    int32 / int16 storage does, divided back."""
+    if not math.isfinite(z) or abs(z) > 1e7:
+        return z
+    product = float(np.float32(np.float32(z) * np.float32(scale)))
+    return math.trunc(product) / scale
+
+
+def ardupilot_stored(item: Item) -> Item:
+    """The item as ArduCopter 4.7 stores it, i.e. what a download hands back (measured on the SITL build in
+    ../shared/ardupilot/ by uploading each kind of item and reading it back):
+
+    * mission NAV items: frame in the non-INT numbering (6 -> 3, 5 -> 0, 11 -> 10), altitude truncated to whole
+      centimetres; NAV_WAYPOINT keeps only its hold (param1, truncated to whole seconds), params 2-4 read 0;
+      NAV_LAND reads param4 = 1;
+    * mission DO and other items: frame 0, params as sent;
+    * fence: vertices as sent; a return point reads frame 0 and altitude 0;
+    * rally: frame renumbered as for NAV items, altitude truncated to whole metres.
+    """
+    frame = AP_FRAME_RENUMBER.get(item.frame, item.frame)
+    if item.mission_type == MissionType.FENCE:
+        if item.command == Cmd.FENCE_RETURN_POINT:
+            return replace(item, frame=0, z=0.0)
+        return item
+    if item.mission_type == MissionType.RALLY:
+        return replace(item, frame=frame, z=_int_times(item.z, 1.0))
+    if item.command not in POSITIONAL_COMMANDS:
+        return replace(item, frame=0)
+    z = _int_times(item.z, 100.0)
+    if item.command == Cmd.NAV_WAYPOINT:
+        hold = float(min(65535, max(0, math.trunc(item.param1)))) if math.isfinite(item.param1) else 0.0
+        return replace(item, frame=frame, z=z, param1=hold, param2=0.0, param3=0.0, param4=0.0)
+    if item.command == Cmd.NAV_LAND:
+        return replace(item, frame=frame, z=z, param4=1.0)
+    return replace(item, frame=frame, z=z)

@@ -14,9 +14,11 @@ from collections import OrderedDict
 from collections.abc import Callable
 
 from sitl_stub.config import VehicleSettings
+from sitl_stub.copter import CopterFlight
 from sitl_stub.faults import FaultInjector
 from sitl_stub.flight import DEFAULT_RADIUS_M, Flight, NavStep
 from sitl_stub.mission_server import MissionServer, Out
+from sitl_stub.params import FENCE_TYPE_ALT_MAX, FENCE_TYPE_POLYGON, MAV_PARAM_TYPE_REAL32, ParamTable
 from sitl_stub.proto import (
     AUTOPILOT_ARDUPILOTMEGA,
     AUTOPILOT_PX4,
@@ -59,7 +61,19 @@ _PX4_MODE_NAMES = {v: k for k, v in _PX4_MODES.items()}
 _FORCE_DISARM = 21196
 # how many leading params (param1..3) each handled command reads: NaN/inf/huge there is refused as absurd
 _COMMAND_PARAMS = {Cmd.COMPONENT_ARM_DISARM: 2, Cmd.DO_SET_MODE: 3, Cmd.DO_SET_MISSION_CURRENT: 1,
-                   Cmd.REQUEST_MESSAGE: 1, Cmd.MISSION_START: 0}
+                   Cmd.REQUEST_MESSAGE: 1, Cmd.MISSION_START: 0, Cmd.SET_MESSAGE_INTERVAL: 2, Cmd.DO_FENCE_ENABLE: 1}
+# messages a ground station may ask to be streamed (SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM)
+_STREAMABLE = frozenset({_M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, _M.MAVLINK_MSG_ID_MISSION_CURRENT,
+                         _M.MAVLINK_MSG_ID_SYS_STATUS, _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE})
+# MAV_DATA_STREAM ids -> the messages of ours they carry (ArduPilot's groups)
+_DATA_STREAMS = {0: _STREAMABLE, 2: frozenset({_M.MAVLINK_MSG_ID_SYS_STATUS, _M.MAVLINK_MSG_ID_MISSION_CURRENT,
+                                              _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE}),
+                 6: frozenset({_M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT})}
+MIN_STREAM_INTERVAL_S = 1.0 / 50.0  # simulated seconds: the fastest a message is streamed
+# mission DO commands that drive the camera: their execution is logged (flight.capture in the report)
+CAMERA_COMMANDS = {2000: "IMAGE_START_CAPTURE", 2001: "IMAGE_STOP_CAPTURE", 2500: "VIDEO_START_CAPTURE",
+                   2501: "VIDEO_STOP_CAPTURE", 206: "DO_SET_CAM_TRIGG_DIST", 214: "DO_SET_CAM_TRIGG_INTERVAL"}
+_LANDED_STATE_ON_GROUND, _LANDED_STATE_IN_AIR, _LANDED_STATE_LANDING = 1, 2, 4
 _PEERS_KEPT = 8
 _PEER_TTL_S = 30.0
 _TEXT_CHUNK = 50
@@ -116,7 +130,10 @@ class Vehicle:
         self.server = MissionServer(self.profile, self.sysid, home, settings.max_items, boot_s, no_space_s,
                                     ceiling_m=lambda: self.ceiling_m,
                                     fence_supported=not settings.no_fence_support)
-        self.flight = Flight(self.home_enu)
+        self.params = ParamTable(self.profile, self.sysid, self.ceiling_m)
+        # ardupilot: ArduCopter's navigator (jerk-limited legs, blended corners); px4: the point-mass model
+        self.flight: Flight = (CopterFlight(self.home_enu, self.params.values) if self.profile == "ardupilot"
+                               else Flight(self.home_enu))
         self.flight.ceiling_m = self.ceiling_m
         self.fence = Fence()
         self._nav: list[NavStep] = []
@@ -133,6 +150,11 @@ class Vehicle:
             "gcs_heartbeats": 0, "commands": 0, "absurd_values": 0}
         self._next_hb_s = boot_s + (self.index % 50) * 0.02
         self._next_pos_s = self._next_hb_s
+        # streams asked for, in simulated seconds (ArduPilot streams nothing but HEARTBEAT until asked)
+        self.intervals: dict[int, float] = {}
+        self._next_due: dict[int, float] = {}
+        self.sim_time_s = 0.0
+        self.capture_events: list[dict] = []
         self._text_id = 0
         self.closed = False
         # real time of a start since the last clock tick: the fleet simulates the vehicle only from then on
@@ -271,7 +293,10 @@ class Vehicle:
         elif mid == _M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
             self._on_param_read(msg, addr, now_s)
         elif mid == _M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            self._send_param(addr, now_s)
+            for name in self.params.names:
+                self._send_param(addr, now_s, name)
+        elif mid == _M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
+            self._on_data_stream(int(msg.req_stream_id), float(msg.req_message_rate), int(msg.start_stop))
         else:
             self.counters["unhandled"] += 1
 
@@ -416,7 +441,8 @@ class Vehicle:
         elif cmd == Cmd.REQUEST_MESSAGE:
             wanted = int(p1)
             if wanted in (MSG_AUTOPILOT_VERSION, MSG_HOME_POSITION, MSG_HEARTBEAT, _M.MAVLINK_MSG_ID_MISSION_CURRENT,
-                          _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, _M.MAVLINK_MSG_ID_SYS_STATUS):
+                          _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, _M.MAVLINK_MSG_ID_SYS_STATUS,
+                          _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE):
                 self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)
                 self._send_requested(wanted, addr, now_s)
             else:
@@ -425,7 +451,15 @@ class Vehicle:
             self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)
             self._send_requested(MSG_AUTOPILOT_VERSION, addr, now_s)
         elif cmd == Cmd.SET_MESSAGE_INTERVAL:
-            self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)
+            ok = self._set_interval(int(p1), p2 / 1e6 if p2 > 0 else -1.0)
+            self._ack(cmd, CmdResult.ACCEPTED if ok else CmdResult.UNSUPPORTED, addr, msg, now_s)
+        elif cmd == Cmd.DO_FENCE_ENABLE:
+            if self.profile != "ardupilot" or int(p1) not in (0, 1):
+                self._ack(cmd, CmdResult.UNSUPPORTED if self.profile != "ardupilot" else CmdResult.DENIED, addr,
+                          msg, now_s)
+            else:
+                self.params.set("FENCE_ENABLE", float(int(p1)))
+                self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)
         elif cmd == Cmd.NAV_RETURN_TO_LAUNCH:
             self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)
             self._set_mode("RTL", now_s)
@@ -443,6 +477,9 @@ class Vehicle:
         if arm:
             if f.armed:
                 return CmdResult.ACCEPTED
+            if self.profile == "ardupilot" and self.mode == "AUTO":
+                self.statustext("Arm: Mode not armable", now_s)  # ArduCopter: AUTO_OPTIONS bit 0 unset
+                return CmdResult.FAILED
             if not self._mission_flyable():
                 why = self.rejection or "no valid mission"
                 self.statustext(f"Arming denied: {why}", now_s)
@@ -512,28 +549,73 @@ class Vehicle:
         return (main << 16) | (sub << 24)
 
     # ------------------------------------------------------------------ params
-    def _send_param(self, addr: Addr, now_s: float) -> None:
-        name = CEILING_PARAMS[0] if self.profile == "ardupilot" else CEILING_PARAMS[1]
-        value = self.ceiling_m if self.ceiling_m is not None else 0.0
-        self.send(self.packer.param_value_encode(name.encode(), float(value), 9, 1, 0), addr, now_s=now_s)
+    def _send_param(self, addr: Addr, now_s: float, name: str) -> None:
+        value = self.params.get(name)
+        if value is None:
+            return
+        msg = self.packer.param_value_encode(name.encode(), float(value), MAV_PARAM_TYPE_REAL32,
+                                             len(self.params.names), self.params.index(name))
+        self.send(msg, addr, now_s=now_s)
 
     def _on_param_set(self, msg: mavlink2.MAVLink_message, addr: Addr, now_s: float) -> None:
         name = _param_name(msg.param_id)
-        if name not in CEILING_PARAMS:
+        if self.params.get(name) is None:
             self.statustext(f"unknown parameter {name[:16]}", now_s, addr=addr)
             return
         value = float(msg.param_value)
-        if math.isfinite(value) and value < 1e6:
-            self.ceiling_m = value if value > 0 else None
-            self.flight.ceiling_m = self.ceiling_m
+        if self.params.set(name, value):
+            if name in CEILING_PARAMS:  # the configured ceiling: refused at upload, enforced in flight
+                self.ceiling_m = value if value > 0 else None
+                self.flight.ceiling_m = self.ceiling_m
         else:
             self.counters["absurd_values"] += 1
-        self._send_param(addr, now_s)
+        self._send_param(addr, now_s, name)
 
     def _on_param_read(self, msg: mavlink2.MAVLink_message, addr: Addr, now_s: float) -> None:
         name = _param_name(msg.param_id)
-        if name in CEILING_PARAMS or int(msg.param_index) == 0:
-            self._send_param(addr, now_s)
+        index = int(msg.param_index)
+        if self.params.get(name) is None and 0 <= index < len(self.params.names):
+            name = self.params.names[index]
+        self._send_param(addr, now_s, name)
+
+    @property
+    def fence_enabled(self) -> bool:
+        """PX4 enforces an uploaded geofence; ArduPilot only with FENCE_ENABLE set (it stays 0 after an upload)."""
+        return self.profile != "ardupilot" or (self.params.get("FENCE_ENABLE") or 0.0) >= 0.5
+
+    def _on_data_stream(self, stream_id: int, rate_hz: float, start: int) -> None:
+        for mid in _DATA_STREAMS.get(stream_id, ()):
+            self._set_interval(mid, 1.0 / rate_hz if start and rate_hz > 0 else -1.0)
+
+    def _set_interval(self, mid: int, interval_s: float) -> bool:
+        """Stream message mid every interval_s simulated seconds; <= 0 stops it. False for a message we lack."""
+        if mid not in _STREAMABLE:
+            return False
+        if interval_s > 0:
+            self.intervals[mid] = max(MIN_STREAM_INTERVAL_S, interval_s)
+            self._next_due[mid] = self.sim_time_s
+        else:
+            self.intervals.pop(mid, None)
+        return True
+
+    def _stream(self, sim_time_s: float, now_s: float) -> None:
+        """Send each streamed message that is due at this simulated time (at most one of each per call)."""
+        self.sim_time_s = sim_time_s
+        if not self.intervals or self.settings.silent or not self._targets(now_s):
+            return
+        for mid, every in self.intervals.items():
+            due = self._next_due.get(mid, sim_time_s)
+            if sim_time_s + 1e-9 < due:
+                continue
+            self._next_due[mid] = max(due + every, sim_time_s)
+            if mid == _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+                self.broadcast(self._position(sim_time_s), now_s)
+            elif mid == _M.MAVLINK_MSG_ID_MISSION_CURRENT:
+                self._send_mission_current(now_s)
+            elif mid == _M.MAVLINK_MSG_ID_SYS_STATUS:
+                self.broadcast(self._sys_status(), now_s)
+            elif mid == _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+                self.broadcast(self._extended_state(), now_s)
 
     # ------------------------------------------------------------------ telemetry and time
     def _send_requested(self, wanted: int, addr: Addr, now_s: float) -> None:
@@ -558,6 +640,8 @@ class Vehicle:
             self.send(self._position(0.0), addr, now_s=now_s)
         elif wanted == _M.MAVLINK_MSG_ID_SYS_STATUS:
             self.send(self._sys_status(), addr, now_s=now_s)
+        elif wanted == _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            self.send(self._extended_state(), addr, now_s=now_s)
 
     def _heartbeat(self) -> mavlink2.MAVLink_message:
         base = MODE_FLAG_CUSTOM_MODE_ENABLED | MODE_FLAG_STABILIZE_ENABLED
@@ -568,6 +652,13 @@ class Vehicle:
         autopilot = AUTOPILOT_ARDUPILOTMEGA if self.profile == "ardupilot" else AUTOPILOT_PX4
         status = 4 if self.flight.armed else 3  # MAV_STATE_ACTIVE / STANDBY
         return self.packer.heartbeat_encode(MAV_TYPE_QUADROTOR, autopilot, base, self.custom_mode(), status, 3)
+
+    def _extended_state(self) -> mavlink2.MAVLink_message:
+        f = self.flight
+        landed = (_LANDED_STATE_ON_GROUND if not f.airborne else
+                  _LANDED_STATE_LANDING if f.phase == "landing" or getattr(f, "_stage", "") == "descend"
+                  else _LANDED_STATE_IN_AIR)
+        return self.packer.extended_sys_state_encode(0, landed)
 
     def _sys_status(self) -> mavlink2.MAVLink_message:
         # gyro, accel, mag, baro, GPS and geofence present and enabled; the geofence is healthy until a breach
@@ -600,20 +691,25 @@ class Vehicle:
             if self._targets(now_s):
                 self.broadcast(self._heartbeat(), now_s)
                 self.broadcast(self._sys_status(), now_s)
-        if now_s >= self._next_pos_s:
+        if self.profile == "px4" and now_s >= self._next_pos_s:  # PX4 streams these unasked; ArduPilot does not
             self._next_pos_s = now_s + (0.2 if self.flight.flying else 1.0)
             if self._targets(now_s):
                 self.broadcast(self._position(sim_time_s), now_s)
                 self._send_mission_current(now_s)
+        if not self.flight.flying:
+            self._stream(sim_time_s, now_s)
 
-    def sim_step(self, dt_s: float, now_s: float) -> None:
-        """Advance the flight by dt simulated seconds; report reached items, landings and fence breaches."""
+    def sim_step(self, dt_s: float, now_s: float, sim_time_s: float | None = None) -> None:
+        """Advance the flight by dt simulated seconds (ending at sim_time_s); report reached items, landings and
+        fence breaches, stream what was asked for."""
         f = self.flight
         if f.phase == "ground":
             return
         events = f.step(dt_s)
         for kind, seq in events:
-            if kind == "reached":
+            if kind == "do":
+                self._on_do_item(seq, sim_time_s)
+            elif kind == "reached":
                 self.broadcast(self.packer.mission_item_reached_encode(seq), now_s)
             elif kind == "current":
                 self._send_mission_current(now_s)
@@ -623,17 +719,39 @@ class Vehicle:
             elif kind == "complete":
                 self.statustext("Mission complete", now_s, severity=6)
                 self._send_mission_current(now_s)
-        if f.phase in ("mission", "done", "hover") and f.airborne:
+        if f.phase in ("mission", "done", "hover") and f.airborne and self.fence_enabled:
             why = None
-            if self.ceiling_m is not None and f.alt_m > self.ceiling_m + 0.01:
-                why = f"altitude {f.alt_m:.1f} m above ceiling {self.ceiling_m:.1f} m"
-            elif not self.fence.empty:
+            ceiling, polygons = self._fence_limits()
+            if ceiling is not None and f.alt_m > ceiling + 0.01:
+                why = f"altitude {f.alt_m:.1f} m above ceiling {ceiling:.1f} m"
+            elif polygons and not self.fence.empty:
                 why = self.fence.violation(f.pos[0], f.pos[1])
             if why is not None:
                 f.breaches += 1
                 f.return_to_launch(f"fence breach: {why}")
                 self.mode = "RTL"
                 self.statustext(f"Fence breach: {why}; returning to launch", now_s, severity=2)
+        if sim_time_s is not None:
+            self._stream(sim_time_s, now_s)
+
+    def _fence_limits(self) -> tuple[float | None, bool]:
+        """(altitude ceiling m or None, polygons enforced) of the enabled fence."""
+        if self.profile != "ardupilot":
+            return self.ceiling_m, True
+        kinds = int(self.params.get("FENCE_TYPE") or 0)
+        alt = self.params.get("FENCE_ALT_MAX") or 0.0
+        return (alt if kinds & FENCE_TYPE_ALT_MAX and alt > 0 else None), bool(kinds & FENCE_TYPE_POLYGON)
+
+    def _on_do_item(self, seq: int, sim_time_s: float | None) -> None:
+        """A mission DO item ran: camera commands are logged with where and when (the stub has no camera)."""
+        items = self.server.stores[MissionType.MISSION]
+        item = next((it for it in items if it.seq == seq), None)
+        if item is None or item.command not in CAMERA_COMMANDS:
+            return
+        lat, lon, alt = self.position_geodetic()
+        self.capture_events.append({"seq": seq, "command": item.command, "name": CAMERA_COMMANDS[item.command],
+                                    "sim_time_s": None if sim_time_s is None else round(sim_time_s, 3),
+                                    "position": {"lat": lat, "lon": lon, "rel_alt_m": round(self.flight.alt_m, 3)}})
 
     # ------------------------------------------------------------------ report
     def snapshot(self, position: tuple[float, float, float] | None = None) -> dict:
@@ -661,7 +779,8 @@ class Vehicle:
             "flight": {"armed": f.armed, "started": f.started, "completed": f.completed, "breaches": f.breaches,
                        "max_alt_m": round(f.max_alt_m, 3), "path_flown_m": round(f.path_m, 3),
                        "reached": list(f.reached), "phase": f.phase, "current_seq": f.current_seq,
-                       "rtl_reason": f.rtl_reason,
+                       "rtl_reason": f.rtl_reason, "capture": list(self.capture_events),
+                       "fence_enabled": self.fence_enabled,
                        "position": {"lat": lat, "lon": lon, "alt_amsl_m": alt, "rel_alt_m": round(f.alt_m, 3)}},
             "counters": counters,
             "statustext": list(self.statustexts),

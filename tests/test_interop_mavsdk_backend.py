@@ -241,10 +241,10 @@ def test_on_a_lossy_link_mavsdk_uploads_end_verified_or_clearly_failed(tmp_path:
         stored = {t: stored_to_items(fleet.stored_mission(0, t), t) for t in (0, 1, 2)}
     if result.accepted:
         sent = mission_for_firmware(missions, profile, entry.home)
-        assert compare_readback(strip_vehicle_home(sent, profile, 0), strip_vehicle_home(stored[0], profile, 0)) \
-            is None
-        assert compare_readback(missions.fence, stored[1]) is None
-        assert compare_readback(missions.rally, stored[2]) is None
+        assert compare_readback(strip_vehicle_home(sent, profile, 0), strip_vehicle_home(stored[0], profile, 0),
+                                profile) is None
+        assert compare_readback(missions.fence, stored[1], profile) is None
+        assert compare_readback(missions.rally, stored[2], profile) is None
     else:
         assert result.result != "ACCEPTED" and result.reason, result
         assert result.result.startswith("MAVSDK_") or result.result in ("TIMEOUT", "READBACK_MISMATCH"), result

@@ -24,9 +24,14 @@ MAV_CMD_MISSION_START = 300
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 MSG_AUTOPILOT_VERSION = 148
 MSG_GLOBAL_POSITION_INT = 33
+MSG_MISSION_CURRENT = 42
+MSG_EXTENDED_SYS_STATE = 245
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_PARAM_TYPE_REAL32 = 9
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_AUTOPILOT_INVALID = 8
 MAV_RESULT_ACCEPTED = 0
@@ -58,6 +63,13 @@ class VehicleSession:
         self.command_acks: dict[int, int] = {}
         self.was_armed = False
         self.observers: list[Callable[[VehicleSession, Any], None]] = []
+        self.params: dict[str, float] = {}  # PARAM_VALUEs heard
+        self.landed_state: int | None = None  # EXTENDED_SYS_STATE.landed_state
+        # the vehicle's own clock: (our time, its time_boot s) of the latest message that carries time_boot_ms
+        self.vehicle_clock: tuple[float, float] | None = None
+        self._clock_ref: tuple[float, float] | None = None  # an older pair, >= 0.5 s of our time before
+        self.recording = False
+        self.track: list[tuple[float, float, float, float]] = []  # (vehicle s, lat deg, lon deg, rel alt m)
         self._last_hb_sent = -1e9
         self._text_id = 0
 
@@ -118,6 +130,15 @@ class VehicleSession:
             self.mission_current_opaque_id = opaque_id(msg)
         elif kind == "GLOBAL_POSITION_INT":
             self.position = msg
+            self._tick_clock(int(msg.time_boot_ms) / 1000.0)
+            if self.recording:
+                self.track.append((int(msg.time_boot_ms) / 1000.0, msg.lat / 1e7, msg.lon / 1e7,
+                                   msg.relative_alt / 1000.0))
+        elif kind == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
+        elif kind == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else bytes(msg.param_id).decode("ascii", "replace")
+            self.params[name.split("\x00", 1)[0]] = float(msg.param_value)
         elif kind == "MISSION_ITEM_REACHED":
             self.reached.append(int(msg.seq))
         elif kind == "STATUSTEXT":
@@ -133,6 +154,68 @@ class VehicleSession:
             self.command_acks[int(msg.command)] = int(msg.result)
         for fn in self.observers:
             fn(self, msg)
+
+    def _tick_clock(self, vehicle_s: float) -> None:
+        now = self.clock()
+        if self.vehicle_clock is not None and vehicle_s + 1.0 < self.vehicle_clock[1]:
+            self._clock_ref = None  # the vehicle rebooted (its clock went back)
+        if self._clock_ref is None or now - self._clock_ref[0] > 2.0:
+            self._clock_ref = self.vehicle_clock if self.vehicle_clock is not None else (now, vehicle_s)
+        self.vehicle_clock = (now, vehicle_s)
+
+    @property
+    def clock_rate(self) -> float | None:
+        """Vehicle seconds per second of ours (a SITL at --speedup 5 reads ~5), from its time_boot_ms."""
+        ref, cur = self._clock_ref, self.vehicle_clock
+        if ref is None or cur is None or cur[0] - ref[0] < 0.2:
+            return None
+        return max(0.0, (cur[1] - ref[1]) / (cur[0] - ref[0]))
+
+    def vehicle_time(self, at_s: float | None = None) -> float | None:
+        """The vehicle's clock (s since its boot) at our time at_s (default now), extrapolated from its latest
+        time-stamped message at the measured rate; None before any."""
+        if self.vehicle_clock is None:
+            return None
+        when = self.clock() if at_s is None else at_s
+        rate = self.clock_rate
+        return self.vehicle_clock[1] + (when - self.vehicle_clock[0]) * (rate if rate is not None else 1.0)
+
+    def set_message_interval(self, message_id: int, rate_hz: float, timeout_s: float = 1.5) -> int | None:
+        """Ask the vehicle to stream message_id at rate_hz (its clock); MAV_RESULT, None when unanswered."""
+        return self.command(MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id), 1e6 / rate_hz, timeout_s=timeout_s)
+
+    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float | None:
+        """PARAM_SET and wait for the vehicle's PARAM_VALUE of that name (re-sent every 0.5 s); returns the value
+        it reports now (which may differ from `value` if it refused), None when it never answered."""
+        if len(name) > 16:
+            raise LinkError(f"parameter name {name!r} is longer than 16 characters")
+        self.params.pop(name, None)
+        deadline = self.clock() + _finite(timeout_s, "set_param")
+        while True:
+            msg = MAV.MAVLink_param_set_message(self.channel.sysid or 0, self.channel.compid, name.encode("ascii"),
+                                                float(value), MAV_PARAM_TYPE_REAL32)
+            try:
+                self.channel.send_raw(msg)
+            except LinkError:
+                return None
+            remaining = deadline - self.clock()
+            if remaining <= 0 or self.wait_for(lambda: name in self.params, min(0.5, remaining)):
+                return self.params.get(name)
+
+    def read_param(self, name: str, timeout_s: float = 3.0) -> float | None:
+        """PARAM_REQUEST_READ (re-sent every 0.5 s) and the value the vehicle reports; None if it never does."""
+        self.params.pop(name, None)
+        deadline = self.clock() + _finite(timeout_s, "read_param")
+        while True:
+            msg = MAV.MAVLink_param_request_read_message(self.channel.sysid or 0, self.channel.compid,
+                                                         name.encode("ascii"), -1)
+            try:
+                self.channel.send_raw(msg)
+            except LinkError:
+                return None
+            remaining = deadline - self.clock()
+            if remaining <= 0 or self.wait_for(lambda: name in self.params, min(0.5, remaining)):
+                return self.params.get(name)
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Pump messages until `predicate()` holds or `timeout_s` (s) passes."""
@@ -299,5 +382,6 @@ def mode_auto_params(firmware: str) -> tuple[float, float, float]:
 
 
 __all__ = ["CAP_MISSION_FENCE", "CAP_MISSION_RALLY", "MAV", "MAV_CMD_COMPONENT_ARM_DISARM", "MAV_CMD_DO_SET_MODE",
+           "MAV_LANDED_STATE_ON_GROUND", "MSG_EXTENDED_SYS_STATE", "MSG_GLOBAL_POSITION_INT", "MSG_MISSION_CURRENT",
            "MAV_CMD_MISSION_START", "MAV_CMD_NAV_LAND", "MAV_RESULT_ACCEPTED", "MISSION_STATE_NO_MISSION",
            "VehicleSession", "mode_auto_params"]

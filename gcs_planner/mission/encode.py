@@ -62,6 +62,7 @@ CLIMB_MPS = 2.5  # assumed takeoff climb rate: ArduPilot WPNAV_SPEED_UP default,
 ACCEL_MPS2 = 3.0  # assumed horizontal acceleration: PX4 MPC_ACC_HOR, sitl_stub (ArduPilot WPNAV_ACCEL: 2.5)
 FLOOR_AHEAD_TOL_M = 0.2  # a leg flown at the floor may run this far ahead of the plan (a sub-second hold
 # fraction added to a short leg); a plan's own slow leg would run farther: verify refuses it, the encoder too
+FENCE_CEILING_MARGIN_M = 1.0  # the fence ceiling is this far above altitude_max_m (a vehicle overshoots a little)
 SYNC_MIN_HOLD_S = 1.0  # every drone holds at least this long at its sync waypoint (so every drone stops there)
 MOUNT_MODE_MAVLINK_TARGETING = 2
 NADIR_PITCH_DEG = -90.0
@@ -79,6 +80,7 @@ class VehicleMissions:
     mission: tuple[MissionItem, ...]
     fence: tuple[MissionItem, ...]
     rally: tuple[MissionItem, ...]
+    ceiling_m: float | None = None  # the fence's altitude ceiling above home (the band's top + a margin)
 
 
 def pad_home(plan: Plan, drone: DroneTrajectory) -> Home:
@@ -316,7 +318,8 @@ def encode_vehicle(plan: Plan, drone: DroneTrajectory, *, return_point: bool = F
                else encode_mission(plan, drone, climb_mps=climb_mps, accel_mps2=accel_mps2))
     return VehicleMissions(vehicle_id=drone.id, mission=mission,
                            fence=encode_fence(plan, drone, return_point=return_point),
-                           rally=encode_rally(plan, drone))
+                           rally=encode_rally(plan, drone),
+                           ceiling_m=plan.limits.altitude_max_m + FENCE_CEILING_MARGIN_M)
 
 
 def encode_plan(plan: Plan, *, climb_mps: float = CLIMB_MPS) -> tuple[VehicleMissions, ...]:

@@ -119,6 +119,9 @@ class NativeBackend:
             plan.append((MissionType.MISSION, mission_for_firmware(missions, firmware, vehicle.home)))
             for mtype, items in plan:
                 sent += self._upload_one(sess, mtype, items, firmware, transfers)
+            fence = None
+            if not opt.mission_only and firmware == Firmware.ARDUPILOT:
+                fence = _enable_fence(sess, missions.ceiling_m, opt.timeout_s)
         except _Rejected as r:
             return VehicleResult(
                 vehicle_id=vehicle.vehicle_id,
@@ -131,7 +134,7 @@ class NativeBackend:
         return VehicleResult(vehicle_id=vehicle.vehicle_id, sysid=sess.sysid, connection=vehicle.connection,
                              accepted=True, result="ACCEPTED", firmware=sess.firmware,
                              statustext=tuple(sess.statustexts[-5:]), transfers=tuple(transfers), items_sent=sent,
-                             elapsed_s=time.monotonic() - t0)
+                             elapsed_s=time.monotonic() - t0, fence=fence)
 
     def _config(self) -> TransferConfig:
         o = self.options
@@ -189,7 +192,7 @@ class NativeBackend:
         if not down.ok:
             raise _Rejected(down.result, f"read-back failed: {down.reason}", mtype, down.seq)
         mismatch = compare_readback(strip_vehicle_home(items, firmware, mtype),
-                                    strip_vehicle_home(down.items, firmware, mtype))
+                                    strip_vehicle_home(down.items, firmware, mtype), firmware)
         if mismatch is not None:
             seq = mismatch.seq
             if seq is not None and firmware == Firmware.ARDUPILOT and mtype == MissionType.MISSION:
@@ -223,6 +226,36 @@ class NativeBackend:
             why = texts[-1] if texts else "MISSION_CURRENT.mission_state fell to NO_MISSION"
             raise _Rejected("FEASIBILITY", f"vehicle dropped the mission after accepting it: {why}",
                             MissionType.MISSION)
+
+
+FENCE_TYPE_ALT_MAX_POLYGON = 5.0  # FENCE_TYPE bits: 1 altitude ceiling, 4 polygons (not 2: no home circle)
+
+
+def _enable_fence(sess: VehicleSession, ceiling_m: float | None, timeout_s: float) -> dict[str, Any]:
+    """ArduPilot stores an uploaded fence but keeps it off (FENCE_ENABLE 0): turn it on with the plan's ceiling
+    and only the uploaded polygons, and read every value back. Raises _Rejected (FENCE_NOT_ENABLED) when the
+    vehicle does not confirm a value: flying over a crowd with the fence off is not an option."""
+    wanted: list[tuple[str, float]] = [("FENCE_TYPE", FENCE_TYPE_ALT_MAX_POLYGON)]
+    if ceiling_m is not None:
+        wanted.append(("FENCE_ALT_MAX", float(ceiling_m)))
+    wanted.append(("FENCE_ENABLE", 1.0))  # last: enabled only once its limits are the plan's
+    got: dict[str, Any] = {}
+    wait = max(2.0, 2.0 * timeout_s)
+    for name, value in wanted:
+        back = sess.set_param(name, value, timeout_s=wait)
+        if back is None or abs(back - value) > 1e-3 * max(1.0, abs(value)):
+            why = "no PARAM_VALUE came back" if back is None else f"the vehicle reports {back:g}"
+            raise _Rejected("FENCE_NOT_ENABLED", f"setting {name} to {value:g}: {why}; the fence is stored but "
+                                                 f"not enabled, not flying", MissionType.FENCE)
+        got[name] = back
+    # read again: what the vehicle now holds, not what it echoed while being set
+    for name, _ in wanted:
+        value = sess.read_param(name, timeout_s=wait)
+        if value is None:
+            raise _Rejected("FENCE_NOT_ENABLED", f"{name} could not be read back", MissionType.FENCE)
+        got[name] = value
+    got["enabled"] = got.get("FENCE_ENABLE") == 1.0
+    return got
 
 
 def _summary(r: TransferResult) -> TransferSummary:

@@ -1,10 +1,20 @@
 """Arm, start and watch a fleet that has accepted its missions, as a whole.
 
-One thread per vehicle (the same sessions the upload used). Every vehicle arms first; only when all are armed
-does any start (a barrier), because the plan's separation guarantee assumes every drone flies its part. If one
-fails to arm, the armed ones are disarmed and nobody starts. MISSION_START goes to all in one burst; a vehicle
-that has not confirmed its start within START_CONFIRM_S is never started late on its own: the whole fleet is
-stopped (started vehicles land where they are, the others are disarmed).
+One thread per vehicle (the same sessions the upload used). Each vehicle is first asked to stream its position
+(GLOBAL_POSITION_INT at POSITION_HZ on its own clock: ArduPilot sends none unless asked), its mission progress and
+its landed state. Every vehicle arms first (ArduPilot in GUIDED: AUTO is not armable; a vehicle still
+initialising is asked again until READY_WAIT_S); only when all are armed does any start (a barrier), because the
+plan's separation guarantee assumes every drone flies its part. If one fails to arm, the armed ones are disarmed
+and nobody starts. MISSION_START goes to all in one burst; a vehicle that has not confirmed its start within
+START_CONFIRM_S is never started late on its own: the whole fleet is stopped (started vehicles land where they
+are, the others are disarmed).
+
+A vehicle has completed when it has started its last item (the landing), is on the ground and is disarmed
+(ArduPilot sends no MISSION_ITEM_REACHED for a final NAV_LAND: it disarms on touch-down). Its flight is bounded
+on its own clock (the modelled flight time x FLIGHT_LIMIT_FACTOR + FLIGHT_LIMIT_MARGIN_S, so a simulator slower
+than its --speedup is not cut off) and by contact (CONTACT_LOST_S without a message). What was flown is judged
+from the recorded positions (gcs_planner.flight.observed): separation, lateness against the modelled schedule,
+track deviation, landing offset, flight time.
 """
 
 from __future__ import annotations
@@ -12,20 +22,27 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 from gcs_planner.geo import Origin, geodetic_to_enu
 from gcs_planner.link.driver import (
     MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
     MAV_CMD_MISSION_START,
     MAV_CMD_NAV_LAND,
+    MAV_LANDED_STATE_ON_GROUND,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_IN_PROGRESS,
+    MSG_EXTENDED_SYS_STATE,
+    MSG_GLOBAL_POSITION_INT,
+    MSG_MISSION_CURRENT,
     VehicleSession,
     mode_auto_params,
 )
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
 from gcs_planner.mission.items import Firmware
+from gcs_planner.planning.trajectories import Plan
 from gcs_planner.service.backend import NativeBackend
 from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleTarget
 
@@ -34,6 +51,14 @@ PAD_POSITION_WAIT_S = 3.0  # (s) for a fresh GLOBAL_POSITION_INT before arming
 START_CONFIRM_S = 1.0  # (s) after the burst; at a simulated 200x a second late is 200 s of someone else's flight
 START_QUIET_S = 0.5  # (s) after the burst with nothing sent: an ACK normally takes milliseconds
 START_HEARTBEAT_PERIOD_S = 0.15  # (s) then heartbeat requests until START_CONFIRM_S
+POSITION_HZ = 10.0  # GLOBAL_POSITION_INT asked for, on the vehicle's clock (the issue's floor: 5 Hz)
+PROGRESS_HZ = 2.0  # MISSION_CURRENT and EXTENDED_SYS_STATE
+READY_WAIT_S = 60.0  # (s) a vehicle refusing to arm (pre-arm checks still failing after boot) is asked again
+ARM_RETRY_S = 1.0
+FLIGHT_LIMIT_FACTOR = 1.5  # a flight may take this many times its modelled time (vehicle clock) ...
+FLIGHT_LIMIT_MARGIN_S = 60.0  # ... plus this
+CONTACT_LOST_S = 30.0  # (s, ours) without any message from a flying vehicle: it is lost
+LANDED_ALT_M = 0.3  # relative altitude below which a vehicle without EXTENDED_SYS_STATE counts as on the ground
 
 
 class StartVerdict:
@@ -55,37 +80,40 @@ class StartVerdict:
             return sorted(v for v, ok in self.confirmed.items() if not ok)
 
 
-class SeparationTracker:
-    """The fleet's minimum pairwise distance (m) from each vehicle's latest GLOBAL_POSITION_INT."""
+@dataclass
+class _Watch:
+    """What one vehicle's thread learns about its flight (read by fly_fleet when every thread is done)."""
 
-    def __init__(self, origin: Origin) -> None:
-        self.origin = origin
-        self.min_m = math.inf
-        self._pos: dict[int, tuple[float, float, float]] = {}
-        self._lock = threading.Lock()
+    start_vehicle_s: float | None = None  # its clock when it started the mission
+    disarm_vehicle_s: float | None = None
+    max_current_seq: int = -1
+    # the start on its own clock lies between its last position before its MISSION_START ACK and its first
+    # position after it (10 Hz on its clock: 0.1 s), whatever the link latency or the simulator's pace
+    ack_position_s: float | None = None
+    acked: bool = False
+    after_position_s: float | None = None
 
-    def update(self, vehicle_id: int, lat_deg: float, lon_deg: float, alt_rel_m: float) -> None:
-        x, y, _ = geodetic_to_enu(self.origin, lat_deg, lon_deg, self.origin.alt_amsl_m)
-        p = (x, y, alt_rel_m)
-        with self._lock:
-            self._pos[vehicle_id] = p
-            for other, q in self._pos.items():
-                if other != vehicle_id:
-                    self.min_m = min(self.min_m, math.dist(p, q))
+    def bracketed_start(self) -> float | None:
+        if self.ack_position_s is not None and self.after_position_s is not None:
+            return 0.5 * (self.ack_position_s + min(self.after_position_s, self.ack_position_s + 1.0))
+        return self.after_position_s
 
 
 def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded: FleetResult,
               missions: Mapping[int, VehicleMissions], *, timeout_s: float,
-              pad_tolerance_m: float | None = None) -> FleetResult:
-    """Fly every target (all must have accepted); returns `uploaded` with each vehicle's FlightOutcome and the
-    minimum separation seen. `timeout_s` (s) bounds the whole flight. With `pad_tolerance_m` (m; upload_fleet
-    passes PAD_TOLERANCE_M) nobody arms unless every vehicle reports a position that close to its target's home:
-    a swapped connection would otherwise fly drone A's mission from pad B."""
+              pad_tolerance_m: float | None = None, plan: Plan | None = None) -> FleetResult:
+    """Fly every target (all must have accepted); returns `uploaded` with each vehicle's FlightOutcome and what
+    the recorded positions show (FleetResult.figures, min_separation_m). `timeout_s` (s, ours) bounds the whole
+    flight; the flight is also bounded on each vehicle's clock by the modelled flight time of `plan.flight`
+    (or the plan's last time). With `pad_tolerance_m` (m; upload_fleet passes PAD_TOLERANCE_M) nobody arms unless
+    every vehicle reports a position that close to its target's home: a swapped connection would otherwise fly
+    drone A's mission from pad B."""
     if not targets:
         return uploaded
     h = targets[0].home
-    tracker = SeparationTracker(Origin(h[0], h[1], h[2]))
+    origin = Origin(h[0], h[1], h[2])
     sessions = [backend.sessions[t.vehicle_id] for t in targets]
+    burst_at: list[float] = []
 
     def start_all() -> None:
         # Run by the last thread to arm: every MISSION_START leaves within microseconds of the others. At a
@@ -95,30 +123,44 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
             s.command_acks.pop(MAV_CMD_MISSION_START, None)
             ch = s.channel
             packets.append((ch.link, ch.link.pack_for(ch.sysid or 0, ch.command_long_message(MAV_CMD_MISSION_START))))
+        burst_at.append(sessions[0].clock())
         for link, packet in packets:  # packed beforehand: the burst is only sendto calls
             link.send_packed(packet)
 
+    ready_wait = min(READY_WAIT_S, max(8.0, timeout_s))
     pads = threading.Barrier(len(targets))
     barrier = threading.Barrier(len(targets), action=start_all)
     verdict = StartVerdict([t.vehicle_id for t in targets])
     outcomes: dict[int, FlightOutcome] = {}
+    watches: dict[int, _Watch] = {}
     lock = threading.Lock()
+    limits = _vehicle_limits(plan, [t.vehicle_id for t in targets])
 
     def work(t: VehicleTarget) -> None:
         sess = backend.sessions[t.vehicle_id]
         last_seq = len(mission_for_firmware(missions[t.vehicle_id], sess.firmware, t.home)) - 1
+        watch = _Watch()
 
-        def on_msg(s: VehicleSession, msg: object) -> None:
-            if msg.get_type() == "GLOBAL_POSITION_INT":  # type: ignore[attr-defined]
-                tracker.update(t.vehicle_id, msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0)  # type: ignore
+        def on_msg(s: VehicleSession, msg: Any) -> None:
+            kind = msg.get_type()
+            if kind == "MISSION_CURRENT" and watch.start_vehicle_s is not None:
+                watch.max_current_seq = max(watch.max_current_seq, int(msg.seq))
+            elif (kind == "COMMAND_ACK" and int(msg.command) == MAV_CMD_MISSION_START and burst_at
+                  and not watch.acked):
+                watch.acked = True
+                watch.ack_position_s = None if s.vehicle_clock is None else s.vehicle_clock[1]
+            elif kind == "GLOBAL_POSITION_INT" and watch.acked and watch.after_position_s is None:
+                watch.after_position_s = int(msg.time_boot_ms) / 1000.0
 
         sess.observers.append(on_msg)
         try:
+            _ask_streams(sess)
             out = None
             if pad_tolerance_m is not None:
                 out = _check_pad(sess, t, pads, pad_tolerance_m)
             if out is None:
-                out = _fly_one(sess, t.vehicle_id, barrier, verdict, last_seq, timeout_s)
+                out = _fly_one(sess, t.vehicle_id, barrier, verdict, last_seq, timeout_s, ready_wait, watch,
+                               burst_at, limits.get(t.vehicle_id))
         except Exception as exc:  # keep the other vehicles' outcomes
             pads.abort()
             barrier.abort()
@@ -126,16 +168,16 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
             out = FlightOutcome(False, False, False, reason=f"{type(exc).__name__}: {exc}")
         finally:
             sess.observers.remove(on_msg)
+            sess.recording = False
         with lock:
             outcomes[t.vehicle_id] = out
+            watches[t.vehicle_id] = watch
 
     threads = [threading.Thread(target=work, args=(t,), name=f"fly-{t.vehicle_id}", daemon=True) for t in targets]
     for th in threads:
         th.start()
     for th in threads:
         th.join()
-    vehicles = tuple(replace(v, flight=outcomes.get(v.vehicle_id)) for v in uploaded.vehicles)
-    sep = tracker.min_m if math.isfinite(tracker.min_m) else None
     note = uploaded.note
     off_pad = sorted(vid for vid, o in outcomes.items()
                      if o.reason.startswith(("not on its pad", "no GLOBAL_POSITION_INT")))
@@ -144,12 +186,80 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
         return replace(uploaded, vehicles=vehicles, flown=False, note=(
             f"not flown: vehicle(s) {', '.join(map(str, off_pad))} not shown on their pads (fleet.json home within "
             f"{pad_tolerance_m:g} m); nobody was armed"))
+    figures = _figures(plan, targets, sessions, watches, origin)
+    outcomes = {vid: replace(o, positions=len(backend.sessions[vid].track),
+                             flight_time_s=_flight_time(watches.get(vid)))
+                for vid, o in outcomes.items()}
+    vehicles = tuple(replace(v, flight=outcomes.get(v.vehicle_id)) for v in uploaded.vehicles)
     late = verdict.late
     if late or verdict.broken:
         note = (f"start aborted: vehicle(s) {', '.join(map(str, late)) or '?'} did not confirm MISSION_START within "
                 f"{START_CONFIRM_S:g} s of the burst; the fleet flies only as a whole, so every vehicle was "
                 f"stopped (started ones landed, the others disarmed)")
-    return replace(uploaded, vehicles=vehicles, flown=True, min_separation_m=sep, note=note)
+    sep = None if figures is None else figures.get("min_separation_m")
+    return replace(uploaded, vehicles=vehicles, flown=True, min_separation_m=sep, note=note, figures=figures)
+
+
+def _ask_streams(sess: VehicleSession) -> None:
+    """Positions, mission progress and landed state, streamed on the vehicle's clock; a vehicle that does not
+    acknowledge is not failed for it (it may stream them anyway, as PX4 does)."""
+    for mid, hz in ((MSG_GLOBAL_POSITION_INT, POSITION_HZ), (MSG_MISSION_CURRENT, PROGRESS_HZ),
+                    (MSG_EXTENDED_SYS_STATE, PROGRESS_HZ)):
+        sess.set_message_interval(mid, hz, timeout_s=1.0)
+
+
+def _vehicle_limits(plan: Plan | None, ids: Sequence[int]) -> dict[int, float]:
+    """Per vehicle: how long (s, its clock) its flight may take before it counts as not finished."""
+    out: dict[int, float] = {}
+    for vid in ids:
+        planned = None
+        if plan is not None and plan.flight is not None and plan.flight.of(vid) is not None:
+            planned = plan.flight.of(vid).disarm_s  # type: ignore[union-attr]
+        elif plan is not None:
+            planned = max((d.times_s[-1] for d in plan.drones if d.id == vid), default=None)
+        if planned is not None:
+            out[vid] = FLIGHT_LIMIT_FACTOR * planned + FLIGHT_LIMIT_MARGIN_S
+    return out
+
+
+def _flight_time(w: _Watch | None) -> float | None:
+    if w is None or w.start_vehicle_s is None or w.disarm_vehicle_s is None:
+        return None
+    return w.disarm_vehicle_s - w.start_vehicle_s
+
+
+def _figures(plan: Plan | None, targets: Sequence[VehicleTarget], sessions: Sequence[VehicleSession],
+             watches: Mapping[int, _Watch], origin: Origin) -> dict | None:
+    """The flight as the recorded positions show it (observed.compare), or only the closest approach when the
+    plan has no modelled flight; None when nothing was recorded."""
+    from gcs_planner.flight.observed import compare, min_separation, to_local
+
+    if plan is not None:
+        origin = plan.origin  # the plan's frame: tracks compare with its modelled flights
+    tracks = {}
+    for t, s in zip(targets, sessions, strict=True):
+        w = watches.get(t.vehicle_id)
+        if w is None or w.start_vehicle_s is None or not s.track:
+            continue
+        # altitudes are reported above each vehicle's own home; its home may stand higher than the origin
+        offset = t.home[2] - origin.alt_amsl_m
+        tracks[t.vehicle_id] = to_local(origin, s.track, w.start_vehicle_s, offset)
+    if not tracks:
+        return None
+    if plan is None or plan.flight is None or any(plan.flight.of(t.vehicle_id) is None for t in targets):
+        sep = min_separation(tracks)
+        return {"min_separation_m": None if sep is None else round(sep[0], 3),
+                "min_separation_pair": None if sep is None else list(sep[1]),
+                "min_separation_at_s": None if sep is None else round(sep[2], 3)}
+    from gcs_planner.flight.fit import modelled_flights
+
+    ids = [t.vehicle_id for t in targets]
+    modelled = {d.id: fl.samples(0.1) for d, fl in zip(plan.drones, modelled_flights(plan), strict=True)
+                if d.id in ids}
+    flights = {vid: plan.flight.of(vid) for vid in ids}
+    pads = {d.id: d.pad_m for d in plan.drones}
+    times = {vid: _flight_time(watches.get(vid)) for vid in ids}
+    return compare(flights, modelled, tracks, pads, times).to_json()  # type: ignore[arg-type]
 
 
 def _check_pad(sess: VehicleSession, t: VehicleTarget, pads: threading.Barrier,
@@ -176,23 +286,45 @@ def _check_pad(sess: VehicleSession, t: VehicleTarget, pads: threading.Barrier,
     return None
 
 
+def _arm(sess: VehicleSession, ready_wait_s: float) -> int | None:
+    """Arm; while the vehicle refuses (pre-arm checks still failing after boot), ask again every ARM_RETRY_S
+    until ready_wait_s (s). ArduPilot is put in GUIDED first: AUTO is not armable there. Returns the last
+    MAV_RESULT (None: never acknowledged)."""
+    deadline = sess.clock() + ready_wait_s
+    result: int | None = None
+    while True:
+        if sess.firmware == Firmware.ARDUPILOT:
+            sess.command(MAV_CMD_DO_SET_MODE, 1.0, 4.0, 0.0, timeout_s=1.0, retries=1)  # GUIDED
+        result = sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if result == MAV_RESULT_ACCEPTED or sess.clock() + ARM_RETRY_S > deadline:
+            return result
+        sess.wait_for(lambda: False, ARM_RETRY_S)
+
+
 def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, verdict: StartVerdict,
-             last_seq: int, timeout_s: float) -> FlightOutcome:
-    arm = sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+             last_seq: int, timeout_s: float, ready_wait_s: float, watch: _Watch, burst_at: list[float],
+             limit_vehicle_s: float | None) -> FlightOutcome:
+    arm = _arm(sess, ready_wait_s)
     armed = arm == MAV_RESULT_ACCEPTED
     if not armed:
         barrier.abort()
         # A lost ACK (None) may hide an armed vehicle, and a refusal may be stale: disarm either way, and
         # believe only a heartbeat received afterwards.
         state = "disarmed" if _disarm(sess) else "STILL ARMED (disarm not confirmed)"
+        said = [x for x in sess.statustexts[-5:] if "arm" in x.lower()]
         return FlightOutcome(False, False, False, reason=(f"arming refused (COMMAND_ACK result {arm})"
                                                           if arm is not None else "arming not acknowledged")
-                             + f": disarm sent, {state}")
+                             + (f" ({said[-1]})" if said else "") + f": disarm sent, {state}")
+    sess.track.clear()
+    sess.recording = True
     try:
-        barrier.wait(timeout=max(8.0, timeout_s / 4))  # longer than one vehicle's worst-case arming (4 x 1.5 s)
+        # longer than one vehicle's worst-case arming (its retries while still initialising, 4 x 1.5 s each)
+        barrier.wait(timeout=max(8.0, timeout_s / 4, ready_wait_s + 8.0))
     except threading.BrokenBarrierError:
         state = "disarmed" if _disarm(sess) else "STILL ARMED (disarm not confirmed)"
         return FlightOutcome(True, False, False, reason=f"another vehicle failed to arm: {state}, not started")
+    if burst_at:
+        watch.start_vehicle_s = sess.vehicle_time(burst_at[0])  # refined below from the vehicle's own stamps
     # start_all() has sent MISSION_START to every vehicle at once. No retry on our own: a start seconds after
     # the others' is a different (unverified) schedule. Either all confirm within START_CONFIRM_S or all stop.
     def answered() -> bool:
@@ -222,18 +354,53 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
                f"{sess.command_acks.get(MAV_CMD_MISSION_START)} here)")
         return _stop(sess, confirmed, timeout_s, why)
     sess.was_armed = True
+    sess.wait_for(lambda: watch.after_position_s is not None, 1.0)
+    bracket = watch.bracketed_start()
+    if bracket is not None:
+        watch.start_vehicle_s = bracket
+    elif watch.start_vehicle_s is None:
+        watch.start_vehicle_s = sess.vehicle_time()
+
+    def landed() -> bool:
+        if sess.landed_state is not None:
+            return sess.landed_state == MAV_LANDED_STATE_ON_GROUND
+        return sess.position is not None and sess.position.relative_alt / 1000.0 < LANDED_ALT_M
+
+    def last_started() -> bool:
+        return watch.max_current_seq >= last_seq or (bool(sess.reached) and max(sess.reached) >= last_seq)
 
     def done() -> bool:
-        return bool(sess.reached) and max(sess.reached) >= last_seq and not sess.armed
+        return last_started() and not sess.armed and landed()
 
-    finished = sess.wait_for(done, timeout_s)
+    wall_deadline = sess.clock() + timeout_s
+    why = ""
+    asked = -1e9
+    while not done():
+        now = sess.clock()
+        if now >= wall_deadline:
+            why = f"flight not finished within {timeout_s:.0f} s"
+            break
+        elapsed = (sess.vehicle_time() or 0.0) - (watch.start_vehicle_s or 0.0)
+        if limit_vehicle_s is not None and elapsed > limit_vehicle_s:
+            why = (f"flight not finished after {elapsed:.0f} s of the vehicle's time (the plan's modelled flight "
+                   f"allows {limit_vehicle_s:.0f} s)")
+            break
+        if sess.vehicle_clock is not None and now - sess.vehicle_clock[0] > CONTACT_LOST_S:
+            why = f"contact lost: nothing from the vehicle for {now - sess.vehicle_clock[0]:.0f} s"
+            break
+        if last_started() and landed() and sess.armed and now - asked >= 0.1:
+            asked = now  # on the ground at the end: ask for heartbeats to see the disarm when it happens
+            sess.request_heartbeat()
+        if not sess.armed and sess.heartbeat is not None and not last_started() and landed() and elapsed > 5.0:
+            reached = sorted(set(sess.reached))
+            why = (f"disarmed before its last item (mission item {watch.max_current_seq} of {last_seq}, reached "
+                   f"up to seq {max(reached) if reached else 'none'})")
+            break
+        sess.wait_for(done, min(0.5, max(0.01, wall_deadline - now)))
     reached = tuple(sorted(set(sess.reached)))
-    if finished:
+    if not why:
+        watch.disarm_vehicle_s = sess.vehicle_time()
         return FlightOutcome(True, True, True, reached)
-    if not sess.armed and sess.heartbeat is not None:
-        why = f"disarmed before the last item (reached up to seq {max(reached) if reached else 'none'} of {last_seq})"
-    else:
-        why = f"flight not finished within {timeout_s:.0f} s"
     return FlightOutcome(True, True, False, reached, reason=why)
 
 

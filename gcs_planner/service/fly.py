@@ -22,7 +22,7 @@ from gcs_planner.planning.trajectories import Plan
 from gcs_planner.service.plan_dir import write_plan_dir
 from gcs_planner.service.results import MAX_FLIGHT_S, FleetResult, UploadOptions, VehicleTarget, check_wait_s
 from gcs_planner.service.stub_process import StubProcess
-from gcs_planner.service.upload import ProgressFn, prepare_from, upload_fleet
+from gcs_planner.service.upload import ProgressFn, planned_duration_s, prepare_from, upload_fleet
 
 DEFAULT_SCENARIO = "missions/paper-5.toml"
 REPORT_FILE = "report.json"
@@ -139,7 +139,7 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
             stub_fleet = StubFleet(FleetConfig(**kwargs)).start()
         except (ValueError, OSError) as exc:  # StubConfigError is a ValueError
             raise LinkError(f"cannot start the simulated fleet: {exc}") from None
-    duration = max((d.times_s[-1] for d in plan.drones), default=0.0)
+    duration = planned_duration_s(prepared.plan)
     timeout = flight_timeout_s if flight_timeout_s is not None else 3.0 * duration / speedup + 20.0
     with stub_fleet as fleet:
         targets = [VehicleTarget(v.id, f"udpout:{host}:{port}", sysid, v.home)

@@ -445,7 +445,7 @@ class MavsdkBackend:
                     transfers.append(TransferSummary(_TYPE_NAME[mission_type], "download", len(got), "ACCEPTED",
                                                      time.monotonic() - acked))
                     sent_body = strip_vehicle_home(items, fw, mission_type)
-                    mismatch = compare_readback(sent_body, strip_vehicle_home(got, fw, mission_type))
+                    mismatch = compare_readback(sent_body, strip_vehicle_home(got, fw, mission_type), fw)
                     if mismatch is not None:
                         home_offset = 1 if fw == Firmware.ARDUPILOT and mission_type == MissionType.MISSION else 0
                         seq = None if mismatch.seq is None else mismatch.seq + home_offset

@@ -87,6 +87,8 @@ class FlightOutcome:
     completed: bool
     reached: tuple[int, ...] = ()
     reason: str = ""
+    flight_time_s: float | None = None  # start to disarmed, on the vehicle's own clock
+    positions: int = 0  # GLOBAL_POSITION_INT samples recorded
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,7 @@ class VehicleResult:
     items_sent: int = 0
     elapsed_s: float = 0.0
     flight: FlightOutcome | None = None
+    fence: dict[str, Any] | None = None  # the fence as enabled and read back (ArduPilot FENCE_* parameters)
 
     @property
     def completed(self) -> bool:
@@ -131,6 +134,7 @@ class FleetResult:
     min_separation_m: float | None = None
     elapsed_s: float = 0.0
     note: str = ""
+    figures: dict[str, Any] | None = None  # gcs_planner.flight.observed.FleetFigures.to_json() of the flight
 
     @property
     def all_accepted(self) -> bool:
@@ -144,5 +148,5 @@ class FleetResult:
         sep = self.min_separation_m
         return {"all_accepted": self.all_accepted, "all_completed": self.all_completed, "flown": self.flown,
                 "min_separation_m": None if sep is None or not math.isfinite(sep) else sep,
-                "elapsed_s": self.elapsed_s, "note": self.note,
+                "elapsed_s": self.elapsed_s, "note": self.note, "figures": self.figures,
                 "vehicles": [v.to_json() for v in self.vehicles]}

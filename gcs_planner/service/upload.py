@@ -237,7 +237,7 @@ def upload_fleet(prepared: PreparedUpload, targets: Sequence[VehicleTarget], opt
                 return replace(fleet_result, note=f"not flown: backend {be.name} cannot fly")
             timeout = flight_timeout_s if flight_timeout_s is not None else _flight_timeout(prepared.plan, 1.0)
             fleet_result = fly_fleet(be, targets, fleet_result, prepared.missions, timeout_s=timeout,
-                                     pad_tolerance_m=PAD_TOLERANCE_M)
+                                     pad_tolerance_m=PAD_TOLERANCE_M, plan=prepared.plan)
             fleet_result = replace(fleet_result, elapsed_s=time.monotonic() - t0)
         return fleet_result
     finally:
@@ -272,7 +272,14 @@ def _run_threads(be: Backend, prepared: PreparedUpload, targets: Sequence[Vehicl
         th.join()
 
 
+def planned_duration_s(plan: Plan) -> float:
+    """The plan's flight time (s): its modelled flight's when it has one, else its trajectories' last time."""
+    if plan.flight is not None:
+        return plan.flight.duration_s
+    return max((d.times_s[-1] for d in plan.drones), default=0.0)
+
+
 def _flight_timeout(plan: Plan, speedup: float) -> float:
-    """Bound on a flight (s): the plan's duration at `speedup`, doubled, plus a margin for take-off and landing."""
-    duration = max((d.times_s[-1] for d in plan.drones), default=0.0)
-    return 2.0 * duration / max(speedup, 1e-6) + 30.0
+    """Bound on a flight (s, ours): the plan's duration at `speedup`, doubled, plus a margin for take-off and
+    landing (each vehicle's own clock bounds it more tightly: service.flight)."""
+    return 2.0 * planned_duration_s(plan) / max(speedup, 1e-6) + 30.0
