@@ -32,8 +32,11 @@ from sitl_stub.flight import Flight, NavStep
 
 TABLE_DT_S = 0.002
 TURN_TEST_DT_S = 0.01
-TAKEOFF_DELAY_S = 3.7  # MISSION_START to lift-off (measured 3.7-4.2 s)
-TAKEOFF_SETTLE_S = 0.0
+TAKEOFF_DELAY_S = 1.7  # MISSION_START to lift-off, armed >= 3 s before (measured 1.65-1.75 s; 3.5-4.2 s when
+# started right after arming)
+TAKEOFF_SETTLE_S = 0.65  # the climb counts as done this long after its profile ends (measured 0.6-0.7 s)
+BLEND_DELAY_S = 0.15  # a blended corner's next leg starts this much later (measured ~0.15 s per corner)
+STOP_EXTRA_S = 0.6  # a stop at a waypoint counts as reached this much later (measured 0.5-0.6 s)
 LAND_EXTRA_S = 1.8  # a descent took its two constant-rate phases plus this (measured 1.7-2.0 s)
 DISARM_DELAY_S = 2.1  # touch-down to disarmed (measured 2-3 s)
 
@@ -298,10 +301,11 @@ class CopterFlight(Flight):
         self._stage_end_s = self.clock_s + table.duration_s + TAKEOFF_SETTLE_S
 
     def _reach_current(self, events: list[tuple[str, int]]) -> None:
-        """The current step is done (take-off done, or a waypoint reached): hold, then go on."""
+        """The current step is done (take-off done, or a waypoint stopped at): settle and hold, then go on."""
         st = self.steps[self.index]
-        if st.kind == "waypoint" and st.hold_s > 0:
-            self._stage, self._stage_end_s = "hold", self.clock_s + float(math.floor(st.hold_s))
+        if st.kind == "waypoint":
+            hold = float(math.floor(st.hold_s)) if st.hold_s > 0 else 0.0
+            self._stage, self._stage_end_s = "hold", self.clock_s + STOP_EXTRA_S + hold
             return
         self._finish_step(events)
 
@@ -390,7 +394,7 @@ class CopterFlight(Flight):
         ntable, nunit, ncap, dest = self._pending_next
         p, v = self._position_at(t_start)
         self._move_to(tuple(p), v, t_start)
-        self._legs.append(_Active(ntable, self._target.copy(), nunit, ncap, t_start, nxt[1].seq))
+        self._legs.append(_Active(ntable, self._target.copy(), nunit, ncap, t_start + BLEND_DELAY_S, nxt[1].seq))
         self._target = dest
         self._blend_from = cur
         self._blend_next_index = nxt[0]

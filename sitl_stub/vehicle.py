@@ -92,6 +92,7 @@ def _num(value: object, default: float = 0.0) -> float:
 
 
 _GEOFENCE_BIT = 1 << 20  # MAV_SYS_STATUS_GEOFENCE
+_PREARM_BIT = 1 << 28  # MAV_SYS_STATUS_PREARM_CHECK: the stub's pre-arm checks always pass
 
 
 class Vehicle:
@@ -663,7 +664,7 @@ class Vehicle:
     def _sys_status(self) -> mavlink2.MAVLink_message:
         # gyro, accel, mag, baro, GPS and geofence present and enabled; the geofence is healthy until a breach
         # (ArduPilot's convention: ground stations such as MAVProxy read a clear health bit as "fence breach")
-        sensors = 0x01 | 0x02 | 0x04 | 0x08 | 0x20 | _GEOFENCE_BIT
+        sensors = 0x01 | 0x02 | 0x04 | 0x08 | 0x20 | _GEOFENCE_BIT | _PREARM_BIT
         health = sensors & ~_GEOFENCE_BIT if self.flight.breaches else sensors
         return self.packer.sys_status_encode(sensors, sensors, health, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0)
 

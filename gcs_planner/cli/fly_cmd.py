@@ -22,7 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="trsco", help="planning method [trsco]")
     parser.add_argument("--profile", default="ardupilot", choices=["ardupilot", "px4"],
                         help="simulated autopilot profile [ardupilot]")
-    parser.add_argument("--speedup", type=float, default=200.0, help="simulated time / real time [200]")
+    parser.add_argument("--sim", default="stub", choices=["stub", "arducopter"],
+                        help="simulated fleet: the built-in stub, or one real ArduCopter SITL per vehicle "
+                             "(../shared/ardupilot/arducopter or $GCS_ARDUCOPTER) [stub]")
+    parser.add_argument("--speedup", type=float, default=None,
+                        help="simulated time / real time [stub 50, arducopter 5]")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
@@ -30,24 +34,37 @@ def run(args: argparse.Namespace) -> int:
     from gcs_planner.service.fly import REPORT_FILE, fly
 
     with progress_bar(None, "planning, uploading, flying", not args.json) as step:
-        report = fly(args.scenario, args.out, method=args.method, profile=args.profile, speedup=args.speedup,
-                     progress=step)
+        speedup = args.speedup if args.speedup is not None else (5.0 if args.sim == "arducopter" else 50.0)
+        report = fly(args.scenario, args.out, method=args.method, profile=args.profile, speedup=speedup,
+                     progress=step, sim=args.sim)
     if args.json:
         print(json.dumps(report.to_json(), indent=1, default=str))
         return 0 if report.ok else 1
     m = report.plan_metrics
+    sim = report.stub_report.get("sim", "stub")
     print(f"{report.scenario} / {report.method}: {len(report.fleet.vehicles)} drones, verified "
           f"{'yes' if m.get('verified') else 'NO'}, planned in {report.timings_s.get('plan_s', 0):.2f} s, "
-          f"profile {report.profile}, speedup {report.speedup:g}x")
+          f"profile {report.profile}, {sim} at {report.speedup:g}x")
     render_table(report.fleet, f"fly {report.scenario}")
     sep = report.min_separation_m
-    planned = m.get("min_separation_m")
-    print(f"min separation observed {'n/a' if sep is None else f'{sep:.2f} m'} "
-          f"(planned {'n/a' if planned is None else f'{planned:.2f} m'}, required "
+    planned = report.planned_separation_m if report.planned_separation_m is not None else m.get("min_separation_m")
+    print(f"min separation observed {'n/a' if sep is None else f'{sep:.2f} m'} from the vehicles' positions "
+          f"(modelled {'n/a' if planned is None else f'{planned:.2f} m'}, required "
           f"{report.separation_required_m:.2f} m), fence breaches {report.breaches}")
+    fig = report.fleet.figures or {}
+    if fig.get("common_lateness_s") is not None:
+        ratio = fig.get("flight_time_ratio")
+        print(f"schedule: common lateness {fig['common_lateness_s']:+.2f} s, largest spread from it "
+              f"{fig['max_spread_s']:.2f} s; flight time {fig.get('flight_time_s') or 0:.1f} s of "
+              f"{fig['planned_s']:.1f} s modelled{'' if ratio is None else f' ({ratio:.3f} x)'}")
+        for v in fig.get("vehicles", []):
+            late = "n/a" if v["lateness_mean_s"] is None else f"{v['lateness_mean_s']:+.2f}"
+            print(f"  vehicle {v['vehicle_id']}: lateness {late} s "
+                  f"(spread {v['spread_s']} s), track within {v['deviation_max_m']} m of its model, landed "
+                  f"{v['landing_offset_m']} m from its pad, {v['samples']} positions")
     if report.fleet.flown and not report.separation_ok:
-        print("WARNING: the simulated fleet flew closer than the scenario's separation: the vehicles did not keep "
-              "the plan's timeline (see report.json stub.fleet.min_separation_pair)")
+        print("WARNING: the fleet flew closer than the scenario's separation: the vehicles did not keep the "
+              "plan's timeline (see report.json fleet.figures)")
     print(f"wrote {report.out_dir}/: trajectories.json, plan.png, fleet.json, vehicle-*.plan, "
           f"vehicle-*.waypoints, {REPORT_FILE}")
     print("fly: ok" if report.ok else "fly: NOT all vehicles accepted and completed")

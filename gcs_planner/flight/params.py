@@ -35,8 +35,10 @@ class MotionParams:
     max_speed_mps: float = 20.0  # the navigator's own cap on a commanded speed
     # calibration: what the vehicle adds to its navigator's target motion (fitted, see the module docstring)
     time_scale: float = 1.0  # horizontal legs take this many times their profile's time
-    takeoff_delay_s: float = 3.7  # MISSION_START (armed) to lift-off: spool-up
-    takeoff_settle_s: float = 0.0  # added to the climb profile before the take-off counts as done
+    takeoff_delay_s: float = 1.7  # MISSION_START (armed >= 3 s) to lift-off: spool-up
+    takeoff_settle_s: float = 0.65  # added to the climb profile before the take-off counts as done
+    blend_delay_s: float = 0.15  # each blended corner starts its next leg this much later (the vehicle lags)
+    stop_extra_s: float = 0.6  # a stop at a waypoint (a hold, the sync) counts as reached this much later
     land_extra_s: float = 1.8  # a descent takes its two constant-rate phases plus this
     disarm_delay_s: float = 2.1  # touch-down to disarmed
 
@@ -44,7 +46,7 @@ class MotionParams:
         for f in fields(self):
             value = getattr(self, f.name)
             zero_ok = f.name in ("land_speed_high_mps", "takeoff_settle_s", "takeoff_delay_s", "land_extra_s",
-                                 "disarm_delay_s")
+                                 "disarm_delay_s", "blend_delay_s", "stop_extra_s")
             if not (isinstance(value, int | float) and math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
                 raise EncodingError(f"motion parameter {f.name} must be a finite number "
                                     f"{'>= 0' if zero_ok else '> 0'}, got {value!r}")
@@ -87,7 +89,8 @@ def from_vehicle_params(values: Mapping[str, float], base: MotionParams = ARDUCO
 
 def motion_differences(a: MotionParams, b: MotionParams, rel_tol: float = 1e-3) -> list[str]:
     """Names (field: a vs b) of the navigation parameters that differ; calibration constants are not compared."""
-    skip = {"time_scale", "takeoff_delay_s", "takeoff_settle_s", "land_extra_s", "disarm_delay_s"}
+    skip = {"time_scale", "takeoff_delay_s", "takeoff_settle_s", "land_extra_s", "disarm_delay_s", "blend_delay_s",
+            "stop_extra_s"}
     out = []
     for f in fields(MotionParams):
         if f.name in skip:

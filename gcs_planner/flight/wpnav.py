@@ -18,8 +18,11 @@ What is modelled (each from a measured ArduCopter SITL behaviour, `../shared/ard
 * the landing descends at WPNAV_SPEED_DN (or LAND_SPEED_HIGH) down to LAND_ALT_LOW, then at LAND_SPEED, plus
   `land_extra_s`; the vehicle disarms `disarm_delay_s` after touching down.
 
-`time_scale` stretches every horizontal leg's profile in time (a real vehicle trails its navigator's target by a
-speed-dependent amount that shows as slightly longer legs).
+Calibration (MotionParams, fitted on ArduCopter SITL flights of paper-5): lift-off `takeoff_delay_s` after the
+start (the fleet is armed >= 3 s before it, so every vehicle has spooled up alike), the climb done
+`takeoff_settle_s` after its profile, each blended corner's next leg `blend_delay_s` later and each stop
+`stop_extra_s` later than the profiles alone (the navigator slows its target while the vehicle lags it), every
+horizontal leg's profile stretched by `time_scale`.
 """
 
 from __future__ import annotations
@@ -142,7 +145,7 @@ def sync_arrival_s(path: MissionPath, params: MotionParams) -> float:
     top = np.array([path.pad_m[0], path.pad_m[1], path.takeoff_alt_m])
     leg = _make_leg(top, np.asarray(path.waypoints_m[0], dtype=float), path.cruise_mps, params, done,
                     params.time_scale)
-    return done + leg.duration_s
+    return done + leg.duration_s + params.stop_extra_s
 
 
 class ModelledFlight:
@@ -172,7 +175,7 @@ class ModelledFlight:
             nxt = None if last else _make_leg(wps[i], wps[i + 1], path.cruise_mps, p, 0.0, p.time_scale)
             tau = None if (last or hold > 0 or nxt is None) else _blend_start(leg, nxt, earliest, p)
             if tau is None:  # stop at the waypoint (and hold there)
-                arrive = leg.start_s + leg.duration_s
+                arrive = leg.start_s + leg.duration_s + p.stop_extra_s
                 reach.append(arrive)
                 depart.append(arrive + hold)
                 if nxt is not None:
@@ -180,7 +183,7 @@ class ModelledFlight:
                                arrive + hold)
                 earliest = 0.0
             else:
-                nstart = leg.start_s + tau
+                nstart = leg.start_s + tau + p.blend_delay_s
                 finished = 0.5 * (leg.start_s + leg.duration_s + nstart)  # the middle of the turn
                 reach.append(finished)
                 depart.append(finished)

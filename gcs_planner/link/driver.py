@@ -32,6 +32,8 @@ MSG_MISSION_CURRENT = 42
 MSG_EXTENDED_SYS_STATE = 245
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_PARAM_TYPE_REAL32 = 9
+MSG_SYS_STATUS = 1
+MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_AUTOPILOT_INVALID = 8
 MAV_RESULT_ACCEPTED = 0
@@ -65,6 +67,7 @@ class VehicleSession:
         self.observers: list[Callable[[VehicleSession, Any], None]] = []
         self.params: dict[str, float] = {}  # PARAM_VALUEs heard
         self.landed_state: int | None = None  # EXTENDED_SYS_STATE.landed_state
+        self.sys_status: Any | None = None
         # the vehicle's own clock: (our time, its time_boot s) of the latest message that carries time_boot_ms
         self.vehicle_clock: tuple[float, float] | None = None
         self._clock_ref: tuple[float, float] | None = None  # an older pair, >= 0.5 s of our time before
@@ -86,6 +89,15 @@ class VehicleSession:
     def firmware(self) -> str:
         """'ardupilot' for an ArduPilot heartbeat (autopilot 3), 'px4' for anything else."""
         return Firmware.from_autopilot(self.autopilot if self.autopilot is not None else -1)
+
+    @property
+    def prearm_ok(self) -> bool | None:
+        """The vehicle's own pre-arm verdict (SYS_STATUS bit MAV_SYS_STATUS_PREARM_CHECK, ArduPilot >= 4.1);
+        None when it does not report one."""
+        st = self.sys_status
+        if st is None or not int(st.onboard_control_sensors_present) & MAV_SYS_STATUS_PREARM_CHECK:
+            return None
+        return bool(int(st.onboard_control_sensors_health) & MAV_SYS_STATUS_PREARM_CHECK)
 
     @property
     def armed(self) -> bool:
@@ -136,6 +148,8 @@ class VehicleSession:
                                    msg.relative_alt / 1000.0))
         elif kind == "EXTENDED_SYS_STATE":
             self.landed_state = int(msg.landed_state)
+        elif kind == "SYS_STATUS":
+            self.sys_status = msg
         elif kind == "PARAM_VALUE":
             name = msg.param_id if isinstance(msg.param_id, str) else bytes(msg.param_id).decode("ascii", "replace")
             self.params[name.split("\x00", 1)[0]] = float(msg.param_value)
@@ -383,5 +397,6 @@ def mode_auto_params(firmware: str) -> tuple[float, float, float]:
 
 __all__ = ["CAP_MISSION_FENCE", "CAP_MISSION_RALLY", "MAV", "MAV_CMD_COMPONENT_ARM_DISARM", "MAV_CMD_DO_SET_MODE",
            "MAV_LANDED_STATE_ON_GROUND", "MSG_EXTENDED_SYS_STATE", "MSG_GLOBAL_POSITION_INT", "MSG_MISSION_CURRENT",
+           "MSG_SYS_STATUS",
            "MAV_CMD_MISSION_START", "MAV_CMD_NAV_LAND", "MAV_RESULT_ACCEPTED", "MISSION_STATE_NO_MISSION",
            "VehicleSession", "mode_auto_params"]

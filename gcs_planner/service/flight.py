@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from gcs_planner.geo import Origin, geodetic_to_enu
@@ -37,6 +37,7 @@ from gcs_planner.link.driver import (
     MSG_EXTENDED_SYS_STATE,
     MSG_GLOBAL_POSITION_INT,
     MSG_MISSION_CURRENT,
+    MSG_SYS_STATUS,
     VehicleSession,
     mode_auto_params,
 )
@@ -55,6 +56,9 @@ POSITION_HZ = 10.0  # GLOBAL_POSITION_INT asked for, on the vehicle's clock (the
 PROGRESS_HZ = 2.0  # MISSION_CURRENT and EXTENDED_SYS_STATE
 READY_WAIT_S = 60.0  # (s) a vehicle refusing to arm (pre-arm checks still failing after boot) is asked again
 ARM_RETRY_S = 1.0
+ARM_SETTLE_S = 3.0  # (s, the vehicle's clock) armed before the start: ArduCopter's take-off spool-up then takes
+# the same time on every vehicle (measured: 1.7 s after a settled arm, up to 4 s right after arming); below its
+# DISARM_DELAY (10 s), after which an armed copter that has not taken off disarms itself
 FLIGHT_LIMIT_FACTOR = 1.5  # a flight may take this many times its modelled time (vehicle clock) ...
 FLIGHT_LIMIT_MARGIN_S = 60.0  # ... plus this
 CONTACT_LOST_S = 30.0  # (s, ours) without any message from a flying vehicle: it is lost
@@ -92,6 +96,7 @@ class _Watch:
     ack_position_s: float | None = None
     acked: bool = False
     after_position_s: float | None = None
+    progress: list[tuple[float, int]] = field(default_factory=list)  # (its clock, mission seq) at each change
 
     def bracketed_start(self) -> float | None:
         if self.ack_position_s is not None and self.after_position_s is not None:
@@ -129,6 +134,7 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
 
     ready_wait = min(READY_WAIT_S, max(8.0, timeout_s))
     pads = threading.Barrier(len(targets))
+    ready = threading.Barrier(len(targets))
     barrier = threading.Barrier(len(targets), action=start_all)
     verdict = StartVerdict([t.vehicle_id for t in targets])
     outcomes: dict[int, FlightOutcome] = {}
@@ -145,6 +151,8 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
             kind = msg.get_type()
             if kind == "MISSION_CURRENT" and watch.start_vehicle_s is not None:
                 watch.max_current_seq = max(watch.max_current_seq, int(msg.seq))
+                if (not watch.progress or watch.progress[-1][1] != int(msg.seq)) and s.vehicle_clock is not None:
+                    watch.progress.append((s.vehicle_clock[1], int(msg.seq)))
             elif (kind == "COMMAND_ACK" and int(msg.command) == MAV_CMD_MISSION_START and burst_at
                   and not watch.acked):
                 watch.acked = True
@@ -157,12 +165,17 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
             _ask_streams(sess)
             out = None
             if pad_tolerance_m is not None:
-                out = _check_pad(sess, t, pads, pad_tolerance_m)
+                out = _check_pad(sess, t, pads, pad_tolerance_m, ready_wait)
+            if out is None:
+                out = _wait_ready(sess, ready, ready_wait)
             if out is None:
                 out = _fly_one(sess, t.vehicle_id, barrier, verdict, last_seq, timeout_s, ready_wait, watch,
                                burst_at, limits.get(t.vehicle_id))
+            else:
+                barrier.abort()
         except Exception as exc:  # keep the other vehicles' outcomes
             pads.abort()
+            ready.abort()
             barrier.abort()
             verdict.barrier.abort()
             out = FlightOutcome(False, False, False, reason=f"{type(exc).__name__}: {exc}")
@@ -204,7 +217,7 @@ def _ask_streams(sess: VehicleSession) -> None:
     """Positions, mission progress and landed state, streamed on the vehicle's clock; a vehicle that does not
     acknowledge is not failed for it (it may stream them anyway, as PX4 does)."""
     for mid, hz in ((MSG_GLOBAL_POSITION_INT, POSITION_HZ), (MSG_MISSION_CURRENT, PROGRESS_HZ),
-                    (MSG_EXTENDED_SYS_STATE, PROGRESS_HZ)):
+                    (MSG_EXTENDED_SYS_STATE, PROGRESS_HZ), (MSG_SYS_STATUS, PROGRESS_HZ)):
         sess.set_message_interval(mid, hz, timeout_s=1.0)
 
 
@@ -246,11 +259,16 @@ def _figures(plan: Plan | None, targets: Sequence[VehicleTarget], sessions: Sequ
         tracks[t.vehicle_id] = to_local(origin, s.track, w.start_vehicle_s, offset)
     if not tracks:
         return None
+    flown = {str(vid): {"times_s": [round(float(x), 3) for x in tr.times_s],
+                        "points_m": [[round(float(c), 3) for c in p] for p in tr.points_m],
+                        "progress": [[round(t - (watches[vid].start_vehicle_s or 0.0), 3), seq]
+                                     for t, seq in watches[vid].progress]}
+             for vid, tr in tracks.items()}
     if plan is None or plan.flight is None or any(plan.flight.of(t.vehicle_id) is None for t in targets):
         sep = min_separation(tracks)
         return {"min_separation_m": None if sep is None else round(sep[0], 3),
                 "min_separation_pair": None if sep is None else list(sep[1]),
-                "min_separation_at_s": None if sep is None else round(sep[2], 3)}
+                "min_separation_at_s": None if sep is None else round(sep[2], 3), "flown": flown}
     from gcs_planner.flight.fit import modelled_flights
 
     ids = [t.vehicle_id for t in targets]
@@ -259,13 +277,19 @@ def _figures(plan: Plan | None, targets: Sequence[VehicleTarget], sessions: Sequ
     flights = {vid: plan.flight.of(vid) for vid in ids}
     pads = {d.id: d.pad_m for d in plan.drones}
     times = {vid: _flight_time(watches.get(vid)) for vid in ids}
-    return compare(flights, modelled, tracks, pads, times).to_json()  # type: ignore[arg-type]
+    return {**compare(flights, modelled, tracks, pads, times).to_json(), "flown": flown}  # type: ignore[arg-type]
 
 
-def _check_pad(sess: VehicleSession, t: VehicleTarget, pads: threading.Barrier,
-               tolerance_m: float) -> FlightOutcome | None:
-    """None when this vehicle and every other one stand on their pads; else why this one is not armed."""
+def _check_pad(sess: VehicleSession, t: VehicleTarget, pads: threading.Barrier, tolerance_m: float,
+               ready_wait_s: float = PAD_POSITION_WAIT_S) -> FlightOutcome | None:
+    """None when this vehicle and every other one stand on their pads; else why this one is not armed. A vehicle
+    still without a position fix (it reports lat/lon 0, 0 while its EKF starts) is asked again until
+    ready_wait_s (s)."""
+    deadline = sess.clock() + max(ready_wait_s, PAD_POSITION_WAIT_S)
     pos = sess.fresh_position(PAD_POSITION_WAIT_S)
+    while pos is not None and pos.lat == 0 and pos.lon == 0 and sess.clock() < deadline:
+        sess.wait_for(lambda: False, 0.5)
+        pos = sess.fresh_position(PAD_POSITION_WAIT_S)
     why = ""
     if pos is None:
         why = f"no GLOBAL_POSITION_INT within {PAD_POSITION_WAIT_S:g} s: cannot tell it is on its pad"
@@ -280,10 +304,31 @@ def _check_pad(sess: VehicleSession, t: VehicleTarget, pads: threading.Barrier,
         pads.abort()
         return FlightOutcome(False, False, False, reason=f"{why}: nobody armed")
     try:
-        pads.wait(timeout=PAD_POSITION_WAIT_S + 5.0)
+        pads.wait(timeout=max(ready_wait_s, PAD_POSITION_WAIT_S) + 5.0)
     except threading.BrokenBarrierError:
         return FlightOutcome(False, False, False, reason="another vehicle is not on its pad: nobody armed")
     return None
+
+
+def _wait_ready(sess: VehicleSession, ready: threading.Barrier, ready_wait_s: float) -> FlightOutcome | None:
+    """Wait (up to ready_wait_s) until the vehicle's own pre-arm checks pass (a vehicle that does not report
+    them is taken as ready), then until every vehicle is: the fleet arms together, so nobody sits armed on its pad
+    long enough to disarm itself (ArduCopter DISARM_DELAY) while another one is still initialising."""
+    sess.wait_for(lambda: sess.prearm_ok is not False, ready_wait_s)
+    try:
+        ready.wait(timeout=ready_wait_s + 5.0)
+    except threading.BrokenBarrierError:
+        return FlightOutcome(False, False, False, reason="another vehicle was not ready to arm: nobody armed")
+    return None
+
+
+def _settle(sess: VehicleSession, armed_at_vehicle_s: float | None) -> None:
+    """Wait until the vehicle has been armed ARM_SETTLE_S on its own clock (bounded by our clock too)."""
+    if armed_at_vehicle_s is None:
+        return
+    rate = sess.clock_rate or 1.0
+    sess.wait_for(lambda: (sess.vehicle_time() or 0.0) >= armed_at_vehicle_s + ARM_SETTLE_S,
+                  ARM_SETTLE_S / max(rate, 0.05) + 2.0)
 
 
 def _arm(sess: VehicleSession, ready_wait_s: float) -> int | None:
@@ -317,6 +362,7 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
                              + (f" ({said[-1]})" if said else "") + f": disarm sent, {state}")
     sess.track.clear()
     sess.recording = True
+    _settle(sess, sess.vehicle_time())
     try:
         # longer than one vehicle's worst-case arming (its retries while still initialising, 4 x 1.5 s each)
         barrier.wait(timeout=max(8.0, timeout_s / 4, ready_wait_s + 8.0))

@@ -26,6 +26,10 @@ from gcs_planner.service.upload import ProgressFn, planned_duration_s, prepare_f
 
 DEFAULT_SCENARIO = "missions/paper-5.toml"
 REPORT_FILE = "report.json"
+SIM_STUB = "stub"
+SIM_ARDUCOPTER = "arducopter"
+SITL_HEARTBEAT_WAIT_S = 20.0
+SITL_BOOT_ALLOWANCE_S = 120.0  # simulated seconds a SITL fleet may need before it arms (EKF, GPS)
 
 
 def default_scenario_path() -> Path:
@@ -53,6 +57,7 @@ class FlyReport:
     breaches: int
     plan_metrics: dict[str, Any] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
+    planned_separation_m: float | None = None  # the modelled flight's closest approach
 
     @property
     def ok(self) -> bool:
@@ -68,6 +73,7 @@ class FlyReport:
                 "out_dir": self.out_dir, "ok": self.ok, "separation_ok": self.separation_ok,
                 "separation_required_m": self.separation_required_m,
                 "min_separation_m": None if sep is None or not math.isfinite(sep) else sep,
+                "planned_separation_m": self.planned_separation_m,
                 "breaches": self.breaches, "plan_metrics": self.plan_metrics, "timings_s": self.timings_s,
                 "fleet": self.fleet.to_json(), "stub": self.stub_report}
 
@@ -88,9 +94,10 @@ def plan_for(scenario_path: Path | None, method: str, progress: Callable[[Any], 
 def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, method: str = "trsco",
         profile: str = Firmware.ARDUPILOT, speedup: float = 200.0, options: UploadOptions | None = None,
         plan: Plan | None = None, stub: Mapping[str, Any] | None = None, flight_timeout_s: float | None = None,
-        progress: ProgressFn | None = None, stub_process: bool = True) -> FlyReport:
+        progress: ProgressFn | None = None, stub_process: bool = True, sim: str = SIM_STUB) -> FlyReport:
     """Plan (or take `plan`), write DIR (trajectories.json, plan.png, fleet.json, .plan, .waypoints), start a
-    StubFleet with each vehicle on its pad, upload, fly, write DIR/report.json.
+    simulated fleet with each vehicle on its pad (`sim`: "stub", the fast sitl_stub, or "arducopter", one real
+    ArduCopter SITL per vehicle from ../shared/ardupilot/), upload, fly, write DIR/report.json.
 
     `stub` adds FleetConfig fields (e.g. overrides, no_space_s) for tests; the fleet runs in a child process
     (`stub_process`, see service.stub_process for why) or, if false, on a thread of this one. Raises
@@ -126,6 +133,15 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     prepared = prepare_from(plan, fleet_file)
     timings["write_s"] = time.monotonic() - t0 - timings["plan_s"]
     options = options or UploadOptions()
+    duration = planned_duration_s(prepared.plan)
+    if sim == SIM_ARDUCOPTER:
+        if profile != Firmware.ARDUPILOT:
+            raise ScenarioError("--sim arducopter flies the ardupilot profile (use --profile ardupilot)")
+        result, stub_report = _fly_arducopter(prepared, fleet_file, options, speedup, duration, flight_timeout_s,
+                                              progress, timings)
+        return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
+    if sim != SIM_STUB:
+        raise ScenarioError(f"--sim {sim!r} unknown (known: {SIM_STUB}, {SIM_ARDUCOPTER})")
     extra = dict(stub or {})
     kwargs = dict(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
                   homes_file=str(out / FLEET_FILE), **extra)
@@ -139,7 +155,6 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
             stub_fleet = StubFleet(FleetConfig(**kwargs)).start()
         except (ValueError, OSError) as exc:  # StubConfigError is a ValueError
             raise LinkError(f"cannot start the simulated fleet: {exc}") from None
-    duration = planned_duration_s(prepared.plan)
     timeout = flight_timeout_s if flight_timeout_s is not None else 3.0 * duration / speedup + 20.0
     with stub_fleet as fleet:
         targets = [VehicleTarget(v.id, f"udpout:{host}:{port}", sysid, v.home)
@@ -150,17 +165,49 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
         if result.flown:
             fleet.wait_until(lambda r: _all_landed(r), 2.0)  # let the stub's last samples land in its report
         stub_report = fleet.report()
-    stub_sep = stub_report.get("min_separation_m", (stub_report.get("fleet") or {}).get("min_separation_m"))
-    min_sep = float(stub_sep) if isinstance(stub_sep, int | float) else result.min_separation_m
+    return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
+
+
+def _finish(out: Path, name: str, plan: Plan, method: str, profile: str, speedup: float, result: FleetResult,
+            stub_report: dict[str, Any], timings: dict[str, float], t0: float) -> FlyReport:
+    """The report (min separation: from the vehicles' own positions) written to DIR/report.json."""
     breaches = sum(int((v.get("flight") or {}).get("breaches") or 0) for v in stub_report.get("vehicles", []))
-    result = replace(result, min_separation_m=min_sep)
+    breaches += sum(1 for v in result.vehicles for t in v.statustext if "fence breach" in t.lower())
     timings["total_s"] = time.monotonic() - t0
+    assert plan.metrics is not None
     report = FlyReport(scenario=name, method=plan.method or method, profile=profile, speedup=speedup,
                        out_dir=str(out), fleet=result, stub_report=stub_report,
-                       separation_required_m=plan.limits.separation_m, min_separation_m=min_sep, breaches=breaches,
-                       plan_metrics=plan.metrics.to_json(), timings_s={k: round(v, 3) for k, v in timings.items()})
+                       separation_required_m=plan.limits.separation_m, min_separation_m=result.min_separation_m,
+                       breaches=breaches, plan_metrics=plan.metrics.to_json(),
+                       timings_s={k: round(v, 3) for k, v in timings.items()},
+                       planned_separation_m=None if plan.flight is None else plan.flight.min_separation_m)
     write_json_atomic(out / REPORT_FILE, _json_safe(report.to_json()))
     return report
+
+
+def _fly_arducopter(prepared: Any, fleet_file: Any, options: UploadOptions, speedup: float, duration: float,
+                    flight_timeout_s: float | None, progress: ProgressFn | None,
+                    timings: dict[str, float]) -> tuple[FleetResult, dict[str, Any]]:
+    """Start one ArduCopter SITL per fleet.json vehicle (its sysid, at its home), upload, fly, stop them."""
+    from gcs_planner.service.arducopter_sitl import ArduCopterFleet
+
+    homes = [v.home for v in fleet_file.vehicles]
+    sysids = [v.sysid for v in fleet_file.vehicles]
+    # a SITL takes ~1 s to come up and ~47 s of its own time before its pre-arm checks pass
+    options = replace(options, heartbeat_timeout_s=max(options.heartbeat_timeout_s, SITL_HEARTBEAT_WAIT_S))
+    timeout = (flight_timeout_s if flight_timeout_s is not None
+               else 3.0 * duration / speedup + SITL_BOOT_ALLOWANCE_S / speedup + 60.0)
+    with ArduCopterFleet(homes, sysids, speedup=speedup) as sitl:
+        targets = [VehicleTarget(v.id, veh.connection, v.sysid, v.home)
+                   for v, veh in zip(fleet_file.vehicles, sitl.vehicles, strict=True)]
+        t1 = time.monotonic()
+        result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=min(timeout, MAX_FLIGHT_S),
+                              progress=progress)
+        timings["upload_and_flight_s"] = time.monotonic() - t1
+        info = {"sim": SIM_ARDUCOPTER, "binary": str(sitl.binary), "speedup": speedup,
+                "vehicles": [{"sysid": v.sysid, "instance": v.instance, "connection": v.connection}
+                             for v in sitl.vehicles]}
+    return result, info
 
 
 def _all_landed(report: dict[str, Any]) -> bool:
