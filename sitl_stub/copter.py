@@ -102,7 +102,8 @@ def _speed_up_table(dv: float, accel: float, jerk: float, tc: float) -> tuple[np
     step = total / (n - 1)
     acc = np.concatenate([[0.0], np.cumsum(jk) * step])
     vel = np.concatenate([[0.0], np.cumsum(0.5 * (acc[1:] + acc[:-1])) * step])
-    vel *= dv / vel[-1]  # exact end speed (integration error)
+    if vel[-1] > 0:
+        vel *= dv / vel[-1]  # exact end speed (integration error)
     dist = np.concatenate([[0.0], np.cumsum(0.5 * (vel[1:] + vel[:-1])) * step])
     return vel, dist
 
@@ -133,6 +134,17 @@ class LegTable:
         self._up_t = np.arange(len(vel)) * step
         self._vel, self._dist = vel, dist
         self._cruise_s, self._up_m = cruise_s, float(dist[-1])
+
+    def at_scalar(self, tau: float) -> tuple[float, float]:
+        """(distance, speed) at one local time tau (the stepping loop's path: no array overhead)."""
+        t = min(max(tau, 0.0), self.duration_s)
+        if t <= self.accel_end_s:
+            return float(np.interp(t, self._up_t, self._dist)), float(np.interp(t, self._up_t, self._vel))
+        if t < self.decel_start_s:
+            return self._up_m + (t - self.accel_end_s) * self.peak_mps, self.peak_mps
+        back = self.duration_s - t
+        return (self.length_m - float(np.interp(back, self._up_t, self._dist)),
+                float(np.interp(back, self._up_t, self._vel)))
 
     def at(self, tau: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """(distance, speed) at local time(s) tau, clamped to [0, duration]."""
@@ -237,7 +249,7 @@ class CopterFlight(Flight):
         if self._stage == "climb":
             table, t0 = self._climb  # type: ignore[misc]
             t = min(end, self._stage_end_s)
-            s, v = table.at(t - t0)
+            s, v = table.at_scalar(t - t0)
             self._move_to((self.home[0], self.home[1], self.home[2] + float(s)), float(v), t)
             if t >= self._stage_end_s:
                 self._target = np.array(self.pos, dtype=float)
@@ -247,6 +259,15 @@ class CopterFlight(Flight):
         if self._stage == "leg":
             self._fly_legs(end, events)
             return
+        if self._stage == "approach":
+            cur = self._legs[-1]
+            t_end = cur.start_s + cur.table.duration_s
+            t = min(end, t_end)
+            p, v = self._position_at(t)
+            self._move_to((float(p[0]), float(p[1]), float(p[2])), v, t)
+            if t >= t_end:
+                self._begin_descent()
+            return
         if self._stage == "descend":
             self._descend(end, events)
 
@@ -254,7 +275,7 @@ class CopterFlight(Flight):
         self.clock_s = t
 
     def _move_to(self, p: tuple[float, float, float], speed: float, t: float) -> None:
-        self.path_m += math.dist(self.pos, p)
+        self.path_m += math.dist(self.pos, p)  # sampled every step: corners and turns count as flown
         self.pos = [float(p[0]), float(p[1]), float(p[2])]
         self.speed_mps = speed
         self.max_alt_m = max(self.max_alt_m, self.alt_m)
@@ -285,7 +306,16 @@ class CopterFlight(Flight):
             self._target = dest
             self._stage = "leg"
         elif st.kind == "land":
-            self._begin_descent()
+            dest = st.target_enu_m
+            if dest is not None and math.hypot(dest[0] - self.pos[0], dest[1] - self.pos[1]) > 0.1:
+                # NAV_LAND somewhere else: fly there at the current altitude (a stop), then descend
+                target = np.array([dest[0], dest[1], self._target[2]], dtype=float)
+                table, unit, cap = self._table(self._target, target)
+                self._legs = [_Active(table, self._target.copy(), unit, cap, self.clock_s, st.seq)]
+                self._target = target
+                self._stage = "approach"
+            else:
+                self._begin_descent()
         elif st.kind == "rtl":
             self.reached.append(st.seq)
             events.append(("reached", st.seq))
@@ -327,9 +357,9 @@ class CopterFlight(Flight):
         pos = self._legs[0].origin.copy()
         vel = np.zeros(3)
         for leg in self._legs:
-            s, v = leg.table.at(t - leg.start_s)
-            pos += leg.unit * float(s)
-            vel += leg.unit * float(v)
+            s, v = leg.table.at_scalar(t - leg.start_s)
+            pos += leg.unit * s
+            vel += leg.unit * v
         return pos, float(np.linalg.norm(vel))
 
     def _fly_legs(self, end: float, events: list[tuple[str, int]]) -> None:

@@ -23,6 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from gcs_planner.mission.items import MissionItem, items_equal
+from gcs_planner.protocol.readback import expected_readback, matches_stored
 from gcs_planner.service.mavsdk_backend import _route_mavsdk_log, from_mavsdk_item
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -105,13 +106,18 @@ def mavsdk_import(plan_text: str, autopilot: int) -> tuple[tuple[MissionItem, ..
 
 
 def assert_items_equal(sent: Sequence[MissionItem], got: Sequence[MissionItem], *, xy_tol: int = 1,
-                       what: str = "items", ignore_autocontinue: bool = False) -> None:
-    """Item by item, under items_equal (frames canonical, float32 tolerance, x/y within `xy_tol` 1e-7 deg)."""
+                       what: str = "items", ignore_autocontinue: bool = False, stored_by: str | None = None) -> None:
+    """Item by item, under items_equal (frames canonical, float32 tolerance, x/y within `xy_tol` 1e-7 deg); with
+    `stored_by` a firmware profile, `got` is what that firmware stores for `sent` (its storage rules)."""
     sent, got = list(sent), list(got)
     assert len(sent) == len(got), f"{what}: {len(got)} items, expected {len(sent)}:\n{got}\nvs\n{sent}"
     for k, (a, b) in enumerate(zip(sent, got, strict=True)):
         if ignore_autocontinue:
             b = MissionItem(**{**b.__dict__, "autocontinue": a.autocontinue})
+        if stored_by is not None:
+            want = expected_readback(a, stored_by)
+            assert matches_stored(want, b), f"{what} differ at index {k}:\n expected {want}\n got      {b}"
+            continue
         assert items_equal(a, b, xy_tol=xy_tol, param_tol=1e-5, z_tol_m=1e-3), (
             f"{what} differ at index {k}:\n expected {a}\n got      {b}")
 

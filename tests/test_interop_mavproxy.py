@@ -67,4 +67,5 @@ def test_mavproxy_loads_our_waypoints_into_an_ardupilot_stub(tmp_path: Path) -> 
     uploads = [t for t in transfers if t["direction"] == "upload"]
     assert uploads and uploads[-1]["result"] == "ACCEPTED" and uploads[-1]["count"] == len(expected), transfers
     assert uploads[-1]["gcs"][0] == 255  # it was MAVProxy (sysid 255) that uploaded, not one of ours
-    assert_items_equal(expected[1:], stored[1:], xy_tol=1, what="mission MAVProxy uploaded")
+    assert_items_equal(expected[1:], stored[1:], xy_tol=1, what="mission MAVProxy uploaded",
+                       stored_by="ardupilot")

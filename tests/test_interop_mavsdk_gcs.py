@@ -80,12 +80,18 @@ def test_mavsdk_uploads_fence_rally_mission_and_downloads_them_equal(profile: st
 
     # Read back through MAVSDK, and what the vehicle itself holds.
     body = slice(1, None) if profile == "ardupilot" else slice(0, None)  # ardupilot: seq 0 is the vehicle's home
-    assert_items_equal(mission[body], got_mission[body], what=f"{profile} mission via MAVSDK download")
-    assert_items_equal(missions.fence, got_fence, what=f"{profile} fence via MAVSDK download")
-    assert_items_equal(missions.rally, got_rally, what=f"{profile} rally via MAVSDK download")
-    assert_items_equal(mission[body], stub_mission[body], what=f"{profile} mission stored by the stub")
-    assert_items_equal(missions.fence, stub_fence, what=f"{profile} fence stored by the stub")
-    assert_items_equal(missions.rally, stub_rally, what=f"{profile} rally stored by the stub")
+    assert_items_equal(mission[body], got_mission[body], what=f"{profile} mission via MAVSDK download",
+                       stored_by=profile)
+    assert_items_equal(missions.fence, got_fence, what=f"{profile} fence via MAVSDK download",
+                       stored_by=profile)
+    assert_items_equal(missions.rally, got_rally, what=f"{profile} rally via MAVSDK download",
+                       stored_by=profile)
+    assert_items_equal(mission[body], stub_mission[body], what=f"{profile} mission stored by the stub",
+                       stored_by=profile)
+    assert_items_equal(missions.fence, stub_fence, what=f"{profile} fence stored by the stub",
+                       stored_by=profile)
+    assert_items_equal(missions.rally, stub_rally, what=f"{profile} rally stored by the stub",
+                       stored_by=profile)
     assert len(got_mission) == len(mission)
     if profile == "ardupilot":
         assert got_mission[0].command == Command.NAV_WAYPOINT  # home
@@ -120,8 +126,10 @@ def test_three_vehicles_on_one_mavsdk_each_get_only_their_own_mission(profile: s
 
     body = slice(1, None) if profile == "ardupilot" else slice(0, None)
     for k in range(3):
-        assert_items_equal(sent[k][body], stored[k][body], what=f"{profile} vehicle {k} stored mission")
-        assert_items_equal(sent[k][body], downloaded[k][body], what=f"{profile} vehicle {k} downloaded mission")
+        assert_items_equal(sent[k][body], stored[k][body], what=f"{profile} vehicle {k} stored mission",
+                           stored_by=profile)
+        assert_items_equal(sent[k][body], downloaded[k][body], what=f"{profile} vehicle {k} downloaded mission",
+                           stored_by=profile)
         uploads = [t for t in report["vehicles"][k]["transfers"]
                    if t["direction"] == "upload" and t["result"] == "ACCEPTED"]
         assert len(uploads) == 1, report["vehicles"][k]["transfers"]  # its own upload only

@@ -52,6 +52,33 @@ def test_px4_ignores_broadcast_mission_messages() -> None:
         assert fleet.report()["vehicles"][0]["counters"]["ignored_broadcast"] == 1
 
 
+def _enable_fence(gcs: Gcs, addr: tuple[str, int], sysid: int) -> None:
+    """ArduPilot keeps an uploaded fence off until FENCE_ENABLE is set (measured on ArduCopter 4.7 SITL)."""
+    gcs.send(gcs.mav.param_set_encode(sysid, 1, b"FENCE_ENABLE", 1.0, 9), addr)
+    pv = gcs.recv("PARAM_VALUE", 2.0, src=sysid)
+    assert pv is not None and pv.param_id == "FENCE_ENABLE" and pv.param_value == 1.0
+
+
+def test_ardupilot_fence_is_stored_but_off_until_enabled() -> None:
+    cfg = FleetConfig(vehicles=1, profile="ardupilot", no_space_s=0.0, speedup=100.0)
+    with StubFleet(cfg) as fleet, Gcs() as gcs:
+        addr, sysid = fleet.addresses[0], fleet.sysids[0]
+        gcs.send(gcs.mav.param_request_read_encode(sysid, 1, b"FENCE_ENABLE", -1), addr)
+        pv = gcs.recv("PARAM_VALUE", 2.0, src=sysid)
+        assert pv is not None and pv.param_value == 0.0
+        assert gcs.upload(addr, sysid, square_fence(30.0), mission_type=1)[0].type == 0
+        items = simple_mission(0, land=False) + [wp(20, 0, 10), wp(60, 0, 10), wp(0, 0, 0, command=21)]
+        assert gcs.upload(addr, sysid, _mission("ardupilot", items))[0].type == 0
+        _fly(fleet, gcs, 0)
+        assert fleet.wait_until(lambda r: r["vehicles"][0]["flight"]["completed"], 30.0)
+        v = fleet.report()["vehicles"][0]
+        assert v["flight"]["breaches"] == 0 and not v["flight"]["fence_enabled"]  # flew out of it unchecked
+        gcs.send(gcs.mav.command_long_encode(sysid, 1, 207, 0, 1.0, 0, 0, 0, 0, 0, 0), addr)  # DO_FENCE_ENABLE
+        ack = gcs.recv("COMMAND_ACK", 2.0, src=sysid)
+        assert ack is not None and ack.command == 207 and ack.result == 0
+        assert fleet.report()["vehicles"][0]["flight"]["fence_enabled"]
+
+
 def _fly(fleet: StubFleet, gcs: Gcs, k: int) -> None:
     addr, sysid = fleet.addresses[k], fleet.sysids[k]
     assert gcs.command(addr, sysid, 400, 1.0).result == 0  # arm
@@ -78,9 +105,12 @@ def test_flight_completes_lands_and_reports(profile: str) -> None:
         assert fl["max_alt_m"] == pytest.approx(12.0, abs=0.3)
         first = 1 if profile == "ardupilot" else 0
         nav_seqs = [first + k for k, it in enumerate(items) if it[1] in (16, 21, 22)]
+        if profile == "ardupilot":
+            nav_seqs = nav_seqs[:-1]  # ArduCopter reports no MISSION_ITEM_REACHED for the final NAV_LAND
         assert fl["reached"] == nav_seqs
         legs = 12 + 20 + 2 * (20**2 + 5**2) ** 0.5 + (20**2 + 10**2) ** 0.5 + 40 + 12  # up, the legs, down
-        assert fl["path_flown_m"] == pytest.approx(legs, abs=2.0)  # corners are cut within the 0.5 m radius
+        # corners are cut: within the 0.5 m radius (px4), the blended turns of a 2 m WPNAV_RADIUS (ardupilot)
+        assert fl["path_flown_m"] == pytest.approx(legs, abs=2.0 if profile == "px4" else 4.0)
         reached = [m.seq for m in gcs.drain(0.3) + gcs.log if m.get_type() == "MISSION_ITEM_REACHED"]
         assert set(reached) == set(nav_seqs)
         sep = rep["fleet"]["min_separation_m"]
@@ -100,6 +130,7 @@ def test_fence_breach_triggers_rtl_and_is_counted() -> None:
         assert gcs.upload(addr, sysid, square_fence(30.0), mission_type=1)[0].type == 0
         items = simple_mission(0, land=False) + [wp(20, 0, 10), wp(60, 0, 10), wp(60, 20, 10), wp(0, 0, 0, command=21)]
         assert gcs.upload(addr, sysid, _mission("ardupilot", items))[0].type == 0  # ardupilot accepts ...
+        _enable_fence(gcs, addr, sysid)
         _fly(fleet, gcs, 0)
         assert fleet.wait_until(lambda r: r["vehicles"][0]["flight"]["phase"] == "ground"
                                 and r["vehicles"][0]["flight"]["breaches"] > 0, 20.0)
@@ -122,6 +153,7 @@ def test_ceiling_set_over_mavlink_breaches_in_flight() -> None:
         assert gcs.upload(addr, sysid, _mission("ardupilot", simple_mission(3, alt_m=25.0)))[0].type == 0
         gcs.send(gcs.mav.param_set_encode(sysid, 1, b"FENCE_ALT_MAX", 20.0, 9), addr)
         assert gcs.recv("PARAM_VALUE", 2.0, src=sysid).param_value == 20.0
+        _enable_fence(gcs, addr, sysid)
         _fly(fleet, gcs, 0)
         assert fleet.wait_until(lambda r: r["vehicles"][0]["flight"]["breaches"] == 1, 10.0)
         assert fleet.wait_until(lambda r: r["vehicles"][0]["flight"]["phase"] == "ground", 10.0)

@@ -47,6 +47,8 @@ def test_upload_then_download_each_type(profile: str, mission_type: int) -> None
             assert item.param1 == pytest.approx(p1) and item.param2 == pytest.approx(p2)
             if profile == "ardupilot" and frame == 6:
                 assert item.frame == 3  # ArduPilot hands frames back in the non-INT numbering
+            elif profile == "ardupilot" and mission_type == 0 and cmd not in (16, 21, 22):
+                assert item.frame == 0  # ... and DO items in frame 0 (measured on ArduCopter 4.7 SITL)
             else:
                 assert item.frame == frame
         stored = fleet.stored_mission(0, mission_type)
@@ -77,16 +79,34 @@ def test_legacy_request_is_answered_with_item_int_and_clear_all(profile: str) ->
         assert len(left) == (1 if profile == "ardupilot" else 0)  # ArduPilot keeps home
 
 
-def test_nan_param4_survives_round_trip_on_waypoint() -> None:
+def test_ardupilot_stores_items_as_arducopter_does() -> None:
+    """What ArduCopter 4.7 SITL handed back for each kind of item (../shared/ardupilot/README.md and our own
+    upload/read-back of every kind): NaN yaw accepted but stored as 0, only the hold of a waypoint kept (whole
+    seconds), altitudes truncated to whole centimetres (float32 arithmetic), NAV_LAND param4 read as 1, DO items
+    in frame 0, rally altitudes in whole metres, a fence return point without altitude."""
     with _fleet("ardupilot") as fleet, Gcs() as gcs:
         addr, sysid = fleet.addresses[0], fleet.sysids[0]
-        item = list(wp(10, 10, 10))
-        item[5] = math.nan
-        ack, _ = gcs.upload(addr, sysid, [tuple(item), tuple(item)])
+        item = list(wp(10, 10, 47.0787))
+        item[5] = math.nan  # yaw
+        item[2], item[3], item[4] = 2.7, 1.5, 0.5  # hold, acceptance radius, pass-by
+        land = list(wp(0, 0, 0, command=21))
+        speed = (2, 178, 1.0, 4.5291, -1.0, 0.0, 0, 0, 0.0)
+        ack, _ = gcs.upload(addr, sysid, [tuple(item), tuple(item), speed, tuple(land)])
         assert ack is not None and ack.type == 0
         _, got = gcs.download(addr, sysid)
-        assert math.isnan(got[1].param4)
-        assert fleet.stored_mission(0)[1]["param4"] is None
+        w, sp, ld = got[1], got[2], got[3]
+        assert (w.frame, w.param1, w.param2, w.param3, w.param4) == (3, 2.0, 0.0, 0.0, 0.0)
+        assert w.z == pytest.approx(47.07, abs=1e-4)
+        assert (sp.frame, sp.param2) == (0, pytest.approx(4.5291, abs=1e-5))
+        assert (ld.frame, ld.param4) == (3, 1.0)
+        assert fleet.stored_mission(0)[1]["param4"] == 0.0
+        rally = [(6, 5100, 0, 0, 0, 0, *wp(0, 0, 0)[6:8], 20.1234)]
+        assert gcs.upload(addr, sysid, rally, mission_type=2)[0].type == 0
+        assert gcs.download(addr, sysid, 2)[1][0].z == 20.0
+        fence = square_fence(30.0) + [(6, 5000, 0, 0, 0, 0, *wp(0, 0, 0)[6:8], 20.55)]
+        assert gcs.upload(addr, sysid, fence, mission_type=1)[0].type == 0
+        ret = gcs.download(addr, sysid, 1)[1][-1]
+        assert (ret.frame, ret.z) == (0, 0.0)
 
 
 def test_px4_opaque_id_in_mission_current_and_changes_with_items() -> None:

@@ -40,7 +40,9 @@ def test_fifty_vehicles_heartbeat_and_fly_within_one_core() -> None:
         print(f"\n{N} vehicles: idle CPU {idle:.0%} of a core, flying at speedup 100 CPU {flying:.0%}, "
               f"min separation {rep['min_separation_m']} m over {rep['separation_samples']} samples")
         assert idle < 0.5 and flying < 1.0
-        assert rep["min_separation_m"] == pytest.approx(10.0, abs=0.5)
+        # wp() places waypoints by a flat-earth approximation that drifts ~0.1 % of the distance east (0.5 m at
+        # vehicle 49, 490 m out), and the copter flies exactly there
+        assert 9.0 < rep["min_separation_m"] <= 10.05
         # each flight lasts ~26 simulated s (4 s climb, 80 m of legs at 5 m/s, 10 m down at 1.5 m/s) and the
         # distance is sampled every <= 0.1 simulated s while anyone is airborne
         assert rep["separation_samples"] >= 220

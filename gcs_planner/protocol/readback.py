@@ -95,7 +95,8 @@ def _close(a: float, b: float, tol: float) -> bool:
     return abs(a - b) <= tol * max(1.0, abs(a), abs(b))
 
 
-def _same(want: MissionItem, got: MissionItem) -> bool:
+def matches_stored(want: MissionItem, got: MissionItem) -> bool:
+    """`got` is `want` (an expected_readback) within float32, 1e-7 degree and READBACK_Z_TOL_M."""
     return (want.frame == canonical_frame(got.frame) and want.command == got.command
             and want.mission_type == got.mission_type and int(want.autocontinue) == int(got.autocontinue)
             and abs(want.x - got.x) <= XY_TOL_E7 and abs(want.y - got.y) <= XY_TOL_E7
@@ -111,7 +112,7 @@ def compare_readback(sent: Sequence[MissionItem], got: Sequence[MissionItem],
     sent, got = tuple(sent), tuple(got)
     for k, (a, b) in enumerate(zip(sent, got, strict=False)):
         want = expected_readback(a, firmware)
-        if not _same(want, b):
+        if not matches_stored(want, b):
             return Mismatch(k, f"read-back differs at {describe(a)}: sent {_brief(a)} (stored by {firmware} as "
                                f"{_brief(want)}), vehicle has {_brief(b)}")
     if len(sent) != len(got):

@@ -121,7 +121,7 @@ class NativeBackend:
                 sent += self._upload_one(sess, mtype, items, firmware, transfers)
             fence = None
             if not opt.mission_only and firmware == Firmware.ARDUPILOT:
-                fence = _enable_fence(sess, missions.ceiling_m, opt.timeout_s)
+                fence = _enable_fence(sess, missions.ceiling_m, max(3.0, opt.timeout_s * (opt.retries + 1)))
         except _Rejected as r:
             return VehicleResult(
                 vehicle_id=vehicle.vehicle_id,
@@ -231,7 +231,7 @@ class NativeBackend:
 FENCE_TYPE_ALT_MAX_POLYGON = 5.0  # FENCE_TYPE bits: 1 altitude ceiling, 4 polygons (not 2: no home circle)
 
 
-def _enable_fence(sess: VehicleSession, ceiling_m: float | None, timeout_s: float) -> dict[str, Any]:
+def _enable_fence(sess: VehicleSession, ceiling_m: float | None, wait_s: float) -> dict[str, Any]:
     """ArduPilot stores an uploaded fence but keeps it off (FENCE_ENABLE 0): turn it on with the plan's ceiling
     and only the uploaded polygons, and read every value back. Raises _Rejected (FENCE_NOT_ENABLED) when the
     vehicle does not confirm a value: flying over a crowd with the fence off is not an option."""
@@ -240,7 +240,7 @@ def _enable_fence(sess: VehicleSession, ceiling_m: float | None, timeout_s: floa
         wanted.append(("FENCE_ALT_MAX", float(ceiling_m)))
     wanted.append(("FENCE_ENABLE", 1.0))  # last: enabled only once its limits are the plan's
     got: dict[str, Any] = {}
-    wait = max(2.0, 2.0 * timeout_s)
+    wait = wait_s  # per value: each PARAM_SET / PARAM_REQUEST_READ is re-sent every 0.5 s meanwhile
     for name, value in wanted:
         back = sess.set_param(name, value, timeout_s=wait)
         if back is None or abs(back - value) > 1e-3 * max(1.0, abs(value)):
