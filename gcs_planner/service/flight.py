@@ -61,6 +61,7 @@ ARM_SETTLE_S = 3.0  # (s, the vehicle's clock) armed before the start: ArduCopte
 # DISARM_DELAY (10 s), after which an armed copter that has not taken off disarms itself
 FLIGHT_LIMIT_FACTOR = 1.5  # a flight may take this many times its modelled time (vehicle clock) ...
 FLIGHT_LIMIT_MARGIN_S = 60.0  # ... plus this
+UNMODELLED_LIMIT_FACTOR = 4.0  # a plan without a modelled flight (px4, a trajectory flown as it is): looser
 CONTACT_LOST_S = 30.0  # (s, ours) without any message from a flying vehicle: it is lost
 LANDED_ALT_M = 0.3  # relative altitude below which a vehicle without EXTENDED_SYS_STATE counts as on the ground
 
@@ -225,13 +226,12 @@ def _vehicle_limits(plan: Plan | None, ids: Sequence[int]) -> dict[int, float]:
     """Per vehicle: how long (s, its clock) its flight may take before it counts as not finished."""
     out: dict[int, float] = {}
     for vid in ids:
-        planned = None
         if plan is not None and plan.flight is not None and plan.flight.of(vid) is not None:
-            planned = plan.flight.of(vid).disarm_s  # type: ignore[union-attr]
-        elif plan is not None:
+            out[vid] = FLIGHT_LIMIT_FACTOR * plan.flight.of(vid).disarm_s + FLIGHT_LIMIT_MARGIN_S  # type: ignore
+        elif plan is not None:  # no modelled flight: the trajectories' times are not what a vehicle flies
             planned = max((d.times_s[-1] for d in plan.drones if d.id == vid), default=None)
-        if planned is not None:
-            out[vid] = FLIGHT_LIMIT_FACTOR * planned + FLIGHT_LIMIT_MARGIN_S
+            if planned is not None:
+                out[vid] = UNMODELLED_LIMIT_FACTOR * planned + 2 * FLIGHT_LIMIT_MARGIN_S
     return out
 
 

@@ -1,0 +1,197 @@
+"""The modelled motion of a mission (gcs_planner.flight): S-curve legs, blended corners, the calibration against
+ArduCopter SITL, the fit of a plan to it, and the figures of a flown track against the model (all pure)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs_planner.flight.fit import check_flight, modelled_flights
+from gcs_planner.flight.observed import Track, compare, min_separation
+from gcs_planner.flight.params import ARDUCOPTER, from_vehicle_params, motion_differences
+from gcs_planner.flight.path import thin_path
+from gcs_planner.flight.scurve import leg_profile
+from gcs_planner.flight.wpnav import MissionPath, ModelledFlight
+from gcs_planner.planning.trajectories import plan_from_json
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.mark.parametrize("length", [0.3, 1.5, 7.5, 40.0, 200.0])
+def test_leg_profile_goes_rest_to_rest_within_its_caps(length: float) -> None:
+    p = leg_profile(length, 5.0, 2.5, 1.0, 0.15)
+    t = np.linspace(0.0, p.duration_s, 4001)
+    s, v, a = p.at(t)
+    assert s[0] == 0.0 and s[-1] == pytest.approx(length, abs=1e-9)
+    assert abs(v[-1]) < 1e-9 and abs(a[-1]) < 1e-9 and np.all(np.diff(s) >= -1e-12)
+    assert v.max() <= 5.0 + 1e-9 and np.abs(a).max() <= 2.5 + 1e-9
+    assert np.allclose(np.gradient(s, t), v, atol=1e-3 * max(1.0, v.max()))
+    if length < 20.0:  # too short to reach 5 m/s: speeds up over half of it, slows down over the other half
+        assert p.cruise_mps < 5.0 and p.cruise_s == pytest.approx(0.0, abs=1e-9)
+        assert float(p.at(p.duration_s / 2)[0]) == pytest.approx(length / 2, rel=1e-6)
+    else:
+        assert p.cruise_mps == 5.0
+
+
+def test_a_long_leg_costs_its_speed_up_and_slow_down() -> None:
+    """0 -> 5 m/s at jerk 1 m/s^3 (accel cap 2.5 m/s^2 not reached: A = 2.16) takes 4.62 s over 11.56 m."""
+    p = leg_profile(40.0, 5.0, 2.5, 1.0, 0.15)
+    assert p.accel_end_s == pytest.approx(4.625, abs=0.01)
+    assert p.duration_s == pytest.approx(40.0 / 5.0 + 4.625, abs=0.01)
+
+
+def _path(wps: list[tuple[float, float, float]], holds: list[float] | None = None, takeoff: float = 20.0,
+          speed: float = 5.0) -> MissionPath:
+    return MissionPath((0.0, 0.0), takeoff, tuple(wps), tuple(holds or [0.0] * len(wps)), speed)
+
+
+def test_collinear_waypoints_are_flown_through_at_speed() -> None:
+    """Three 30 m legs on one line: the navigator overlaps each slow-down with the next speed-up, so the vehicle
+    keeps (nearly: the blend starts blend_delay_s late) its speed through the waypoints instead of stopping at
+    each (a stop would cost 4.6 s each)."""
+    wps = [(0.0, 0.0, 21.0), (30.0, 0.0, 21.0), (60.0, 0.0, 21.0), (90.0, 0.0, 21.0), (90.0, 0.0, 21.0)]
+    fl = ModelledFlight(_path(wps, [2.0, 0, 0, 0, 0]), ARDUCOPTER)
+    t = np.arange(fl.depart_s[0] + 6.0, fl.reach_s[3] - 6.0, 0.05)
+    pts = fl.positions(t)
+    speed = np.linalg.norm(np.diff(pts, axis=0), axis=1) / 0.05
+    assert speed.min() > 4.5 and speed.max() <= 5.0 + 1e-6
+    assert fl.reach_s[3] - fl.depart_s[0] == pytest.approx(90.0 / 5.0 + 4.625 + 2 * ARDUCOPTER.blend_delay_s, abs=0.5)
+
+
+def test_a_sharp_corner_is_cut_within_the_waypoint_radius() -> None:
+    wps = [(0.0, 0.0, 21.0), (40.0, 0.0, 21.0), (40.0, 40.0, 21.0), (40.0, 40.0, 21.0)]
+    fl = ModelledFlight(_path(wps, [1.0, 0, 0, 0]), ARDUCOPTER)
+    t = np.arange(fl.depart_s[0], fl.reach_s[2], 0.02)
+    pts = fl.positions(t)
+    corner = np.array([40.0, 0.0, 21.0])
+    closest = float(np.linalg.norm(pts - corner, axis=1).min())
+    assert 0.3 < closest < ARDUCOPTER.radius_m  # cut, but not by more than WPNAV_RADIUS
+    mid = fl.positions([fl.reach_s[1]])[0]
+    assert np.linalg.norm(mid - corner) < ARDUCOPTER.radius_m  # reached at the middle of the turn
+    assert np.all(pts[:, 0] <= 40.0 + 1e-6) and np.all(pts[:, 1] >= -1e-6)  # inside the corner
+
+
+def test_take_off_and_landing_follow_the_parameters() -> None:
+    p = ARDUCOPTER
+    fl = ModelledFlight(_path([(0.0, 0.0, 21.0), (0.0, 0.0, 30.0)], [1.0, 0.0], takeoff=20.0), p)
+    early = fl.positions([0.0, p.takeoff_delay_s - 0.01])
+    assert np.allclose(early[:, 2], 0.0)
+    climb = leg_profile(20.0, p.speed_up_mps, p.accel_z_mps2, p.jerk_z_mps3, p.rise_s)
+    assert fl.takeoff_done_s == pytest.approx(p.takeoff_delay_s + climb.duration_s + p.takeoff_settle_s)
+    high = 30.0 - p.land_alt_low_m
+    expected = high / p.speed_down_mps + p.land_alt_low_m / p.land_speed_mps + p.land_extra_s
+    assert fl.touchdown_s - fl.land_start_s == pytest.approx(expected)
+    assert fl.disarm_s - fl.touchdown_s == pytest.approx(p.disarm_delay_s)
+    assert fl.positions([fl.touchdown_s + 0.01])[0][2] == 0.0
+
+
+def test_model_meets_arducopter_sitl_per_waypoint() -> None:
+    """The model against ArduCopter 4.7 SITL's own MISSION_ITEM_REACHED times of two designed missions
+    (tests/data/arducopter-mission-reached.json), from the take-off's report: every waypoint within 1.2 s, on
+    average within 0.6 s. The worst is the mission whose first leg needs a 90 degree yaw (WP_YAW_BEHAVIOR 2,
+    not modelled): the model is 0.8 s early after that leg and stays so."""
+    data = json.loads((DATA / "arducopter-mission-reached.json").read_text())
+    errors = []
+    for m in data["missions"]:
+        wps = [tuple(w[:3]) for w in m["waypoints"]]
+        fl = ModelledFlight(_path(wps, [w[3] for w in m["waypoints"]], m["takeoff_alt_m"], m["cruise_mps"]),
+                            ARDUCOPTER)
+        errors += [abs(fl.depart_s[k] - fl.takeoff_done_s - measured) for k, measured in enumerate(m["reached_s"])]
+    assert max(errors) < 1.2 and sum(errors) / len(errors) < 0.6, errors
+
+
+def test_vehicle_parameters_change_the_model_and_are_compared() -> None:
+    slow = from_vehicle_params({"WPNAV_ACCEL": 100.0, "WPNAV_SPEED_UP": 150.0, "WPNAV_ACCEL_C": 0.0})
+    assert slow.accel_mps2 == 1.0 and slow.speed_up_mps == 1.5 and slow.corner_accel_mps2 == 2.0
+    diffs = motion_differences(ARDUCOPTER, slow)
+    assert any(d.startswith("accel_mps2") for d in diffs) and any(d.startswith("speed_up_mps") for d in diffs)
+    assert motion_differences(ARDUCOPTER, replace(ARDUCOPTER, takeoff_delay_s=9.0)) == []  # calibration only
+    path = _path([(0.0, 0.0, 21.0), (40.0, 0.0, 21.0), (40.0, 0.0, 21.0)], [1.0, 0.0, 0.0])
+    assert ModelledFlight(path, slow).disarm_s > ModelledFlight(path, ARDUCOPTER).disarm_s + 2.0
+
+
+def test_thin_path_keeps_ends_and_forced_points_within_tolerance() -> None:
+    x = np.linspace(0.0, 30.0, 31)
+    pts = np.column_stack([x, 0.05 * np.sin(x), np.full_like(x, 20.0)])
+    keep = thin_path(pts, 0.1, keep=[7])
+    assert keep[0] == 0 and keep[-1] == 30 and 7 in keep and len(keep) <= 4
+    for a, b in zip(keep, keep[1:], strict=False):
+        seg = pts[b] - pts[a]
+        for p in pts[a + 1:b]:
+            s = np.clip((p - pts[a]) @ seg / (seg @ seg), 0, 1)
+            assert np.linalg.norm(pts[a] + s * seg - p) <= 0.1 + 1e-9
+
+
+@pytest.fixture(scope="module")
+def paper5_plan():  # type: ignore[no-untyped-def]
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    return plan_scenario(load_scenario(Path(__file__).parents[1] / "missions" / "paper-5.toml"), "trsco",
+                         firmware="ardupilot")
+
+
+def test_fitted_paper5_flight_is_verified_and_leaves_the_sync_together(paper5_plan) -> None:  # type: ignore[no-untyped-def]
+    fl = paper5_plan.flight
+    assert fl is not None and fl.verified and not fl.violations
+    assert fl.min_separation_m >= paper5_plan.limits.separation_m
+    assert fl.min_clearance_m >= paper5_plan.limits.clearance_m
+    departs = []
+    for d, traj in zip(fl.drones, paper5_plan.drones, strict=True):
+        assert all(float(h).is_integer() and h >= 0 for h in d.holds_s) and d.holds_s[0] >= 1.0
+        assert len(d.waypoints_m) < len(traj.waypoints_m) / 2  # thinned: long legs
+        assert d.capture is not None and 0 < d.capture[0] < d.capture[1] < len(d.waypoints_m)
+        assert math.hypot(d.waypoints_m[0][0] - traj.pad_m[0], d.waypoints_m[0][1] - traj.pad_m[1]) < 0.05
+        assert list(d.reach_s) == sorted(d.reach_s) and d.land_start_s < d.touchdown_s < d.disarm_s
+        departs.append(d.reach_s[0] + d.holds_s[0])
+    # the fleet leaves its sync waypoints within a few whole seconds of one another (extra waits keep it apart)
+    assert max(departs) - min(departs) < 12.0
+    assert check_flight(paper5_plan).ok
+    # the stored file carries it: read back, the missions model and verify the same
+    again = plan_from_json(json.loads(json.dumps(paper5_plan.to_json())))
+    assert again.flight == paper5_plan.flight or again.flight.to_json() == paper5_plan.flight.to_json()
+    assert check_flight(again).ok
+
+
+def test_a_tampered_stored_flight_fails_its_check(paper5_plan) -> None:  # type: ignore[no-untyped-def]
+    """The stored verdict is only a claim: a mission edited into a building is caught when it is modelled again."""
+    fl = paper5_plan.flight
+    d = fl.drones[0]
+    h = np.asarray(paper5_plan.heights_m)
+    i, j = np.unravel_index(int(np.argmax(h)), h.shape)  # the tallest building's cell
+    inside = ((i + 0.5) * paper5_plan.cell_m, (j + 0.5) * paper5_plan.cell_m, float(h[i, j]) - 1.0)
+    wps = (*d.waypoints_m[:2], inside, *d.waypoints_m[2:])
+    bad = replace(d, waypoints_m=wps, holds_s=(*d.holds_s[:2], 0.0, *d.holds_s[2:]),
+                  reach_s=(*d.reach_s[:2], d.reach_s[2], *d.reach_s[2:]))
+    tampered = replace(paper5_plan, flight=replace(fl, drones=(bad, *fl.drones[1:])))
+    report = check_flight(tampered)
+    assert not report.ok and any(v.drone_id == d.id and v.kind in ("clearance", "band") for v in report.violations)
+
+
+def test_observed_figures_of_a_late_and_offset_track(paper5_plan) -> None:  # type: ignore[no-untyped-def]
+    """A track that flies the model 1.5 s late: every waypoint 1.5 s late, the fleet's common lateness 1.5 s and
+    nobody spreading from it, on track; one 0.2 m higher instead: 0.2 m deviation, on time."""
+    flights = {d.id: d for d in paper5_plan.flight.drones}
+    modelled = {d.id: fl.samples(0.1) for d, fl in zip(paper5_plan.drones, modelled_flights(paper5_plan),
+                                                       strict=True)}
+    pads = {d.id: d.pad_m for d in paper5_plan.drones}
+    late_tracks = {vid: Track(t + 1.5, p) for vid, (t, p) in modelled.items()}
+    fig = compare(flights, modelled, late_tracks, pads, {vid: flights[vid].disarm_s + 1.5 for vid in flights})
+    for v in fig.vehicles:
+        late = [x for x in v.lateness_s if x is not None]
+        assert len(late) == len(flights[v.vehicle_id].waypoints_m) - 1
+        assert all(x == pytest.approx(1.5, abs=1e-6) for x in late)
+        assert v.deviation_max_m < 1e-6 and v.landing_offset_m == pytest.approx(0.0, abs=1e-6)
+    assert fig.common_lateness_s == pytest.approx(1.5, abs=1e-6) and fig.max_spread_s < 1e-6
+    assert fig.flight_time_s == pytest.approx(paper5_plan.flight.duration_s + 1.5)
+    high_tracks = {vid: Track(t, p + np.array([0.0, 0.0, 0.2])) for vid, (t, p) in modelled.items()}
+    fig = compare(flights, modelled, high_tracks, pads, {})
+    assert all(v.deviation_max_m == pytest.approx(0.2, abs=1e-3) for v in fig.vehicles)
+    assert abs(fig.common_lateness_s) < 0.3 and fig.flight_time_s is None  # no disarm times given
+    sep = min_separation({k: Track(t, p) for k, (t, p) in modelled.items()})
+    assert sep is not None and sep[0] == pytest.approx(paper5_plan.flight.min_separation_m, abs=0.05)
