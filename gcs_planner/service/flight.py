@@ -56,6 +56,7 @@ POSITION_HZ = 10.0  # GLOBAL_POSITION_INT asked for, on the vehicle's clock (the
 PROGRESS_HZ = 2.0  # MISSION_CURRENT and EXTENDED_SYS_STATE
 READY_WAIT_S = 60.0  # (s) a vehicle refusing to arm (pre-arm checks still failing after boot) is asked again
 ARM_RETRY_S = 1.0
+PREARM_REPORT_WAIT_S = 3.0  # (s) a vehicle that reports no pre-arm verdict in this time is taken as ready
 ARM_SETTLE_S = 3.0  # (s, the vehicle's clock) armed before the start: ArduCopter's take-off spool-up then takes
 # the same time on every vehicle (measured: 1.7 s after a settled arm, up to 4 s right after arming); below its
 # DISARM_DELAY (10 s), after which an armed copter that has not taken off disarms itself
@@ -314,7 +315,11 @@ def _wait_ready(sess: VehicleSession, ready: threading.Barrier, ready_wait_s: fl
     """Wait (up to ready_wait_s) until the vehicle's own pre-arm checks pass (a vehicle that does not report
     them is taken as ready), then until every vehicle is: the fleet arms together, so nobody sits armed on its pad
     long enough to disarm itself (ArduCopter DISARM_DELAY) while another one is still initialising."""
-    sess.wait_for(lambda: sess.prearm_ok is not False, ready_wait_s)
+    t0 = sess.clock()
+    # its verdict when it gives one (ArduPilot does, in SYS_STATUS); a vehicle silent about it for
+    # PREARM_REPORT_WAIT_S is taken as ready (arming is then retried while it refuses)
+    sess.wait_for(lambda: sess.prearm_ok is True or (sess.prearm_ok is None
+                                                      and sess.clock() - t0 > PREARM_REPORT_WAIT_S), ready_wait_s)
     try:
         ready.wait(timeout=ready_wait_s + 5.0)
     except threading.BrokenBarrierError:
@@ -363,6 +368,14 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
     sess.track.clear()
     sess.recording = True
     _settle(sess, sess.vehicle_time())
+    if not _still_armed(sess):
+        # it disarmed itself while the others armed (ArduCopter DISARM_DELAY: 10 s armed on the ground)
+        again = _arm(sess, ARM_RETRY_S * 3)
+        if again != MAV_RESULT_ACCEPTED:
+            barrier.abort()
+            state = "disarmed" if _disarm(sess) else "STILL ARMED (disarm not confirmed)"
+            return FlightOutcome(False, False, False, reason=f"disarmed itself before the start and re-arming was "
+                                                             f"refused (result {again}): {state}")
     try:
         # longer than one vehicle's worst-case arming (its retries while still initialising, 4 x 1.5 s each)
         barrier.wait(timeout=max(8.0, timeout_s / 4, ready_wait_s + 8.0))
@@ -448,6 +461,16 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
         watch.disarm_vehicle_s = sess.vehicle_time()
         return FlightOutcome(True, True, True, reached)
     return FlightOutcome(True, True, False, reached, reason=why)
+
+
+def _still_armed(sess: VehicleSession, timeout_s: float = 1.0) -> bool:
+    """A heartbeat received now says armed (asked for: the vehicle's own come only once a second)."""
+    before = sess.heartbeat
+    deadline = sess.clock() + timeout_s
+    while sess.heartbeat is before and sess.clock() < deadline:
+        sess.request_heartbeat()
+        sess.wait_for(lambda: sess.heartbeat is not before, 0.2)
+    return sess.armed
 
 
 def _mission_running(sess: VehicleSession) -> bool:
