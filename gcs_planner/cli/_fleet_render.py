@@ -28,12 +28,20 @@ def _flight(v: VehicleResult) -> str:
     return v.flight.reason or ("started" if v.flight.started else "not started")
 
 
+def _fence(v: VehicleResult) -> str:
+    if v.fence is None:
+        return "-"
+    on = "on" if v.fence.get("enabled") else "OFF"
+    alt = v.fence.get("FENCE_ALT_MAX")
+    return on if alt is None else f"{on}, ceiling {alt:g} m"
+
+
 def render_table(result: FleetResult, title: str) -> None:
     """A per-vehicle table (rich on a terminal, plain lines otherwise) plus a one-line fleet summary."""
     rows = [(str(v.vehicle_id), "-" if v.sysid is None else str(v.sysid), v.firmware or "?",
              v.result, _where(v), v.reason if not v.accepted else "", f"{v.items_sent}", f"{v.elapsed_s:.2f}",
-             _flight(v)) for v in result.vehicles]
-    heads = ("vehicle", "sysid", "firmware", "result", "where", "reason", "items", "time s", "flight")
+             _fence(v), _flight(v)) for v in result.vehicles]
+    heads = ("vehicle", "sysid", "firmware", "result", "where", "reason", "items", "time s", "fence", "flight")
     if sys.stdout.isatty():
         from rich.console import Console
         from rich.table import Table
@@ -55,7 +63,9 @@ def render_table(result: FleetResult, title: str) -> None:
                 line += f": {r[5]}"
             line += f" [{r[6]} items, {r[7]} s]"
             if r[8] != "-":
-                line += f", flight: {r[8]}"
+                line += f", fence {r[8]}"
+            if r[9] != "-":
+                line += f", flight: {r[9]}"
             print(line)
     n_ok = sum(v.accepted for v in result.vehicles)
     summary = f"{n_ok}/{len(result.vehicles)} accepted"
@@ -67,6 +77,24 @@ def render_table(result: FleetResult, title: str) -> None:
     if result.note:
         summary += f"; {result.note}"
     print(f"{summary}; {result.elapsed_s:.2f} s in all")
+
+
+def render_figures(result: FleetResult) -> None:
+    """What the vehicles' own positions showed (FleetResult.figures): the fleet's schedule and each vehicle's
+    lateness, spread, track deviation and landing."""
+    fig = result.figures or {}
+    if fig.get("common_lateness_s") is None:
+        return
+    ratio = fig.get("flight_time_ratio")
+    flown = fig.get("flight_time_s")
+    print(f"schedule: common lateness {fig['common_lateness_s']:+.2f} s, largest spread from it "
+          f"{fig['max_spread_s']:.2f} s; flight time {'n/a' if flown is None else f'{flown:.1f} s'} of "
+          f"{fig['planned_s']:.1f} s modelled{'' if ratio is None else f' ({ratio:.3f} x)'}")
+    for v in fig.get("vehicles", []):
+        late = "n/a" if v["lateness_mean_s"] is None else f"{v['lateness_mean_s']:+.2f} s"
+        print(f"  vehicle {v['vehicle_id']}: lateness {late} (spread {v['spread_s']} s), track within "
+              f"{v['deviation_max_m']} m of its model, landed {v['landing_offset_m']} m from its pad, "
+              f"{v['samples']} positions")
 
 
 @contextmanager

@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from gcs_planner.cli._fleet_render import progress_bar, render_table
+from gcs_planner.cli._fleet_render import progress_bar, render_figures, render_table
 
 DEFAULT_SCENARIO = "missions/paper-5.toml"  # the service's default (gcs_planner.service.fly), kept light here
 
@@ -51,17 +51,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"min separation observed {'n/a' if sep is None else f'{sep:.2f} m'} from the vehicles' positions "
           f"(modelled {'n/a' if planned is None else f'{planned:.2f} m'}, required "
           f"{report.separation_required_m:.2f} m), fence breaches {report.breaches}")
-    fig = report.fleet.figures or {}
-    if fig.get("common_lateness_s") is not None:
-        ratio = fig.get("flight_time_ratio")
-        print(f"schedule: common lateness {fig['common_lateness_s']:+.2f} s, largest spread from it "
-              f"{fig['max_spread_s']:.2f} s; flight time {fig.get('flight_time_s') or 0:.1f} s of "
-              f"{fig['planned_s']:.1f} s modelled{'' if ratio is None else f' ({ratio:.3f} x)'}")
-        for v in fig.get("vehicles", []):
-            late = "n/a" if v["lateness_mean_s"] is None else f"{v['lateness_mean_s']:+.2f}"
-            print(f"  vehicle {v['vehicle_id']}: lateness {late} s "
-                  f"(spread {v['spread_s']} s), track within {v['deviation_max_m']} m of its model, landed "
-                  f"{v['landing_offset_m']} m from its pad, {v['samples']} positions")
+    render_figures(report.fleet)
     if report.fleet.flown and not report.separation_ok:
         print("WARNING: the fleet flew closer than the scenario's separation: the vehicles did not keep the "
               "plan's timeline (see report.json fleet.figures)")

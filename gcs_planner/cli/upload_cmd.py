@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gcs_planner.cli._fleet_render import progress_bar, render_table
+from gcs_planner.cli._fleet_render import progress_bar, render_figures, render_table
 from gcs_planner.errors import FileFormatError
 from gcs_planner.protocol.identity import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID
 from gcs_planner.service.results import UploadOptions, VehicleTarget
@@ -147,5 +147,6 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result.to_json(), indent=1))
     else:
         render_table(result, f"upload {args.dir} ({len(targets)} vehicles, backend {args.backend})")
+        render_figures(result)
     ok = result.all_completed if args.fly else result.all_accepted
     return 0 if ok else 1

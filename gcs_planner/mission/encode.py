@@ -180,6 +180,9 @@ def encode_mission(plan: Plan, drone: DroneTrajectory, *, climb_mps: float = CLI
     start_index = sh.start_index
     at_s = min(to_z / climb_mps - shift, times[start_index])
     pending: MissionItem | None = _nav(Command.NAV_WAYPOINT, plan.origin, pad[0], pad[1], sync_z)
+    pending_t = start_index  # the trajectory index of the pending waypoint
+    sweep = [t for t in range(start_index + 1, sh.descent_start + 1) if drone.presets_m[t] is not None]
+    camera = {"on": False, "off": not sweep}
     hold_s = times[start_index] - at_s
     arrive_mps = 0.0  # speed on arrival at P (the stop at the sync waypoint is the same for every drone)
     commanded = math.nan
@@ -202,8 +205,18 @@ def encode_mission(plan: Plan, drone: DroneTrajectory, *, climb_mps: float = CLI
             else:
                 whole = 0.0
         items.append(replace(pending, param1=whole))
+        capture_after(pending_t)
         pending = None
         return spent
+
+    def capture_after(t: int) -> None:
+        """The camera records the sweep: on once its first waypoint is left, off once its last one is."""
+        if not camera["on"] and sweep and t >= sweep[0]:
+            items.append(_capture_item(Command.VIDEO_START_CAPTURE))
+            camera["on"] = True
+        if camera["on"] and not camera["off"] and t >= sweep[-1]:
+            items.append(_capture_item(Command.VIDEO_STOP_CAPTURE))
+            camera["off"] = True
 
     for t in range(start_index + 1, sh.descent_start + 1):
         target = wps[t]
@@ -231,9 +244,11 @@ def encode_mission(plan: Plan, drone: DroneTrajectory, *, climb_mps: float = CLI
             items.append(_speed_item(speed))
             commanded = speed
         pending = _nav(Command.NAV_WAYPOINT, plan.origin, target[0], target[1], target[2])
+        pending_t = t
         position, at_s, hold_s, arrive_mps = target, times[t] - early_s, early_s, speed
     if pending is not None:  # the last waypoint before the landing: hold what the plan waits there, no stop model
         items.append(replace(pending, param1=float(math.floor(hold_s + 1e-6))))
+    capture_after(sh.descent_start)  # a sweep that ends on the last waypoint: off before the landing
     items.append(_nav(Command.NAV_LAND, plan.origin, pad[0], pad[1], 0.0))
     return _number(items)
 
