@@ -41,7 +41,7 @@ class FleetConfig:
     homes_file: str | None = None
     altitude_ceiling_m: float | None = None
     max_items: int = 500
-    no_space_s: float = 3.0
+    no_space_s: float = 3.0  # ardupilot: NO_SPACE answers for this long after boot (simulated seconds)
     overrides: dict[int, dict] = field(default_factory=dict)
     report_path: str | None = None
 

@@ -71,7 +71,8 @@ class StubFleet:
         try:
             for s in self.settings:
                 faults = FaultInjector(spec, cfg.seed * 1000 + s.index) if spec.active else None
-                self._vehicles.append(Vehicle(s, cfg.host, self.frame, boot_s, cfg.no_space_s, faults,
+                # NO_SPACE after boot lasts no_space_s of the vehicle's (simulated) time, as in ArduPilot SITL
+                self._vehicles.append(Vehicle(s, cfg.host, self.frame, boot_s, cfg.no_space_s / cfg.speedup, faults,
                                               cfg.signing_key, cfg.gcs, self._schedule))
         except OSError:
             for v in self._vehicles:
