@@ -195,3 +195,23 @@ def test_observed_figures_of_a_late_and_offset_track(paper5_plan) -> None:  # ty
     assert abs(fig.common_lateness_s) < 0.3 and fig.flight_time_s is None  # no disarm times given
     sep = min_separation({k: Track(t, p) for k, (t, p) in modelled.items()})
     assert sep is not None and sep[0] == pytest.approx(paper5_plan.flight.min_separation_m, abs=0.05)
+
+
+def test_verify_command_checks_the_flown_missions_too(paper5_plan, tmp_path: Path,  # type: ignore[no-untyped-def]
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs_planner.cli.main import main
+    from gcs_planner.planning.trajectories import write_plan
+
+    write_plan(tmp_path / "trajectories.json", paper5_plan)
+    assert main(["verify", str(tmp_path)]) == 0
+    assert "flown as ardupilot missions" in capsys.readouterr().out
+    fl = paper5_plan.flight
+    d = fl.drones[1]
+    low = tuple((x, y, 5.0) if 0 < k < len(d.waypoints_m) - 1 else (x, y, z)
+                for k, (x, y, z) in enumerate(d.waypoints_m))  # below the band, over the rooftops
+    write_plan(tmp_path / "trajectories.json",
+               replace(paper5_plan, flight=replace(fl, drones=(fl.drones[0], replace(d, waypoints_m=low),
+                                                              *fl.drones[2:]))))
+    assert main(["verify", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "FAILED" in out and f"drone {d.id}" in out

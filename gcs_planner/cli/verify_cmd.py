@@ -1,6 +1,8 @@
 """`gcs-planner verify DIR`: re-check a plan directory (or a trajectories.json) with the independent verifier.
 
-Exit 0 if every check passes, 1 if any violation is found, 2 if the file is missing or malformed.
+The trajectories, and when the plan holds a fitted flight (`plan --firmware ardupilot`) the missions as the
+firmware model flies them (rebuilt from the stored missions, not from the stored tracks). Exit 0 if every check
+passes, 1 if any violation is found, 2 if the file is missing or malformed.
 """
 
 from __future__ import annotations
@@ -26,12 +28,19 @@ def run(args: argparse.Namespace) -> int:
     plan = read_plan(path)
     report = verify_plan(plan)
     stored = plan.metrics.verified if plan.metrics is not None else None
+    flown = None
+    if plan.flight is not None:
+        from gcs_planner.flight.fit import check_flight
+
+        flown = check_flight(plan)
+    ok = report.ok and (flown is None or flown.ok)
     if args.json:
         out = report.to_json()
         out["file"] = str(path)
         out["stored_verified"] = stored
+        out["flight"] = None if flown is None else flown.to_json()
         print(json.dumps(out, indent=1))
-        return 0 if report.ok else 1
+        return 0 if ok else 1
     n = len(plan.drones)
     clear = "n/a" if report.min_clearance_m == float("inf") else f"{report.min_clearance_m:.2f}"
     sep = "n/a" if report.min_separation_m == float("inf") else f"{report.min_separation_m:.2f}"
@@ -46,4 +55,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"  ... {len(report.violations) - args.max} more (--max, --json)")
     if stored is not None and stored != report.ok:
         print(f"  note: the file's metrics.verified is {str(stored).lower()}, this check says {str(report.ok).lower()}")
-    return 0 if report.ok else 1
+    if flown is not None:
+        fsep = "n/a" if flown.min_separation_m == float("inf") else f"{flown.min_separation_m:.2f}"
+        fclear = "n/a" if flown.min_clearance_m == float("inf") else f"{flown.min_clearance_m:.2f}"
+        verdict = "OK" if flown.ok else f"FAILED - {len(flown.violations)} violations"
+        print(f"  flown as {plan.flight.firmware} missions ({plan.flight.model}, modelled): {verdict} "
+              f"(min clearance {fclear} m, min separation {fsep} m)")
+        for v in flown.violations[: max(args.max, 0)]:
+            print(f"    drone {v.drone_id} {v.kind} by {v.amount_m:.3f}: {v.detail}")
+    return 0 if ok else 1
