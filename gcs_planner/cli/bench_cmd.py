@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 from pathlib import Path
 
 from gcs_planner.errors import ScenarioError
-from gcs_planner.files import write_json_atomic, write_text_atomic
 
 
 def _ints(text: str, what: str) -> tuple[int, ...]:
@@ -37,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="runs of each plan, the fastest kept; the first runs' median is noted [1]")
     parser.add_argument("--scenario", type=Path, default=None,
                         help="benchmark this scenario's class (city seeds 0..K-1) instead of the paper class")
-    parser.add_argument("--out", type=Path, default=None, help="directory for bench.json and bench.md")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="record directory: bench.md (the table, the command, commit, machine) and bench.json")
     parser.add_argument("--json", action="store_true", help="print JSON instead of the markdown table")
     parser.add_argument("--quiet", action="store_true", help="no per-run progress lines on stderr")
     up = parser.add_argument_group("upload benchmark")
@@ -49,9 +48,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from gcs_planner.service.reliability_bench import add_arguments as add_reliability_arguments
 
     add_reliability_arguments(parser)  # --faults / --resources (light import: no link stack until it runs)
+    fl = parser.add_argument_group("flight benchmark")
+    fl.add_argument("--flight", action="store_true",
+                    help="fly scenarios on a simulated fleet and record what the vehicles reported")
+    fl.add_argument("--scenarios", default="missions/paper-5.toml,missions/paper-10.toml",
+                    help="scenario files for --flight, comma-separated [paper-5, paper-10]")
+    fl.add_argument("--sim", default="stub", choices=("stub", "arducopter"), help="simulated fleet for --flight")
+    fl.add_argument("--speedup", type=float, default=None, help="--flight speedup [stub 20, arducopter 5]")
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "flight", False):
+        from gcs_planner.service.flight_bench import run_flight_bench
+
+        return int(run_flight_bench(args))
     if getattr(args, "faults", False) or getattr(args, "resources", False):
         from gcs_planner.service.reliability_bench import run_reliability_bench
 
@@ -84,26 +94,10 @@ def run(args: argparse.Namespace) -> int:
     runs, rows = run_bench(spec, show)
     table = render_markdown(rows, spec)
     data = to_json(runs, rows, spec)
-    data["machine"] = {"python": platform.python_version(), "platform": platform.platform(),
-                       "cpu": _cpu_model(), "nproc": _nproc()}
     if args.out is not None:
-        write_json_atomic(args.out / "bench.json", data)
-        write_text_atomic(args.out / "bench.md", table)
+        from gcs_planner.records import write_record
+
+        data["provenance"] = write_record(args.out, "Planner benchmark", table, data,
+                                          getattr(args, "command_line", "gcs-planner bench"))
     print(json.dumps(data, indent=1) if args.json else table)
     return 0
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def _nproc() -> int:
-    import os
-
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

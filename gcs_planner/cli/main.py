@@ -56,6 +56,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.command:
         parser.print_help()
         return EXIT_USAGE
+    import shlex
+
+    args.command_line = "gcs-planner " + shlex.join(list(argv) if argv is not None else sys.argv[1:])
     if args.command not in modules:
         print(f"gcs-planner: error: command {args.command!r} is not available in this build", file=sys.stderr)
         return EXIT_USAGE

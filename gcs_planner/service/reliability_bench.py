@@ -367,7 +367,13 @@ def run_reliability_bench(args: argparse.Namespace) -> int:
     dest = getattr(args, "out", None)
     if dest:
         path = Path(dest)
-        write_json_atomic(path if path.suffix == ".json" else path / "reliability-bench.json", out)
+        if path.suffix == ".json":
+            write_json_atomic(path, out)
+        else:
+            from gcs_planner.records import write_record
+
+            write_record(path, "Reliability benchmark", "\n\n".join(text), out,
+                         getattr(args, "command_line", "gcs-planner bench --faults"))
     print(json.dumps(out, indent=1) if getattr(args, "json", False) else "\n\n".join(text))
     return 0 if ok else 1
 

@@ -157,9 +157,13 @@ def run_upload_bench(args: Any) -> int:
     out = getattr(args, "out", None)
     if out:
         path = Path(out)
-        if path.suffix != ".json":
-            path = path / "upload-bench.json"
-        write_json_atomic(path, report.to_json())
+        if path.suffix == ".json":
+            write_json_atomic(path, report.to_json())
+        else:
+            from gcs_planner.records import write_record
+
+            write_record(path, "Upload benchmark", render_text(report), report.to_json(),
+                         getattr(args, "command_line", "gcs-planner bench --upload"))
     if getattr(args, "json", False):
         print(json.dumps(report.to_json(), indent=1))
     else:
