@@ -28,7 +28,7 @@ from gcs_planner.errors import LinkError
 BINARY_ENV = "GCS_ARDUCOPTER"
 _REPO = Path(__file__).resolve().parents[2]
 DEFAULT_BINARY = _REPO.parent / "shared" / "ardupilot" / "arducopter"
-DEFAULT_PARM = DEFAULT_BINARY.parent / "copter.parm"
+PARM_FILE = "copter.parm"  # the SITL's default parameters, beside the binary (Tools/autotest/default_params)
 _MAX_INSTANCE = 250
 _STOP_WAIT_S = 5.0
 
@@ -125,7 +125,8 @@ class ArduCopterFleet:
         wd.mkdir(parents=True, exist_ok=True)
         lines = [f"MAV_SYSID {int(sysid)}"] + [f"{name} {value:g}" for name, value in self.params.items()]
         (wd / "extra.parm").write_text("\n".join(lines) + "\n", encoding="utf-8")
-        defaults = f"{DEFAULT_PARM},extra.parm" if DEFAULT_PARM.is_file() else "extra.parm"
+        parm = self.binary.parent / PARM_FILE
+        defaults = f"{parm},extra.parm" if parm.is_file() else "extra.parm"
         for _ in range(40):
             instance = rng.randrange(1, _MAX_INSTANCE)
             if instance in used or not _ports_free(instance):
