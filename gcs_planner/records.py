@@ -76,3 +76,39 @@ def table_of(record_md: str) -> str:
     if m is None:
         raise ValueError("no table markers in the record")
     return m.group(1).strip()
+
+
+RECORD_BLOCK = re.compile(r"(<!-- record: (?P<path>[^ ]+) -->\n)(?P<body>.*?)(\n<!-- /record -->)", re.S)
+
+
+def embedded_records(text: str) -> list[tuple[str, str]]:
+    """(record path, embedded table) of every `<!-- record: PATH -->` block of a markdown text."""
+    return [(m.group("path"), m.group("body").strip()) for m in RECORD_BLOCK.finditer(text)]
+
+
+def sync_records(doc: Path, root: Path = _REPO) -> bool:
+    """Replace every embedded record table of doc with its record file's table; True if the file changed."""
+    text = doc.read_text(encoding="utf-8")
+
+    def table(m: re.Match[str]) -> str:
+        return m.group(1) + table_of((root / m.group("path")).read_text(encoding="utf-8")) + m.group(4)
+
+    new = RECORD_BLOCK.sub(table, text)
+    if new != text:
+        write_text_atomic(doc, new)
+    return new != text
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m gcs_planner.records README.md docs/*.md`: refresh the embedded record tables."""
+    import sys
+
+    paths = [Path(p) for p in (argv if argv is not None else sys.argv[1:])]
+    for p in paths:
+        if sync_records(p):
+            print(f"updated {p}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

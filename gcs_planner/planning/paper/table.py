@@ -191,6 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--breakdown", action="store_true",
                         help="instead: run the methods directly and split their time into cvxpy build, cvxpy "
                              "compile and solver")
+    parser.add_argument("--out", type=Path, default=None, help="record directory (bench.md with provenance)")
     args = parser.parse_args(argv)
     scenarios, methods = args.scenario or DEFAULT_SCENARIOS, args.method or PAPER_METHODS
     try:
@@ -201,6 +202,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PlannerError as exc:
         sys.stderr.write(f"table: error: {exc}\n")
         return 2
+    if args.out is not None:
+        import shlex
+
+        from gcs_planner.records import write_record
+
+        command = "python -m gcs_planner.planning.paper.table " + shlex.join(
+            list(argv) if argv is not None else sys.argv[1:])
+        write_record(args.out, "The paper's methods" + (" (time breakdown)" if args.breakdown else ""), text,
+                     {"table_md": text}, command)
     sys.stdout.write(text)
     return 0
 
