@@ -78,7 +78,9 @@ def table_of(record_md: str) -> str:
     return m.group(1).strip()
 
 
-RECORD_BLOCK = re.compile(r"(<!-- record: (?P<path>[^ ]+) -->\n)(?P<body>.*?)(\n<!-- /record -->)", re.S)
+# a block's body never spans another block's opening (an empty block must not swallow the text after it)
+RECORD_BLOCK = re.compile(r"(<!-- record: (?P<path>[^ ]+) -->\n)(?P<body>(?:(?!<!-- record: ).)*?)(<!-- /record -->)",
+                          re.S)
 
 
 def embedded_records(text: str) -> list[tuple[str, str]]:
@@ -91,7 +93,7 @@ def sync_records(doc: Path, root: Path = _REPO) -> bool:
     text = doc.read_text(encoding="utf-8")
 
     def table(m: re.Match[str]) -> str:
-        return m.group(1) + table_of((root / m.group("path")).read_text(encoding="utf-8")) + m.group(4)
+        return m.group(1) + table_of((root / m.group("path")).read_text(encoding="utf-8")) + "\n" + m.group(4)
 
     new = RECORD_BLOCK.sub(table, text)
     if new != text:
