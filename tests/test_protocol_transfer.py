@@ -24,6 +24,7 @@ from gcs_planner.protocol import (
     compare_readback,
     strip_vehicle_home,
 )
+from gcs_planner.protocol.round_trip import RoundTripTimer
 
 M = MissionType.MISSION
 
@@ -78,28 +79,66 @@ def test_upload_count_timeout_retries_then_gives_up() -> None:
     assert t == pytest.approx(1.5 * 6)
 
 
-def test_upload_item_timeout_resends_last_item() -> None:
-    up = Upload(items(3), M, TransferConfig(timeout_s=0.25, retries=1, restarts=0))
+def measured(rtt_s: float) -> RoundTripTimer:
+    """A link timer that has seen one round trip of rtt_s (timeout rtt + 4 x rtt/2 = 3 rtt)."""
+    timer = RoundTripTimer()
+    timer.sample(rtt_s)
+    return timer
+
+
+def test_upload_item_timeout_resends_last_item_until_the_stall_bound() -> None:
+    """Once the vehicle has answered, re-sends follow the link's measured round trip (doubling on each loss, at
+    most 4x) and the upload ends only after stall_s without progress, naming the item. An upload does not feed
+    the timer (the vehicle also asks on its own clock)."""
+    up = Upload(items(3), M, TransferConfig(stall_s=5.0, restarts=0), timer=measured(0.1))
     up.start(0.0)
     up.receive(MissionRequest(0, M), 0.1)
-    out = up.poll(0.36)
-    assert out == (MissionItemMessage(up.items[0]),)
-    assert up.poll(0.62) == ()
-    assert up.result is not None and up.result.result == TIMEOUT and up.result.seq == 0
+    assert up.timer.samples == 1
+    assert up.deadline_s == pytest.approx(0.1 + 0.3)  # srtt + 4 rttvar = 0.1 + 4 x 0.05
+    waits, t = [], 0.1
+    while not up.done:
+        nxt = up.deadline_s
+        assert nxt is not None
+        out = up.poll(nxt)
+        waits.append(round(nxt - t, 6))
+        t = nxt
+        assert out in ((MissionItemMessage(up.items[0]),), ())
+    assert waits[:4] == [pytest.approx(w) for w in (0.3, 0.6, 1.2, 1.2)]  # doubling, at most 4x
+    assert t == pytest.approx(0.1 + 5.0)  # the stall bound, counted from the last progress
+    r = up.result
+    assert r is not None and r.result == TIMEOUT and r.seq == 0 and "without progress" in r.reason
 
 
-def test_upload_stalled_midway_restarts_from_count_once() -> None:
-    up = Upload(items(3), M, TransferConfig(timeout_s=0.25, retries=1, restarts=1))
+def test_upload_stalled_midway_restarts_from_count() -> None:
+    up = Upload(items(3), M, TransferConfig(stall_s=2.0, restarts=1), timer=measured(0.01))
     up.start(0.0)
     up.receive(MissionRequest(0, M), 0.0)
     up.receive(MissionRequest(1, M), 0.0)
-    up.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), 0.01)  # the vehicle may have dropped it
-    assert up.poll(0.25) == (MissionItemMessage(up.items[1]),)
-    assert up.poll(0.5) == (MissionCount(3, M),)  # retries used up: start over
+    out: tuple = ()
+    t = 0.0
+    while out != (MissionCount(3, M),):  # the vehicle went quiet: item 1 re-sent, then a restart from COUNT
+        assert up.deadline_s is not None and not up.done
+        t = up.deadline_s
+        out = up.poll(t)
+    assert t == pytest.approx(1.0)  # after half the stall bound
     for k in range(3):
-        assert up.receive(MissionRequest(k, M), 0.6) == (MissionItemMessage(up.items[k]),)
-    up.receive(MissionAck(MissionResult.ACCEPTED, M), 0.7)
+        assert up.receive(MissionRequest(k, M), t + 0.1) == (MissionItemMessage(up.items[k]),)
+    up.receive(MissionAck(MissionResult.ACCEPTED, M), t + 0.2)
     assert up.result is not None and up.result.ok and up.result.restarts == 1
+
+
+def test_a_vehicle_gone_for_good_mid_upload_fails_at_the_stall_bound_after_one_restart() -> None:
+    up = Upload(items(3), M, TransferConfig(stall_s=2.0, restarts=3), timer=measured(0.01))
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.0)
+    sent = []
+    while not up.done:
+        t = up.deadline_s
+        assert t is not None
+        sent += up.poll(t)
+    r = up.result
+    assert r is not None and r.result == TIMEOUT and r.restarts == 1 and r.elapsed_s == pytest.approx(2.0)
+    assert sent.count(MissionCount(3, M)) >= 1 and "restart" in r.reason
 
 
 def test_upload_restart_not_used_for_a_vehicle_that_never_answered() -> None:
@@ -110,13 +149,86 @@ def test_upload_restart_not_used_for_a_vehicle_that_never_answered() -> None:
     assert up.result is not None and up.result.result == TIMEOUT and up.result.restarts == 0
 
 
-def test_upload_progress_resets_retries() -> None:
-    up = Upload(items(3), M, TransferConfig(timeout_s=1.0, retries=1))
+def test_upload_progress_opens_a_fresh_stall_window() -> None:
+    up = Upload(items(3), M, TransferConfig(stall_s=3.0, restarts=0), timer=measured(0.01))
     up.start(0.0)
-    assert up.poll(1.0)  # retry 1 of COUNT
-    up.receive(MissionRequest(0, M), 1.5)
-    assert up.poll(2.5)  # a fresh retry for the item
+    up.receive(MissionRequest(0, M), 0.01)
+    while up.deadline_s is not None and up.deadline_s < 2.9:  # item 0 re-sent meanwhile
+        up.poll(up.deadline_s)
+    up.receive(MissionRequest(1, M), 2.9)  # progress just inside the window
+    while not up.done:
+        t = up.deadline_s
+        assert t is not None
+        assert t <= 5.9 + 1e-9
+        up.poll(t)
+    r = up.result
+    assert r is not None and r.result == TIMEOUT and r.seq == 1
+    assert r.elapsed_s == pytest.approx(2.9 + 3.0)  # 3 s after the progress at 2.9, not after the start
+
+
+def test_a_vehicle_re_requesting_the_same_item_forever_is_no_progress() -> None:
+    """Each re-request is answered (spec) but does not extend the stall window: the deadline stays capped."""
+    up = Upload(items(3), M, TransferConfig(stall_s=2.0, restarts=0), timer=measured(0.01))
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.01)
+    t = 0.01
+    while not up.done and t < 10:
+        t += 0.05
+        if up.deadline_s is not None and t >= up.deadline_s:
+            up.poll(t)
+        else:
+            assert up.receive(MissionRequest(0, M), t) == (MissionItemMessage(up.items[0]),)
+    assert up.result is not None and up.result.result == TIMEOUT and t == pytest.approx(2.01, abs=0.06)
+
+
+def test_first_exchange_on_an_unmeasured_link_keeps_the_spec_timeout_and_retries() -> None:
+    up = Upload(items(2), M)
+    up.start(0.0)
+    times = []
+    while not up.done:
+        t = up.deadline_s
+        assert t is not None
+        times.append(t)
+        up.poll(t)
+    assert times == [pytest.approx(1.5 * k) for k in range(1, 7)]  # 5 retries 1.5 s apart, then TIMEOUT at 9 s
+    assert up.result is not None and "within 1.5 s after 5 retries" in up.result.reason
+
+
+def test_shared_timer_measured_elsewhere_sets_the_first_timeout() -> None:
+    timer = measured(0.02)
+    up = Upload(items(2), M, timer=timer)
+    up.start(0.0)
+    assert up.deadline_s == pytest.approx(timer.rto_s) and timer.rto_s == pytest.approx(0.06)
+
+
+def test_download_feeds_the_timer_and_an_upload_does_not() -> None:
+    d = Download(M)
+    d.start(0.0)
+    d.receive(MissionCount(1, M), 0.04)
+    d.receive(MissionItemMessage(wp(0)), 0.07)
+    assert d.result is not None and d.result.ok
+    assert d.timer.samples == 2 and d.timer.srtt_s == pytest.approx(0.04 * 7 / 8 + 0.03 / 8)
+    up = Upload(items(1), M, timer=d.timer)
+    up.start(1.0)
+    up.receive(MissionRequest(0, M), 1.5)  # may be the vehicle's own re-request: no sample
+    assert up.timer.samples == 2
+
+
+def test_invalid_sequence_waits_for_the_vehicles_own_re_request() -> None:
+    """ArduPilot's INVALID_SEQUENCE for a re-sent item means it has the item and its request was lost: the next
+    re-send waits for its re-request (1 s) instead of hammering the same item."""
+    from gcs_planner.protocol.transfer import VEHICLE_REREQUEST_WAIT_S
+
+    up = Upload(items(3), M, timer=measured(0.002))
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.001)
+    up.receive(MissionRequest(1, M), 0.002)
+    t = up.deadline_s
+    assert t is not None and up.poll(t) == (MissionItemMessage(up.items[1]),)  # request 2 was lost
+    up.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), t + 0.001)
+    assert up.deadline_s == pytest.approx(t + 0.001 + VEHICLE_REREQUEST_WAIT_S)
     assert not up.done
+    assert up.receive(MissionRequest(2, M), t + 1.0) == (MissionItemMessage(up.items[2]),)
 
 
 @pytest.mark.parametrize("code", [MissionResult.INVALID_PARAM7, MissionResult.UNSUPPORTED, MissionResult.DENIED,
@@ -263,16 +375,21 @@ def test_download_out_of_sequence_item_dropped_and_expected_rerequested() -> Non
 
 
 def test_download_timeouts_rerequest_then_fail() -> None:
-    d = Download(M, TransferConfig(timeout_s=0.5, retries=2))
+    d = Download(M, TransferConfig(timeout_s=0.5, retries=2, stall_s=1.0))
     d.start(0.0)
     assert d.poll(0.5) == (MissionRequestList(M),)
-    d.receive(MissionCount(2, M), 0.6)
+    d.receive(MissionCount(2, M), 0.6)  # answers one of two copies: no sample (Karn), but progress
+    assert d.timer.samples == 0
     d.receive(MissionCount(2, M), 0.61)  # duplicate COUNT ignored
-    assert d.poll(1.1) == (MissionRequest(0, M),)
-    assert d.poll(1.6) == (MissionRequest(0, M),)
-    assert d.poll(2.1) == ()
+    sent = []
+    while not d.done:
+        t = d.deadline_s
+        assert t is not None
+        sent += d.poll(t)
+    assert sent and all(m == MissionRequest(0, M) for m in sent)
     r = d.result
     assert r is not None and r.result == TIMEOUT and r.seq == 0 and "seq 0 of 2" in r.reason
+    assert r.elapsed_s == pytest.approx(0.6 + d.stall_bound_s)
 
 
 def test_download_error_ack_from_vehicle() -> None:
@@ -304,6 +421,9 @@ def test_config_validation() -> None:
         TransferConfig(retries=-1)
     with pytest.raises(ProtocolError):
         TransferConfig(restarts=-1)
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ProtocolError):
+            TransferConfig(stall_s=bad)
 
 
 def test_readback_equal_modulo_home_and_frame_renumbering() -> None:

@@ -3,7 +3,7 @@
 At 30 % loss each way an ArduPilot vehicle sometimes hears nothing for 8 s mid-upload and cancels its side
 (MISSION_ACK OPERATION_CANCELLED). After progress that is a link failure, not a refusal: the upload starts over
 from MISSION_COUNT (within the restart budget) instead of failing; a cancel before any progress, or with no
-restarts left, still ends the transfer with the vehicle's result. The restart budget grows with --retries.
+restarts left, still ends the transfer with the vehicle's result.
 """
 
 from __future__ import annotations
@@ -49,26 +49,52 @@ def test_vehicle_cancel_with_no_restart_left_or_no_progress_ends_the_upload() ->
     assert fresh.result is not None and fresh.result.result == "OPERATION_CANCELLED"
 
 
-def test_restart_budget_and_transfer_bound_grow_with_retries() -> None:
+def test_transfer_bound_grows_with_the_stall_time() -> None:
+    """--stall-s is the operator's patience: the hard cap on a transfer follows it (and every restart)."""
     default = NativeBackend([], UploadOptions())._config()
-    patient = NativeBackend([], UploadOptions(retries=30))._config()
-    assert default.restarts >= 1 and patient.restarts > default.restarts
+    patient = NativeBackend([], UploadOptions(stall_s=30.0))._config()
+    assert default.restarts >= 1 and patient.stall_s == 30.0
     items = bench_mission(100)
-    assert _default_bound(Upload(items, M, patient)) > 2 * _default_bound(Upload(items, M, default))
+    base, longer = _default_bound(Upload(items, M, default)), _default_bound(Upload(items, M, patient))
+    assert longer >= base + (1 + default.restarts) * (30.0 - default.stall_s)
 
 
 def test_invalid_sequence_after_a_restart_keeps_waiting() -> None:
     """After starting over, a stale item of the abandoned round still in flight makes ArduPilot ACK
-    INVALID_SEQUENCE: that never refuses our COUNT, so the upload waits on (bounded by its timeout)."""
-    up = _upload(n=3)
+    INVALID_SEQUENCE: that never refuses our COUNT, so the upload waits on (bounded by its stall time)."""
+    up = Upload(bench_mission(3), M, TransferConfig(timeout_s=0.5, retries=3, stall_s=2.0, restarts=1))
     up.start(0.0)
     up.receive(MissionRequest(0, M), 0.1)
-    for t in (0.6, 1.1, 1.6, 2.1):  # the vehicle went quiet: 3 retries, then a restart from COUNT
-        out = up.poll(t)
-    assert out == (MissionCount(3, M),) and not up.done
-    up.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), 2.2)
+    restarted_at = None
+    for k in range(1, 40):  # the vehicle went quiet after progress: re-sends, then a restart from COUNT
+        t = 0.1 + 0.05 * k
+        if MissionCount(3, M) in up.poll(t):
+            restarted_at = t
+            break
+    assert restarted_at is not None and restarted_at >= 0.1 + up.stall_bound_s / 2 - 0.05 and not up.done
+    up.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), restarted_at + 0.1)
     assert not up.done
     for k in range(3):
-        up.receive(MissionRequest(k, M), 2.3)
-    up.receive(MissionAck(MissionResult.ACCEPTED, M), 2.4)
-    assert up.result is not None and up.result.ok
+        up.receive(MissionRequest(k, M), restarted_at + 0.2)
+    up.receive(MissionAck(MissionResult.ACCEPTED, M), restarted_at + 0.3)
+    assert up.result is not None and up.result.ok and up.result.restarts == 1
+
+
+def test_error_in_answer_to_the_last_item_is_unconfirmed_not_a_refusal() -> None:
+    """ArduPilot answers ERROR to an item it gets while not receiving, e.g. our re-sent last item after its
+    ACCEPTED was lost: the upload's outcome is then unknown (UNCONFIRMED, never ok) and the read-back decides.
+    An ERROR for any earlier item is the vehicle's refusal."""
+    from gcs_planner.protocol.transfer import UNCONFIRMED
+
+    up = _upload(n=3)
+    up.start(0.0)
+    for k in range(3):
+        up.receive(MissionRequest(k, M), 0.1 * (k + 1))
+    up.receive(MissionAck(MissionResult.ERROR, M), 1.0)
+    assert up.result is not None and not up.result.ok and up.result.result == UNCONFIRMED
+    assert up.result.seq == 2 and "read-back" in up.result.reason
+    mid = _upload(n=3)
+    mid.start(0.0)
+    mid.receive(MissionRequest(0, M), 0.1)
+    mid.receive(MissionAck(MissionResult.ERROR, M), 0.2)
+    assert mid.result is not None and mid.result.result == "ERROR" and mid.result.seq == 0

@@ -17,7 +17,8 @@ from gcs_planner.errors import LinkError
 from gcs_planner.link.codec import MAV, decode, opaque_id
 from gcs_planner.link.connection import VehicleChannel
 from gcs_planner.mission.items import Firmware
-from gcs_planner.protocol.transfer import TIMEOUT, Transfer, TransferResult, Upload
+from gcs_planner.protocol.round_trip import RoundTripTimer
+from gcs_planner.protocol.transfer import DEFAULT_STALL_S, TIMEOUT, Transfer, TransferResult, Upload
 
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_MISSION_START = 300
@@ -45,16 +46,22 @@ CAP_MISSION_RALLY = 32768
 MISSION_STATE_NO_MISSION = 1
 
 _HEARTBEAT_PERIOD_S = 1.0
-_HEARTBEAT_REQUEST_PERIOD_S = 0.5
+_HEARTBEAT_REQUEST_PERIOD_S = 0.5  # the slowest re-ask of a heartbeat / position / parameter ...
+_MIN_REQUEST_PERIOD_S = 0.1  # ... and the fastest: a telemetry request is not worth flooding a radio for
 MSG_HEARTBEAT = 0
 
 
 class VehicleSession:
-    """One vehicle as seen from the ground: a channel plus what its messages told us."""
+    """One vehicle as seen from the ground: a channel plus what its messages told us. `timer` learns the link's
+    round trip from every exchange (transfers, commands, parameters); `stall_s` is how long a command or request
+    may go without an answer before it fails."""
 
-    def __init__(self, channel: VehicleChannel, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, channel: VehicleChannel, clock: Callable[[], float] = time.monotonic,
+                 timer: RoundTripTimer | None = None, stall_s: float = DEFAULT_STALL_S) -> None:
         self.channel = channel
         self.clock = clock
+        self.timer = timer if timer is not None else RoundTripTimer()
+        self.stall_s = _finite(stall_s, "stall_s")
         self.heartbeat: Any | None = None
         self.capabilities: int | None = None
         self.mission_current: Any | None = None
@@ -75,6 +82,7 @@ class VehicleSession:
         self.track: list[tuple[float, float, float, float]] = []  # (vehicle s, lat deg, lon deg, rel alt m)
         self._last_hb_sent = -1e9
         self._text_id = 0
+        self._timesync_answers: dict[int, float] = {}
 
     # -- facts --------------------------------------------------------------------------------------------
     @property
@@ -166,6 +174,9 @@ class VehicleSession:
             self._text_id = chunk_id
         elif kind == "COMMAND_ACK":
             self.command_acks[int(msg.command)] = int(msg.result)
+        elif kind == "TIMESYNC":
+            if int(msg.tc1) != 0:  # an answer to one of our probes (a request from the vehicle has tc1 0)
+                self._timesync_answers[int(msg.ts1)] = self.clock()
         for fn in self.observers:
             fn(self, msg)
 
@@ -194,42 +205,44 @@ class VehicleSession:
         rate = self.clock_rate
         return self.vehicle_clock[1] + (when - self.vehicle_clock[0]) * (rate if rate is not None else 1.0)
 
-    def set_message_interval(self, message_id: int, rate_hz: float, timeout_s: float = 1.5) -> int | None:
+    def set_message_interval(self, message_id: int, rate_hz: float, within_s: float | None = None) -> int | None:
         """Ask the vehicle to stream message_id at rate_hz (its clock); MAV_RESULT, None when unanswered."""
-        return self.command(MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id), 1e6 / rate_hz, timeout_s=timeout_s)
+        return self.command(MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id), 1e6 / rate_hz, within_s=within_s)
 
-    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float | None:
-        """PARAM_SET and wait for the vehicle's PARAM_VALUE of that name (re-sent every 0.5 s); returns the value
-        it reports now (which may differ from `value` if it refused), None when it never answered."""
+    def set_param(self, name: str, value: float, timeout_s: float | None = None) -> float | None:
+        """PARAM_SET and wait for the vehicle's PARAM_VALUE of that name (re-sent at the link's timeout); returns
+        the value it reports now (which may differ from `value` if it refused), None when it never answered within
+        `timeout_s` (default: the session's stall time)."""
         if len(name) > 16:
             raise LinkError(f"parameter name {name!r} is longer than 16 characters")
-        self.params.pop(name, None)
-        deadline = self.clock() + _finite(timeout_s, "set_param")
-        while True:
-            msg = MAV.MAVLink_param_set_message(self.channel.sysid or 0, self.channel.compid, name.encode("ascii"),
-                                                float(value), MAV_PARAM_TYPE_REAL32)
-            try:
-                self.channel.send_raw(msg)
-            except LinkError:
-                return None
-            remaining = deadline - self.clock()
-            if remaining <= 0 or self.wait_for(lambda: name in self.params, min(0.5, remaining)):
-                return self.params.get(name)
+        msg = MAV.MAVLink_param_set_message(self.channel.sysid or 0, self.channel.compid, name.encode("ascii"),
+                                            float(value), MAV_PARAM_TYPE_REAL32)
+        return self._param_exchange(name, msg, timeout_s, "set_param")
 
-    def read_param(self, name: str, timeout_s: float = 3.0) -> float | None:
-        """PARAM_REQUEST_READ (re-sent every 0.5 s) and the value the vehicle reports; None if it never does."""
+    def read_param(self, name: str, timeout_s: float | None = None) -> float | None:
+        """PARAM_REQUEST_READ (re-sent at the link's timeout) and the value the vehicle reports; None if it never
+        does within `timeout_s` (default: the session's stall time)."""
+        msg = MAV.MAVLink_param_request_read_message(self.channel.sysid or 0, self.channel.compid,
+                                                     name.encode("ascii"), -1)
+        return self._param_exchange(name, msg, timeout_s, "read_param")
+
+    def _param_exchange(self, name: str, msg: Any, timeout_s: float | None, what: str) -> float | None:
         self.params.pop(name, None)
-        deadline = self.clock() + _finite(timeout_s, "read_param")
+        deadline = self.clock() + (self.stall_s if timeout_s is None else _finite(timeout_s, what))
+        sends: list[float] = []
         while True:
-            msg = MAV.MAVLink_param_request_read_message(self.channel.sysid or 0, self.channel.compid,
-                                                         name.encode("ascii"), -1)
             try:
                 self.channel.send_raw(msg)
             except LinkError:
                 return None
+            sends.append(self.clock())
             remaining = deadline - self.clock()
-            if remaining <= 0 or self.wait_for(lambda: name in self.params, min(0.5, remaining)):
+            if remaining > 0 and self.wait_for(lambda: name in self.params, min(self.timer.rto_s, remaining)):
+                self.timer.answered([self.clock() - t for t in sends])
                 return self.params.get(name)
+            if deadline - self.clock() <= 0:
+                return self.params.get(name)
+            self.timer.timed_out()
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Pump messages until `predicate()` holds or `timeout_s` (s) passes."""
@@ -240,6 +253,10 @@ class VehicleSession:
                 return False
             self.pump(remaining)
         return True
+
+    def request_period_s(self) -> float:
+        """How often to re-ask for telemetry (a heartbeat, a position): the link's timeout, within 0.1-0.5 s."""
+        return min(_HEARTBEAT_REQUEST_PERIOD_S, max(_MIN_REQUEST_PERIOD_S, self.timer.rto_s))
 
     def wait_heartbeat(self, timeout_s: float, expected_sysid: int | None = None) -> bool:
         """Wait up to `timeout_s` (s) for the vehicle's heartbeat. Besides sending ours, asks for one
@@ -260,7 +277,7 @@ class VehicleSession:
 
     def confirm_disarmed(self, timeout_s: float) -> bool:
         """True once a heartbeat received after this call says disarmed (an older one may predate the arming);
-        asks for heartbeats every 0.5 s meanwhile. False after `timeout_s` (s)."""
+        asks for heartbeats at the link's pace meanwhile. False after `timeout_s` (s)."""
         before = self.heartbeat
         deadline = self.clock() + _finite(timeout_s, "confirm_disarmed")
         next_request = self.clock()
@@ -269,13 +286,13 @@ class VehicleSession:
             if now >= deadline:
                 return False
             if now >= next_request:
-                next_request = now + _HEARTBEAT_REQUEST_PERIOD_S
+                next_request = now + self.request_period_s()
                 self._request_heartbeat(None)
             self.pump(min(deadline, next_request) - now)
         return True
 
     def fresh_position(self, timeout_s: float) -> Any | None:
-        """A GLOBAL_POSITION_INT received after this call (asked for every 0.5 s with REQUEST_MESSAGE: the
+        """A GLOBAL_POSITION_INT received after this call (asked for at the link's pace with REQUEST_MESSAGE: the
         stream rate may be low), or None after `timeout_s` (s). An older one may predate a move."""
         before = self.position
         deadline = self.clock() + _finite(timeout_s, "fresh_position")
@@ -285,10 +302,38 @@ class VehicleSession:
             if now >= deadline:
                 return None
             if now >= next_request:
-                next_request = now + _HEARTBEAT_REQUEST_PERIOD_S
+                next_request = now + self.request_period_s()
                 self.channel.command_long(MAV_CMD_REQUEST_MESSAGE, MSG_GLOBAL_POSITION_INT)
             self.pump(min(deadline, next_request) - now)
         return self.position
+
+    def measure_link(self, within_s: float, samples: int = 3) -> int:
+        """Round trips before any transfer, so the first one need not wait the spec's 1.5 s per loss: TIMESYNC
+        probes (ArduPilot and PX4 echo ts1, so every answer names its probe and no re-send is ambiguous), one per
+        request period, until `samples` answers or `within_s` (s). Returns the samples taken (0: the vehicle does
+        not answer TIMESYNC; the timer then starts from the spec's timeout)."""
+        deadline = self.clock() + _finite(within_s, "measure_link")
+        sent: dict[int, float] = {}
+        got = 0
+        next_probe = self.clock()
+        while got < samples:
+            now = self.clock()
+            if now >= deadline:
+                break
+            if now >= next_probe:
+                tag = time.monotonic_ns() + len(sent)  # unique, and never 0 (tc1 0 means a request)
+                sent[tag] = now
+                try:
+                    self.channel.send_raw(MAV.MAVLink_timesync_message(0, tag))
+                except LinkError:
+                    break
+                next_probe = now + min(_HEARTBEAT_REQUEST_PERIOD_S, max(_MIN_REQUEST_PERIOD_S, 2 * self.timer.rto_s))
+            self.pump(max(0.0, min(deadline, next_probe) - self.clock()))
+            for tag in [t for t in self._timesync_answers if t in sent]:
+                self.timer.sample(self._timesync_answers.pop(tag) - sent.pop(tag))
+                got += 1
+        self._timesync_answers.clear()
+        return got
 
     def request_heartbeat(self) -> None:
         """Ask for a heartbeat now (REQUEST_MESSAGE HEARTBEAT): the vehicle's own come only once a second."""
@@ -339,35 +384,53 @@ class VehicleSession:
         for v in values:
             self.channel.send(v)
 
-    def command(self, command: int, *params: float, timeout_s: float = 1.5, retries: int = 3) -> int | None:
-        """COMMAND_LONG and wait for its COMMAND_ACK; returns MAV_RESULT, or None when never acknowledged."""
-        for attempt in range(retries + 1):
-            self.command_acks.pop(command, None)
-            self.channel.command_long(command, *params, confirmation=attempt)
+    def command(self, command: int, *params: float, within_s: float | None = None) -> int | None:
+        """COMMAND_LONG, re-sent at the link's timeout (`confirmation` counting up) until its COMMAND_ACK;
+        returns MAV_RESULT, or None when no ACK came within `within_s` (default: the session's stall time). An
+        ACK IN_PROGRESS keeps it waiting for the final one without re-sending (the vehicle is working on it)."""
+        limit = self.stall_s if within_s is None else _finite(within_s, "command")
+        self.command_acks.pop(command, None)
+        progress_at = self.clock()
+        sends: list[float] = []
+        in_progress = False
+        while True:
+            if not in_progress:
+                self.channel.command_long(command, *params, confirmation=min(len(sends), 255))
+                sends.append(self.clock())
+            remaining = progress_at + limit - self.clock()
+            if remaining <= 0:
+                return None
             if self.wait_for(lambda: self.command_acks.get(command, MAV_RESULT_IN_PROGRESS) != MAV_RESULT_IN_PROGRESS,
-                             timeout_s):
+                             min(self.timer.rto_s, remaining)):
+                if not in_progress:
+                    self.timer.answered([self.clock() - t for t in sends])
                 return self.command_acks[command]
-        return None
+            if self.command_acks.get(command) == MAV_RESULT_IN_PROGRESS:
+                del self.command_acks[command]  # consumed: only a new one extends the wait again
+                in_progress = True
+                progress_at = self.clock()
+            elif not in_progress:
+                self.timer.timed_out()
 
     def request_capabilities(self, timeout_s: float) -> int | None:
         """AUTOPILOT_VERSION.capabilities via REQUEST_MESSAGE (512), alternating with the older
-        REQUEST_AUTOPILOT_CAPABILITIES (520) and asked again every <= 1 s (a lossy link drops requests and
-        answers alike); None when the vehicle sends neither within `timeout_s` (s)."""
+        REQUEST_AUTOPILOT_CAPABILITIES (520) and asked again at the link's pace (request_period_s: a lossy link
+        drops requests and answers alike); None when the vehicle sends neither within `timeout_s` (s)."""
         if self.capabilities is not None:
             return self.capabilities
         _finite(timeout_s, "request_capabilities")
-        interval = min(1.0, max(timeout_s / 4, 0.05))
         deadline = self.clock() + timeout_s
         requests = ((MAV_CMD_REQUEST_MESSAGE, (MSG_AUTOPILOT_VERSION,)), (MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,)))
-        attempt = 0
+        sends: list[float] = []
         while True:
             remaining = deadline - self.clock()
             if remaining <= 0:
                 return None
-            cmd, params = requests[attempt % 2]
-            attempt += 1
+            cmd, params = requests[len(sends) % 2]
             self.channel.command_long(cmd, *params)
-            if self.wait_for(lambda: self.capabilities is not None, min(interval, remaining)):
+            sends.append(self.clock())
+            if self.wait_for(lambda: self.capabilities is not None, min(self.request_period_s(), remaining)):
+                self.timer.answered([self.clock() - t for t in sends])
                 return self.capabilities
 
 
@@ -379,13 +442,14 @@ def _finite(timeout_s: float, what: str) -> float:
 
 
 def _default_bound(transfer: Transfer) -> float:
-    """Hard cap on one transfer (s). Stop-and-wait moves one item per round trip, so the cap grows with the item
-    count times the per-message timeout: a slow link (200 ms latency each way) must not be cut off mid-upload;
-    only a vehicle that never lets a transfer end is."""
+    """Hard cap on one transfer (s), above its own progress rule: a vehicle that keeps a transfer creeping
+    forward (one item per stall period) is still stopped. Stop-and-wait moves one item per round trip, so the
+    cap grows with the item count times a generous time per item: a slow link must not be cut off mid-upload."""
     cfg = transfer.config
     n = max(transfer._count(), 1)  # upload: items to send; download: MISSION_COUNT once received
     rounds = 1 + (cfg.restarts if isinstance(transfer, Upload) else 0)  # an upload may start over
-    return cfg.no_space_wait_s + rounds * (cfg.timeout_s * (cfg.retries + 1) * 3 + cfg.timeout_s * n) + 10.0
+    per_item = max(2.0, 4.0 * transfer.timer.base_s)
+    return cfg.no_space_wait_s + rounds * (transfer.stall_bound_s + per_item * n) + 10.0
 
 
 def mode_auto_params(firmware: str) -> tuple[float, float, float]:
