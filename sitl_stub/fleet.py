@@ -116,7 +116,8 @@ class StubFleet:
 
     # ------------------------------------------------------------------ queries (any thread)
     def report(self) -> dict:
-        """A consistent snapshot: per-vehicle transfers, stored items, flight, counters; fleet separation."""
+        """A consistent snapshot: per-vehicle transfers, stored items, flight, counters, link (needless re-sends
+        of the ground station); fleet separation and link totals."""
         with self._lock:
             vehicles = [v.snapshot(p) for v, p in zip(self._vehicles, self._positions(), strict=True)]
             return {
@@ -130,8 +131,17 @@ class StubFleet:
                           "separation_samples": self.samples, "loop_errors": self.loop_errors,
                           "origin": {"lat": self.frame.lat_deg, "lon": self.frame.lon_deg,
                                      "alt_amsl_m": self.frame.alt_amsl_m}},
+                "link": {"gcs_messages": sum(v["link"]["gcs_messages"] for v in vehicles),
+                         "needless_resends": sum(v["link"]["needless_resends"] for v in vehicles)},
                 "vehicles": vehicles,
             }
+
+    def link_stats(self) -> list[dict]:
+        """Per vehicle: tracked GCS messages read from its socket and how many were needless re-sends (a copy
+        that arrived while the answer to an earlier copy was on its way; see sitl_stub.resends)."""
+        with self._lock:
+            return [{"index": v.index, "sysid": v.sysid, "gcs_messages": v.resends.gcs_messages,
+                     "needless_resends": v.resends.needless_resends} for v in self._vehicles]
 
     def _positions(self) -> list[tuple[float, float, float]]:
         """Every vehicle's (lat, lon, alt_amsl) in one vectorised conversion (pymap3d is slow per call)."""
@@ -210,14 +220,16 @@ class StubFleet:
                 vehicle.counters["send_errors"] += 1  # e.g. ICMP port unreachable surfaced on recv
                 return
             addr = addr[:2]
+            # stamped as read, before the inbound faults: a duplicate the link makes is still one arrival
+            received = vehicle.arrive(data, addr, time.monotonic())
             if vehicle.faults is None:
-                vehicle.on_datagram(data, addr, now)
+                vehicle.deliver(received, addr, now)
                 continue
             for when in vehicle.faults.deliveries(now):
                 if when <= now:
-                    vehicle.on_datagram(data, addr, now)
+                    vehicle.deliver(received, addr, now)
                 else:
-                    self._schedule(when, lambda v=vehicle, d=data, a=addr, t=when: v.on_datagram(d, a, t))
+                    self._schedule(when, lambda v=vehicle, r=received, a=addr, t=when: v.deliver(r, a, t))
 
     def _tick(self, now: float, real_dt: float) -> None:
         sim_dt = min(real_dt * self.config.speedup, MAX_SIM_PER_TICK_S)

@@ -12,8 +12,9 @@ Profiles:
   the end and stored only if valid, mission messages with target_system 0 are processed (ArduPilot's routing treats
   them as broadcast), re-request after 1 s, OPERATION_CANCELLED after 8 s of silence.
 - px4: MISSION_REQUEST_INT, atomic (the new list replaces the old one only on success), wrong seq silently
-  ignored, opaque_id = CRC32 of the items in ACK/COUNT/MISSION_CURRENT, re-request after 0.5 s, silent abort after
-  5 s, mission messages must name this system (target_system 0 is ignored, like PX4's CHECK_SYSID_COMPID_MISSION).
+  ignored, opaque_id = CRC32 of the items in ACK/COUNT/MISSION_CURRENT, re-request after 0.25 s, silent abort after
+  4.7 s (both measured on PX4 SITL, ../shared/px4/README.md), mission messages must name this system
+  (target_system 0 is ignored, like PX4's CHECK_SYSID_COMPID_MISSION).
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ class Timing:
 
 
 TIMING = {"ardupilot": Timing(retry_s=1.0, abort_s=8.0, max_retries=8, cancel_on_abort=True),
-          "px4": Timing(retry_s=0.5, abort_s=5.0, max_retries=10, cancel_on_abort=False)}
+          "px4": Timing(retry_s=0.25, abort_s=4.7, max_retries=20, cancel_on_abort=False)}
 
 
 @dataclass
@@ -103,7 +104,8 @@ class MissionServer:
         self.changed: set[int] = set()  # mission types whose stored list changed (the vehicle clears it)
         self.statustexts: list[str] = []  # refusals to announce (the vehicle sends and clears them)
         self.counters: dict[str, int] = {"ignored_not_partner": 0, "ignored_unexpected": 0,
-                                         "ignored_wrong_seq": 0, "rerequests": 0, "ignored_broadcast": 0}
+                                         "ignored_wrong_seq": 0, "rerequests": 0, "ignored_broadcast": 0,
+                                         "items_while_idle": 0}
 
     # ---------------------------------------------------------------- helpers
     def home_item(self) -> Item:
@@ -244,9 +246,14 @@ class MissionServer:
         up = self.uploads.get(mission_type)
         seq = int(msg.seq)
         if up is None:
+            if self.profile == "ardupilot":
+                # ArduPilot answers any item while it is not receiving with MISSION_ACK ERROR, also a re-sent
+                # copy of the last item of a transfer it has just completed (its ACCEPTED lost on the way).
+                self.counters["items_while_idle"] += 1
+                return [self._ack(addr, partner, mission_type, Result.ERROR)]
             done = self.done.get(mission_type)
             if done is not None and done.partner == partner and done.count and seq == done.count - 1:
-                return [self._ack(addr, partner, mission_type, done.result, done.opaque_id)]  # our ACK was lost
+                return [self._ack(addr, partner, mission_type, done.result, done.opaque_id)]  # PX4 re-ACKs
             self.counters["ignored_unexpected"] += 1
             return []
         if partner != up.partner:

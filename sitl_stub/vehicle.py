@@ -2,7 +2,10 @@
 
 Runs only inside the fleet's loop thread (no locking here). Outgoing frames go through the link faults and are
 signed when the fleet has a signing key; incoming frames are faulted, parsed one datagram at a time, checked for
-signatures and target system, then dispatched. Nothing a peer sends can raise out of `on_datagram`.
+signatures and target system, then dispatched. Nothing a peer sends can raise out of `on_datagram`. A datagram is
+parsed once, when the socket reads it (`arrive`, before the inbound faults), and each delivery of it is handled
+(`deliver`); the ground station's requests are stamped on arrival and their answers when written, so the vehicle
+counts the needless re-sends (sitl_stub.resends).
 """
 
 from __future__ import annotations
@@ -10,8 +13,10 @@ from __future__ import annotations
 import math
 import socket
 import struct
+import time
 from collections import OrderedDict
 from collections.abc import Callable
+from dataclasses import dataclass
 
 from sitl_stub.config import VehicleSettings
 from sitl_stub.copter import CopterFlight
@@ -46,6 +51,7 @@ from sitl_stub.proto import (
     new_codec,
     pack,
 )
+from sitl_stub.resends import Copy, ResendTracker, message_key
 from sitl_stub.signing import SignatureChecker
 from sitl_stub.validation import Fence, LocalFrame, build_fence, item_enu, px4_feasibility, relative_alt_m
 
@@ -83,6 +89,17 @@ CEILING_PARAMS = ("FENCE_ALT_MAX", "GF_MAX_VER_DIST")
 Schedule = Callable[[float, Callable[[], None]], None]
 
 
+@dataclass(frozen=True)
+class Received:
+    """One datagram as parsed on arrival: its messages, the arrival record of each tracked one (else None), and
+    whether it ended in a partial frame or broke the parser."""
+
+    messages: tuple[mavlink2.MAVLink_message, ...]
+    copies: tuple[Copy | None, ...]
+    truncated: bool
+    broken: bool
+
+
 def _num(value: object, default: float = 0.0) -> float:
     try:
         f = float(value)  # type: ignore[arg-type]
@@ -109,7 +126,8 @@ class Vehicle:
         self.boot_s = boot_s
         self.gcs = gcs
         self._schedule = schedule
-        self.faults = faults
+        self.faults = faults  # inbound (the fleet applies it when the socket reads a datagram)
+        self.faults_out = faults  # outbound: the same injector unless a test gives each direction its own
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -121,6 +139,8 @@ class Vehicle:
         self.sock.setblocking(False)
         self.address: Addr = self.sock.getsockname()[:2]
         self.parser = new_codec(self.sysid)
+        self.resends = ResendTracker()
+        self._answering: Copy | None = None  # the tracked GCS message being handled now
         self.packer = new_codec(self.sysid)
         self.checker = SignatureChecker(signing_key) if signing_key is not None else None
         if signing_key is not None:
@@ -162,13 +182,17 @@ class Vehicle:
         self.started_at_real_s: float | None = None
 
     # ------------------------------------------------------------------ output
-    def _transmit(self, data: bytes, addr: Addr) -> None:
+    def _transmit(self, data: bytes, addr: Addr, answers: Copy | None = None) -> None:
         if self.closed:
             return
+        written_s = time.monotonic() if answers is not None else 0.0
         try:
             self.sock.sendto(data, addr)
         except OSError:
             self.counters["send_errors"] += 1
+            return
+        if answers is not None:
+            self.resends.answered(answers, written_s)
 
     def send(self, msg: mavlink2.MAVLink_message, addr: Addr, ext: bytes = b"", now_s: float = 0.0) -> None:
         """Pack (sign) and send one message to addr, through the outgoing link faults."""
@@ -176,14 +200,17 @@ class Vehicle:
             return
         data = pack(self.packer, msg, ext)
         self.counters["tx_messages"] += 1
-        if self.faults is None:
-            self._transmit(data, addr)
+        answering = self._answering
+        if answering is not None and (addr != answering.peer or msg.get_msgId() not in answering.answers):
+            answering = None
+        if self.faults_out is None:
+            self._transmit(data, addr, answering)
             return
-        for when in self.faults.deliveries(now_s):
+        for when in self.faults_out.deliveries(now_s):
             if when <= now_s:
-                self._transmit(data, addr)
+                self._transmit(data, addr, answering)
             else:
-                self._schedule(when, lambda d=data, a=addr: self._transmit(d, a))
+                self._schedule(when, lambda d=data, a=addr, c=answering: self._transmit(d, a, c))
 
     def _send_outs(self, outs: list[Out], now_s: float) -> None:
         for msg, ext, addr in outs:
@@ -219,27 +246,55 @@ class Vehicle:
                 self.broadcast(msg, now_s)
 
     # ------------------------------------------------------------------ input
-    def on_datagram(self, data: bytes, addr: Addr, now_s: float) -> None:
-        """Parse one datagram (possibly several frames) and handle each message; never raises."""
-        self.counters["rx_datagrams"] += 1
+    def arrive(self, data: bytes, addr: Addr, arrived_s: float) -> Received:
+        """Parse a datagram the socket just read (once, before the inbound faults) and record the tracked GCS
+        requests in it at arrived_s (monotonic seconds), so a re-send can be told from a duplicate the link makes;
+        every delivery of the datagram hands the result to `deliver`. Never raises."""
         codec = self.parser
         codec.buf = bytearray()
         codec.buf_index = 0
         codec.expected_length = 8
         codec.have_prefix_error = False
+        messages: list[mavlink2.MAVLink_message] = []
+        copies: list[Copy | None] = []
+        broken = False
         try:
             msg = codec.parse_char(data)
             for _ in range(256):
                 if msg is None:
                     break
-                self._on_message(msg, addr, now_s)
+                messages.append(msg)
+                key = message_key(msg)
+                if (key is not None and msg.get_srcSystem() != self.sysid
+                        and getattr(msg, "target_system", 0) in (0, self.sysid)):
+                    copies.append(self.resends.arrival(addr, key, arrived_s))
+                else:
+                    copies.append(None)
                 msg = codec.parse_char(b"")
-            if codec.buf_len() > 0:
-                self.counters["truncated"] += 1
+            truncated = codec.buf_len() > 0
+        except Exception:  # noqa: BLE001 - hostile input: what parsed before it is still delivered
+            broken, truncated = True, False
+        return Received(tuple(messages), tuple(copies), truncated, broken)
+
+    def deliver(self, received: Received, addr: Addr, now_s: float) -> None:
+        """Handle each message of one delivered datagram (a duplicated datagram is delivered twice); never raises."""
+        self.counters["rx_datagrams"] += 1
+        broken = received.broken
+        try:
+            for msg, copy in zip(received.messages, received.copies, strict=True):
+                self._on_message(msg, addr, now_s, copy)
         except Exception:  # noqa: BLE001 - hostile input must never stop the loop
+            broken = True
+        if received.truncated:
+            self.counters["truncated"] += 1
+        if broken:
             self.counters["bad_frame"] += 1
 
-    def _on_message(self, msg: mavlink2.MAVLink_message, addr: Addr, now_s: float) -> None:
+    def on_datagram(self, data: bytes, addr: Addr, now_s: float) -> None:
+        """Parse one datagram (possibly several frames) and handle each message at once; never raises."""
+        self.deliver(self.arrive(data, addr, time.monotonic()), addr, now_s)
+
+    def _on_message(self, msg: mavlink2.MAVLink_message, addr: Addr, now_s: float, copy: Copy | None) -> None:
         mid = msg.get_msgId()
         if mid == _M.MAVLINK_MSG_ID_BAD_DATA:
             reason = str(getattr(msg, "reason", ""))
@@ -270,10 +325,13 @@ class Vehicle:
         self.peers.move_to_end(addr)
         while len(self.peers) > _PEERS_KEPT:
             self.peers.popitem(last=False)
+        self._answering = copy
         try:
             self._dispatch(msg, mid, addr, now_s)
         except Exception:  # noqa: BLE001 - a bug or absurd value is counted, the vehicle keeps serving
             self.counters["handler_errors"] += 1
+        finally:
+            self._answering = None
 
     def _dispatch(self, msg: mavlink2.MAVLink_message, mid: int, addr: Addr, now_s: float) -> None:
         if mid in _MISSION_MSGS:
@@ -298,6 +356,10 @@ class Vehicle:
                 self._send_param(addr, now_s, name)
         elif mid == _M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
             self._on_data_stream(int(msg.req_stream_id), float(msg.req_message_rate), int(msg.start_stop))
+        elif mid == _M.MAVLINK_MSG_ID_TIMESYNC:
+            if int(msg.tc1) == 0:  # a request: ArduPilot and PX4 echo ts1 with their own clock in tc1 (ns)
+                now_ns = int(max(0.0, now_s - self.boot_s) * 1e9)
+                self.send(self.packer.timesync_encode(now_ns, int(msg.ts1)), addr, now_s=now_s)
         else:
             self.counters["unhandled"] += 1
 
@@ -784,6 +846,7 @@ class Vehicle:
                        "fence_enabled": self.fence_enabled,
                        "position": {"lat": lat, "lon": lon, "alt_amsl_m": alt, "rel_alt_m": round(f.alt_m, 3)}},
             "counters": counters,
+            "link": self.resends.stats(),
             "statustext": list(self.statustexts),
         }
 
