@@ -74,12 +74,11 @@ def test_error_for_a_resent_last_item_is_settled_by_the_read_back() -> None:
     """The client end to end: the vehicle's first MISSION_ACK ACCEPTED of each list is lost, so the client re-sends
     the last item and ArduPilot answers ERROR. The read-back shows the vehicle holds exactly the list: accepted.
     A list the vehicle does not hold after such an ERROR is refused with the vehicle's ERROR named."""
-    from sitl_stub import FleetConfig, StubFleet
-
     from gcs_planner.protocol.transfer import UNCONFIRMED
     from gcs_planner.service.backend import NativeBackend
     from gcs_planner.service.results import UploadOptions, VehicleTarget
     from gcs_planner.service.upload_bench import bench_missions
+    from sitl_stub import FleetConfig, StubFleet
 
     with StubFleet(FleetConfig(vehicles=1, profile="ardupilot", no_space_s=0.0)) as fleet:
         v = fleet.vehicle(0)
