@@ -90,6 +90,10 @@ def _path(dr: _Drone, cruise_mps: float, sync_hold_s: float, tol_m: float) -> Mi
                        tuple(holds), cruise_mps)
 
 
+START_TOLERANCE_MAX_S = 2.0  # (s) no vehicle is started later than this after the others, whatever the plan allows
+START_TOLERANCE_STEP_S = 0.1
+
+
 def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str = "ardupilot",
                tol_m: float = MERGE_TOL_M, margin_m: float = SEPARATION_MARGIN_M) -> FlightPlan:
     """The fleet's missions and their modelled, verified flight (see the module docstring). Raises
@@ -127,9 +131,40 @@ def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str =
             cruise_mps=cruise, capture=cap, reach_s=tuple(float(r) for r in fl.reach_s),
             land_start_s=float(fl.land_start_s), touchdown_s=float(fl.touchdown_s), disarm_s=float(fl.disarm_s),
             track_times_s=tuple(float(t) for t in times), track_m=tuple(tuple(map(float, p)) for p in pts)))
+    tolerance = start_tolerance_s([fl.samples(TRACK_STEP_S) for fl in flights], plan.limits.separation_m)
     return FlightPlan(firmware=firmware, model=MODEL, motion=params.to_json(), drones=tuple(out), verified=report.ok,
                       min_separation_m=report.min_separation_m, min_clearance_m=report.min_clearance_m,
-                      violations=tuple(f"drone {v.drone_id} {v.kind}: {v.detail}" for v in report.violations[:10]))
+                      violations=tuple(f"drone {v.drone_id} {v.kind}: {v.detail}" for v in report.violations[:10]),
+                      start_tolerance_s=tolerance)
+
+
+def start_tolerance_s(tracks: list[Track], separation_m: float, *, max_s: float = START_TOLERANCE_MAX_S,
+                      step_s: float = START_TOLERANCE_STEP_S) -> float:
+    """The largest delay d (a multiple of step_s, at most max_s) such that every pair of modelled flights keeps
+    separation_m however their starts differ within [-d, d]: how late a vehicle may start (a lost MISSION_START
+    re-sent) without the fleet's separation depending on luck. Before its start a vehicle stands on its pad,
+    after its flight on its landing point. 0 when even a step's offset is unsafe."""
+    if len(tracks) < 2:
+        return max_s
+    end = max(float(t[-1]) for t, _ in tracks) + max_s
+    grid = np.arange(0.0, end + step_s, step_s)
+    pos = [np.stack([np.interp(grid, t, p[:, k]) for k in range(3)], axis=1) for t, p in tracks]
+    shifts = int(round(max_s / step_s))
+    ok_up_to = shifts
+    for i in range(len(pos)):
+        for j in range(i + 1, len(pos)):
+            a, b = pos[i], pos[j]
+            for k in range(1, ok_up_to + 1):
+                # b starts k steps late (then a): b at grid time t is where it would be at t - k steps
+                late_b = np.vstack([np.repeat(b[:1], k, axis=0), b[:-k]])
+                late_a = np.vstack([np.repeat(a[:1], k, axis=0), a[:-k]])
+                if (np.linalg.norm(a - late_b, axis=1).min() < separation_m
+                        or np.linalg.norm(late_a - b, axis=1).min() < separation_m):
+                    ok_up_to = k - 1
+                    break
+            if ok_up_to == 0:
+                return 0.0
+    return round(ok_up_to * step_s, 6)
 
 
 Track = tuple[np.ndarray, np.ndarray]

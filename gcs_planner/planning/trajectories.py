@@ -125,6 +125,9 @@ class FlightPlan:
     min_separation_m: float
     min_clearance_m: float
     violations: tuple[str, ...] = ()
+    # how late (s, each vehicle's clock) any vehicle may start, relative to the others, with every modelled
+    # distance still >= separation_m: how long a lost MISSION_START may be re-sent (0: not at all)
+    start_tolerance_s: float = 0.0
 
     def of(self, drone_id: int) -> DroneFlight | None:
         return next((d for d in self.drones if d.id == drone_id), None)
@@ -141,7 +144,7 @@ class FlightPlan:
         return {"firmware": self.firmware, "model": self.model, "motion": dict(self.motion),
                 "verified": self.verified, "min_separation_m": fin(self.min_separation_m),
                 "min_clearance_m": fin(self.min_clearance_m), "violations": list(self.violations),
-                "drones": [d.to_json() for d in self.drones]}
+                "start_tolerance_s": self.start_tolerance_s, "drones": [d.to_json() for d in self.drones]}
 
 
 @dataclass(frozen=True)
@@ -428,8 +431,11 @@ def _flight_from_json(raw: Any, drone_ids: set[int]) -> FlightPlan:
     if not isinstance(verified, bool):
         raise FileFormatError(f"flight.verified must be true or false, got {verified!r}")
     sep, clear = raw.get("min_separation_m"), raw.get("min_clearance_m")
+    tolerance = _f(raw.get("start_tolerance_s", 0.0), "flight.start_tolerance_s")
+    if not 0 <= tolerance <= 60:
+        raise FileFormatError(f"flight.start_tolerance_s must be 0-60 s, got {tolerance}")
     return FlightPlan(firmware=str(_get(raw, "firmware", where)), model=str(_get(raw, "model", where)),
                       motion=motion_f, drones=tuple(drones), verified=verified,
                       min_separation_m=math.inf if sep is None else _f(sep, "flight.min_separation_m"),
                       min_clearance_m=math.inf if clear is None else _f(clear, "flight.min_clearance_m"),
-                      violations=tuple(str(v) for v in viol))
+                      violations=tuple(str(v) for v in viol), start_tolerance_s=tolerance)

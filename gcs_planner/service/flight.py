@@ -5,9 +5,10 @@ One thread per vehicle (the same sessions the upload used). Each vehicle is firs
 its landed state. Every vehicle arms first (ArduPilot in GUIDED: AUTO is not armable; a vehicle still
 initialising is asked again until READY_WAIT_S); only when all are armed does any start (a barrier), because the
 plan's separation guarantee assumes every drone flies its part. If one fails to arm, the armed ones are disarmed
-and nobody starts. MISSION_START goes to all in one burst; a vehicle that has not confirmed its start within
-START_CONFIRM_S is never started late on its own: the whole fleet is stopped (started vehicles land where they
-are, the others are disarmed).
+and nobody starts. MISSION_START goes to all in one burst; a lost one is re-sent at the link's timeout only while
+a start that late keeps the plan's separation (FlightPlan.start_tolerance_s, on the vehicle's clock). A vehicle
+that has not confirmed its start by then is never started late on its own: the whole fleet is stopped (started
+vehicles land where they are, the others are disarmed).
 
 A vehicle has completed when it has started its last item (the landing), is on the ground and is disarmed
 (ArduPilot sends no MISSION_ITEM_REACHED for a final NAV_LAND: it disarms on touch-down). Its flight is bounded
@@ -49,9 +50,9 @@ from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleTarge
 
 PAD_TOLERANCE_M = 3.0  # (m) horizontal: how far from its fleet.json home a vehicle may stand and still arm
 PAD_POSITION_WAIT_S = 3.0  # (s) for a fresh GLOBAL_POSITION_INT before arming
-START_CONFIRM_S = 1.0  # (s) after the burst; at a simulated 200x a second late is 200 s of someone else's flight
-START_QUIET_S = 0.5  # (s) after the burst with nothing sent: an ACK normally takes milliseconds
-START_HEARTBEAT_PERIOD_S = 0.15  # (s) then heartbeat requests until START_CONFIRM_S
+START_CONFIRM_S = 1.0  # (s) after the burst at least; at a simulated 200x a second late is 200 s of flight
+START_HEARTBEAT_PERIOD_S = 0.05  # (s) the fastest re-send / heartbeat request while a start is unconfirmed
+START_TOLERANCE_WAIT_S = 5.0  # (s) slack for the other threads at the start barrier
 POSITION_HZ = 10.0  # GLOBAL_POSITION_INT asked for, on the vehicle's clock (the issue's floor: 5 Hz)
 PROGRESS_HZ = 2.0  # MISSION_CURRENT and EXTENDED_SYS_STATE
 READY_WAIT_S = 60.0  # (s) a vehicle refusing to arm (pre-arm checks still failing after boot) is asked again
@@ -99,6 +100,7 @@ class _Watch:
     acked: bool = False
     after_position_s: float | None = None
     progress: list[tuple[float, int]] = field(default_factory=list)  # (its clock, mission seq) at each change
+    start_resends: int = 0  # MISSION_START re-sent (lost, or its ACK lost)
 
     def bracketed_start(self) -> float | None:
         if self.ack_position_s is not None and self.after_position_s is not None:
@@ -143,6 +145,7 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
     watches: dict[int, _Watch] = {}
     lock = threading.Lock()
     limits = _vehicle_limits(plan, [t.vehicle_id for t in targets])
+    tolerance = plan.flight.start_tolerance_s if plan is not None and plan.flight is not None else 0.0
 
     def work(t: VehicleTarget) -> None:
         sess = backend.sessions[t.vehicle_id]
@@ -172,7 +175,7 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
                 out = _wait_ready(sess, ready, ready_wait)
             if out is None:
                 out = _fly_one(sess, t.vehicle_id, barrier, verdict, last_seq, timeout_s, ready_wait, watch,
-                               burst_at, limits.get(t.vehicle_id))
+                               burst_at, limits.get(t.vehicle_id), tolerance)
             else:
                 barrier.abort()
         except Exception as exc:  # keep the other vehicles' outcomes
@@ -203,16 +206,26 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
             f"{pad_tolerance_m:g} m); nobody was armed"))
     figures = _figures(plan, targets, sessions, watches, origin)
     outcomes = {vid: replace(o, positions=len(backend.sessions[vid].track),
-                             flight_time_s=_flight_time(watches.get(vid)))
+                             flight_time_s=_flight_time(watches.get(vid)),
+                             start_resends=watches[vid].start_resends if vid in watches else 0)
                 for vid, o in outcomes.items()}
     vehicles = tuple(replace(v, flight=outcomes.get(v.vehicle_id)) for v in uploaded.vehicles)
     late = verdict.late
     if late or verdict.broken:
-        note = (f"start aborted: vehicle(s) {', '.join(map(str, late)) or '?'} did not confirm MISSION_START within "
-                f"{START_CONFIRM_S:g} s of the burst; the fleet flies only as a whole, so every vehicle was "
+        note = (f"start aborted: vehicle(s) {', '.join(map(str, late)) or '?'} did not confirm MISSION_START in "
+                f"time (re-sent only while a start that late keeps the plan's separation: "
+                f"{tolerance:g} s of the vehicles' clock); the fleet flies only as a whole, so every vehicle was "
                 f"stopped (started ones landed, the others disarmed)")
     sep = None if figures is None else figures.get("min_separation_m")
     return replace(uploaded, vehicles=vehicles, flown=True, min_separation_m=sep, note=note, figures=figures)
+
+
+def start_window(burst_s: float, tolerance_s: float, clock_rate: float | None, rto_s: float) -> tuple[float, float]:
+    """(re-send MISSION_START until, wait for its confirmation until), our clock: re-sent while the vehicle's
+    clock has run at most tolerance_s since the burst, confirmed up to a timeout after the last re-send."""
+    rate = clock_rate if clock_rate is not None and clock_rate > 0.01 else 1.0
+    resend_until = burst_s + tolerance_s / rate
+    return resend_until, max(burst_s + START_CONFIRM_S, resend_until + rto_s)
 
 
 def _ask_streams(sess: VehicleSession) -> None:
@@ -220,7 +233,7 @@ def _ask_streams(sess: VehicleSession) -> None:
     acknowledge is not failed for it (it may stream them anyway, as PX4 does)."""
     for mid, hz in ((MSG_GLOBAL_POSITION_INT, POSITION_HZ), (MSG_MISSION_CURRENT, PROGRESS_HZ),
                     (MSG_EXTENDED_SYS_STATE, PROGRESS_HZ), (MSG_SYS_STATUS, PROGRESS_HZ)):
-        sess.set_message_interval(mid, hz, timeout_s=1.0)
+        sess.set_message_interval(mid, hz, within_s=min(sess.stall_s, 3.0))
 
 
 def _vehicle_limits(plan: Plan | None, ids: Sequence[int]) -> dict[int, float]:
@@ -344,7 +357,7 @@ def _arm(sess: VehicleSession, ready_wait_s: float) -> int | None:
     result: int | None = None
     while True:
         if sess.firmware == Firmware.ARDUPILOT:
-            sess.command(MAV_CMD_DO_SET_MODE, 1.0, 4.0, 0.0, timeout_s=1.0, retries=1)  # GUIDED
+            sess.command(MAV_CMD_DO_SET_MODE, 1.0, 4.0, 0.0)  # GUIDED
         result = sess.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         if result == MAV_RESULT_ACCEPTED or sess.clock() + ARM_RETRY_S > deadline:
             return result
@@ -353,7 +366,7 @@ def _arm(sess: VehicleSession, ready_wait_s: float) -> int | None:
 
 def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, verdict: StartVerdict,
              last_seq: int, timeout_s: float, ready_wait_s: float, watch: _Watch, burst_at: list[float],
-             limit_vehicle_s: float | None) -> FlightOutcome:
+             limit_vehicle_s: float | None, start_tolerance_s: float = 0.0) -> FlightOutcome:
     arm = _arm(sess, ready_wait_s)
     armed = arm == MAV_RESULT_ACCEPTED
     if not armed:
@@ -384,32 +397,41 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
         return FlightOutcome(True, False, False, reason=f"another vehicle failed to arm: {state}, not started")
     if burst_at:
         watch.start_vehicle_s = sess.vehicle_time(burst_at[0])  # refined below from the vehicle's own stamps
-    # start_all() has sent MISSION_START to every vehicle at once. No retry on our own: a start seconds after
-    # the others' is a different (unverified) schedule. Either all confirm within START_CONFIRM_S or all stop.
+    # start_all() has sent MISSION_START to every vehicle at once. A lost one (or its lost ACK) is re-sent at
+    # the link's timeout, but only while a start that late keeps the plan's separation (start_tolerance_s, on
+    # the vehicle's clock: at a simulated 50x, 2 s of it is 40 ms of ours). Re-sending to a vehicle that did
+    # start is harmless: ArduPilot resumes the running mission, and within the tolerance a PX4 told to start
+    # from item 0 again is still taking off. Either all confirm within the window or all stop.
     def answered() -> bool:
         return (sess.command_acks.get(MAV_CMD_MISSION_START, MAV_RESULT_IN_PROGRESS) != MAV_RESULT_IN_PROGRESS
                 or _mission_running(sess))
 
-    deadline = sess.clock() + START_CONFIRM_S
-    # Normally the ACK is back within milliseconds and nothing else is sent: extra traffic right at the start
-    # costs the simulated fleet its timing. Only a missing ACK makes us ask for heartbeats (a started vehicle
-    # shows the mission mode in them).
-    wait_s = START_QUIET_S
-    while not sess.wait_for(answered, min(wait_s, max(0.0, deadline - sess.clock()))):
-        if sess.clock() >= deadline:
+    burst = burst_at[0] if burst_at else sess.clock()
+    resend_until, confirm_until = start_window(burst, start_tolerance_s, sess.clock_rate, sess.timer.rto_s)
+    next_try = burst + sess.timer.rto_s
+    resends = 0
+    while not answered():
+        now = sess.clock()
+        if now >= confirm_until:
             break
-        sess.request_heartbeat()
-        wait_s = START_HEARTBEAT_PERIOD_S
+        if now >= next_try:
+            if now <= resend_until:
+                resends += 1
+                sess.channel.command_long(MAV_CMD_MISSION_START, confirmation=min(resends, 255))
+            sess.request_heartbeat()  # a started vehicle shows the mission mode in it, if its ACK was lost
+            next_try = now + max(sess.timer.rto_s, START_HEARTBEAT_PERIOD_S)
+        sess.wait_for(answered, max(0.0, min(next_try, confirm_until) - now))
+    watch.start_resends = resends
     confirmed = sess.command_acks.get(MAV_CMD_MISSION_START) == MAV_RESULT_ACCEPTED or _mission_running(sess)
     verdict.report(vehicle_id, confirmed)
     try:
-        verdict.barrier.wait(timeout=START_CONFIRM_S + 5.0)  # every thread arrives within START_CONFIRM_S
+        verdict.barrier.wait(timeout=confirm_until - sess.clock() + START_TOLERANCE_WAIT_S)
     except threading.BrokenBarrierError:
         verdict.broken = True
     late = verdict.late
     if late or verdict.broken or not confirmed:
         why = (f"fleet start aborted (vehicle(s) {', '.join(map(str, late or [vehicle_id]))} did not confirm "
-               f"MISSION_START within {START_CONFIRM_S:g} s, ACK result "
+               f"MISSION_START within {confirm_until - burst:.2g} s, {resends} re-send(s), ACK result "
                f"{sess.command_acks.get(MAV_CMD_MISSION_START)} here)")
         return _stop(sess, confirmed, timeout_s, why)
     sess.was_armed = True
