@@ -26,7 +26,7 @@ def test_bench_command_writes_table_and_json(tmp_path: Path, capsys: pytest.Capt
     rows = {r["method"]: r for r in data["rows"]}
     assert rows["trsco"]["verified_share"] == 1.0
     assert rows["trsco"]["median_wall_s"] > 0 and rows["trsco"]["median_iterations"] >= 1
-    assert data["machine"]["nproc"] >= 1
+    assert data["provenance"]["machine"]["cores"] >= 1
     # the reference method flies the reference polylines: every drone within 1.10, no excess to attribute
     assert rows["reference"]["median_worst_drone_ratio"] == pytest.approx(1.0)
     assert rows["reference"]["drones_within_share"] == 1.0

@@ -42,5 +42,7 @@ def test_bench_cli_faults_json(tmp_path: Path, capsys: pytest.CaptureFixture[str
                  "--loss", "0", "--retries-grid", "5", "--json", "--out", str(tmp_path)])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["faults"][0]["success_rate"] == 1.0
-    assert json.loads((tmp_path / "reliability-bench.json").read_text())["faults"][0]["vehicles"] == 1
+    record = json.loads((tmp_path / "bench.json").read_text())
+    assert record["faults"][0]["vehicles"] == 1 and record["provenance"]["machine"]["cores"] >= 1
+    assert "| 1 x 3 |" in (tmp_path / "bench.md").read_text()
     assert main(["bench", "--faults", "--fault-profiles", "nope", "--loss", "0"]) == 2  # bad input, one line

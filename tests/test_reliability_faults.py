@@ -47,6 +47,7 @@ class Scenario:
     latency_ms: float = 0.0
     retries: int = 5
     timeout_s: float = 1.5
+    stall_s: float = 10.0
     seed: int = 1
     must_succeed: bool = True
 
@@ -55,19 +56,18 @@ SCENARIOS = [
     Scenario("loss0", "ardupilot", vehicles=5, items=50),
     Scenario("loss10-defaults-ardupilot", "ardupilot", vehicles=3, items=15, loss=0.1, seed=2),
     Scenario("loss10-defaults-px4", "px4", vehicles=3, items=15, loss=0.1, seed=3),
-    Scenario("loss30-retries30-ardupilot", "ardupilot", vehicles=2, items=10, loss=0.3, retries=30,
-             timeout_s=0.5, seed=4),
-    Scenario("loss30-retries30-px4", "px4", vehicles=2, items=10, loss=0.3, retries=30, timeout_s=0.5, seed=5),
+    Scenario("loss30-defaults-ardupilot", "ardupilot", vehicles=2, items=10, loss=0.3, seed=4),
+    Scenario("loss30-defaults-px4", "px4", vehicles=2, items=10, loss=0.3, seed=5),
     Scenario("dup-reorder-latency-ardupilot", "ardupilot", vehicles=2, items=10, loss=0.1, duplicate=0.1,
              reorder=0.1, latency_ms=200.0, seed=6),
     Scenario("dup-reorder-latency-px4", "px4", vehicles=2, items=10, loss=0.1, duplicate=0.1, reorder=0.1,
              latency_ms=200.0, seed=7),
-    # Hostile: so lossy that many uploads must fail; what matters is HOW they fail and that no failure is
-    # ever reported as accepted.
+    # Hostile: so lossy, and so little patience (1 s without progress ends a transfer), that many uploads must
+    # fail; what matters is HOW they fail and that no failure is ever reported as accepted.
     Scenario("stress-ardupilot", "ardupilot", vehicles=4, items=20, loss=0.5, duplicate=0.1, reorder=0.1,
-             latency_ms=20.0, retries=2, timeout_s=0.3, seed=8, must_succeed=False),
+             latency_ms=20.0, retries=2, timeout_s=0.3, stall_s=1.0, seed=8, must_succeed=False),
     Scenario("stress-px4", "px4", vehicles=4, items=20, loss=0.5, duplicate=0.1, reorder=0.1, latency_ms=20.0,
-             retries=2, timeout_s=0.3, seed=9, must_succeed=False),
+             retries=2, timeout_s=0.3, stall_s=1.0, seed=9, must_succeed=False),
 ]
 
 
@@ -88,7 +88,7 @@ def run_scenario(sc: Scenario) -> Outcome:
     cfg = FleetConfig(vehicles=sc.vehicles, profile=sc.profile, no_space_s=0.0, loss=sc.loss,
                       duplicate=sc.duplicate, reorder=sc.reorder, latency_ms=sc.latency_ms, seed=sc.seed)
     opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, retries=sc.retries, timeout_s=sc.timeout_s,
-                         heartbeat_timeout_s=10.0)
+                         stall_s=sc.stall_s, heartbeat_timeout_s=10.0)
     with StubFleet(cfg) as fleet:
         targets = bench_targets(fleet.addresses, fleet.sysids)
         prepared = same_mission_upload([t.vehicle_id for t in targets], mission)
@@ -103,7 +103,7 @@ def run_scenario(sc: Scenario) -> Outcome:
 
 def run_cli_scenario(tmp: Path, profile: str, loss: float, seed: int) -> tuple[int, dict, dict]:
     """The real `gcs-planner upload` in a child process (capabilities, fence, rally, mission, each read back)
-    over a lossy link with `--retries 30`; returns (exit code, its --json output, stub report)."""
+    over a lossy link with the default settings; returns (exit code, its --json output, stub report)."""
     from sitl_stub import FleetConfig, StubFleet
 
     plan = strip_plan(2)
@@ -112,8 +112,7 @@ def run_cli_scenario(tmp: Path, profile: str, loss: float, seed: int) -> tuple[i
     cfg = FleetConfig(vehicles=2, profile=profile, homes_file=str(tmp / "fleet.json"), no_space_s=0.0, loss=loss,
                       seed=seed)
     with StubFleet(cfg) as fleet:
-        args = ["upload", str(tmp), "--json", "--retries", "30", "--timeout-ms", "500", "--feasibility-wait-ms",
-                "1000"]
+        args = ["upload", str(tmp), "--json", "--feasibility-wait-ms", "1000"]
         for k, (h, p) in enumerate(fleet.addresses):
             args += ["--vehicle", f"{k}=udpout:{h}:{p}"]
         done = subprocess.run([sys.executable, "-m", "gcs_planner", *args], capture_output=True, timeout=200,
@@ -122,8 +121,8 @@ def run_cli_scenario(tmp: Path, profile: str, loss: float, seed: int) -> tuple[i
     return done.returncode, json.loads(done.stdout.decode()), report
 
 
-CLI_SCENARIOS = {"cli-loss30-retries30-ardupilot": ("ardupilot", 0.3, 21),
-                 "cli-loss30-retries30-px4": ("px4", 0.3, 22)}
+CLI_SCENARIOS = {"cli-loss30-defaults-ardupilot": ("ardupilot", 0.3, 21),
+                 "cli-loss30-defaults-px4": ("px4", 0.3, 22)}
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +135,7 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 
 @pytest.mark.parametrize("name", sorted(CLI_SCENARIOS))
-def test_cli_full_upload_over_30_percent_loss_with_retries_30(outcomes: dict[str, Any], name: str) -> None:
+def test_cli_full_upload_over_30_percent_loss_with_the_defaults(outcomes: dict[str, Any], name: str) -> None:
     """Not just the mission: capability request, fence, rally and mission (each read back) all get through."""
     code, res, report = outcomes[name]
     bad = [(v["vehicle_id"], v["result"], v["reason"]) for v in res["vehicles"] if not v["accepted"]]
@@ -168,8 +167,8 @@ def _check_invariants(sc: Scenario, out: Outcome) -> None:
             assert ("upload", "ACCEPTED") in kinds and ("download", "ACCEPTED") in kinds, kinds  # read back
         else:
             assert v.result in LINK_FAILURES, f"{sc.name}: vehicle {k}: unexpected failure {v.result}: {v.reason}"
-            assert v.reason and ("within" in v.reason or "cancel" in v.reason.lower()
-                                 or "timed out" in v.reason), v.reason
+            assert v.reason and any(w in v.reason.lower() for w in ("within", "cancel", "timed out",
+                                                                    "without progress")), v.reason
 
 
 @pytest.mark.parametrize("sc", SCENARIOS, ids=lambda s: s.name)
@@ -190,7 +189,7 @@ def test_upload_is_verified_or_fails_clearly(outcomes: dict[str, Any], sc: Scena
 
 
 def test_stress_does_fail_somewhere(outcomes: dict[str, Any]) -> None:
-    """At 50 % loss each way with 2 retries some uploads must fail, so the invariants above were exercised on
+    """At 50 % loss each way with 1 s of patience some uploads must fail, so the invariants above were exercised on
     failures (partial ArduPilot missions included) and not only on successes."""
     failed = sum(not v.accepted for name in ("stress-ardupilot", "stress-px4")
                  for v in outcomes[name].result.vehicles)

@@ -54,8 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     where.add_argument("--fleet-base-port", type=int, metavar="P",
                        help="k-th vehicle of fleet.json at udpout:HOST:P+k (a sitl-stub --base-port P fleet)")
     parser.add_argument("--host", default="127.0.0.1", help="host for --fleet-base-port [127.0.0.1]")
-    parser.add_argument("--retries", type=int, default=5, help="retries per message (spec: 5) [5]")
-    parser.add_argument("--timeout-ms", type=float, default=1500.0, help="per-message timeout, ms [1500]")
+    parser.add_argument("--stall-s", type=float, default=10.0,
+                        help="give up on a transfer or command after this long without progress, s [10]; "
+                             "timeouts otherwise follow each link's measured round trip")
+    parser.add_argument("--retries", type=int, default=5,
+                        help="retries of the first message to a vehicle not measured yet (spec: 5) [5]")
+    parser.add_argument("--timeout-ms", type=float, default=1500.0,
+                        help="timeout of the first message to a vehicle not measured yet, ms (spec: 1500) [1500]")
     parser.add_argument("--gcs-sysid", type=int, default=DEFAULT_GCS_SYSID,
                         help=f"our MAVLink system id [{DEFAULT_GCS_SYSID}] (255 is ignored by MAVSDK vehicles)")
     parser.add_argument("--gcs-compid", type=int, default=DEFAULT_GCS_COMPID,
@@ -103,6 +108,7 @@ def options_from_args(args: argparse.Namespace) -> UploadOptions:
         raise FileFormatError(f"--retries must be 0-{MAX_RETRIES}, got {args.retries}")
     # finite and bounded: --timeout-ms inf would hang, NaN never expires
     check_wait_s("--timeout-ms (in s)", args.timeout_ms / 1000.0, 60.0)
+    check_wait_s("--stall-s", args.stall_s, 3600.0)
     check_wait_s("--feasibility-wait-ms (in s)", args.feasibility_wait_ms / 1000.0, 60.0, zero_ok=True)
     if args.flight_timeout_s is not None:
         check_wait_s("--flight-timeout-s", args.flight_timeout_s, MAX_FLIGHT_S)
@@ -118,13 +124,12 @@ def options_from_args(args: argparse.Namespace) -> UploadOptions:
         except Exception as exc:
             raise FileFormatError(str(exc)) from None
     timeout_s = args.timeout_ms / 1000.0
-    return UploadOptions(timeout_s=timeout_s, retries=args.retries, gcs_sysid=args.gcs_sysid,
+    return UploadOptions(timeout_s=timeout_s, retries=args.retries, stall_s=args.stall_s, gcs_sysid=args.gcs_sysid,
                          gcs_compid=args.gcs_compid, mission_only=args.mission_only, signing_key=key,
                          feasibility_wait_s=args.feasibility_wait_ms / 1000.0,
-                         # a lossy link loses heartbeats and capability answers too: wait as patiently as
-                         # --retries asks the transfers to
+                         # a lossy link loses heartbeats and capability answers too: as patient as a transfer
                          heartbeat_timeout_s=max(5.0, 3 * timeout_s, 0.5 * timeout_s * (args.retries + 1)),
-                         capability_timeout_s=max(3.0, 2 * timeout_s, timeout_s * (args.retries + 1)))
+                         capability_timeout_s=max(args.stall_s, 2 * timeout_s, timeout_s * (args.retries + 1)))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -272,11 +272,28 @@ def _polygon_items(origin: Origin, vertices: Sequence[Sequence[float]], command:
     return out
 
 
+def polygon_fence(origin: Origin, inclusion: Sequence[Sequence[float]],
+                  exclusions: Sequence[Sequence[Sequence[float]]] = ()) -> tuple[MissionItem, ...]:
+    """Fence items (numbered) of one inclusion polygon and any exclusion polygons, vertices (x, y) m from origin."""
+    items = _polygon_items(origin, inclusion, Command.FENCE_POLYGON_VERTEX_INCLUSION)
+    for zone in exclusions:
+        items += _polygon_items(origin, zone, Command.FENCE_POLYGON_VERTEX_EXCLUSION)
+    return _number(items, MissionType.FENCE)
+
+
+def rally_points(origin: Origin, points: Sequence[Sequence[float]], alt_m: float) -> tuple[MissionItem, ...]:
+    """Rally items (numbered) at (x, y) m from origin, alt_m above home."""
+    items = []
+    for x_m, y_m in points:
+        lat, lon = _latlon_e7(origin, float(x_m), float(y_m), alt_m)
+        items.append(MissionItem(seq=0, frame=Frame.GLOBAL_RELATIVE_ALT_INT, command=Command.NAV_RALLY_POINT, x=lat,
+                                 y=lon, z=float(alt_m), autocontinue=0, mission_type=MissionType.RALLY))
+    return _number(items, MissionType.RALLY)
+
+
 def encode_fence(plan: Plan, drone: DroneTrajectory, *, return_point: bool = False) -> tuple[MissionItem, ...]:
     """Inclusion polygon = operating area, exclusion polygons = no-fly zones, optional return point over the pad."""
-    items = _polygon_items(plan.origin, _rect(plan.area_m), Command.FENCE_POLYGON_VERTEX_INCLUSION)
-    for zone in plan.no_fly_zones:
-        items += _polygon_items(plan.origin, zone, Command.FENCE_POLYGON_VERTEX_EXCLUSION)
+    items = list(polygon_fence(plan.origin, _rect(plan.area_m), plan.no_fly_zones))
     if return_point:
         lat, lon = _latlon_e7(plan.origin, drone.pad_m[0], drone.pad_m[1])
         items.append(MissionItem(seq=0, frame=Frame.GLOBAL_RELATIVE_ALT_INT, command=Command.FENCE_RETURN_POINT,
@@ -287,10 +304,7 @@ def encode_fence(plan: Plan, drone: DroneTrajectory, *, return_point: bool = Fal
 
 def encode_rally(plan: Plan, drone: DroneTrajectory) -> tuple[MissionItem, ...]:
     """One rally point over the pad at altitude_min_m (a safe place to go that is not everyone's home)."""
-    lat, lon = _latlon_e7(plan.origin, drone.pad_m[0], drone.pad_m[1], plan.limits.altitude_min_m)
-    item = MissionItem(seq=0, frame=Frame.GLOBAL_RELATIVE_ALT_INT, command=Command.NAV_RALLY_POINT, x=lat, y=lon,
-                       z=float(plan.limits.altitude_min_m), autocontinue=0, mission_type=MissionType.RALLY)
-    return _number([item], MissionType.RALLY)
+    return rally_points(plan.origin, [drone.pad_m[:2]], float(plan.limits.altitude_min_m))
 
 
 def _capture_item(command: int) -> MissionItem:

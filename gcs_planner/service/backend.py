@@ -17,8 +17,18 @@ from gcs_planner.link.driver import CAP_MISSION_FENCE, CAP_MISSION_RALLY, MISSIO
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
 from gcs_planner.mission.items import Firmware, MissionItem, MissionType, describe
 from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
-from gcs_planner.protocol.transfer import Download, TransferConfig, TransferResult, Upload, mission_type_name
+from gcs_planner.protocol.round_trip import RoundTripTimer
+from gcs_planner.protocol.transfer import (
+    UNCONFIRMED,
+    Download,
+    TransferConfig,
+    TransferResult,
+    Upload,
+    mission_type_name,
+)
 from gcs_planner.service.results import TransferSummary, UploadOptions, VehicleResult, VehicleTarget
+
+MEASURE_LINK_S = 2.0  # (s) at most, for the first round trips of a vehicle's link (TIMESYNC)
 
 
 class Backend(Protocol):
@@ -73,7 +83,8 @@ class NativeBackend:
             if shared and target.sysid is None:
                 raise LinkError(f"vehicle {target.vehicle_id}: several vehicles share {key}; each needs a sysid")
             ch = link.channel(target.sysid if shared else None)
-            s = VehicleSession(ch)
+            o = self.options
+            s = VehicleSession(ch, timer=RoundTripTimer(initial_s=o.timeout_s), stall_s=o.stall_s)
             self.sessions[target.vehicle_id] = s
             return s
 
@@ -99,6 +110,8 @@ class NativeBackend:
                                               else "a vehicle that requires MAVLink signing ignores unsigned "
                                                    "ground stations: --signing-key-file)"))
             firmware = sess.firmware
+            if not sess.timer.measured:
+                sess.measure_link(min(opt.heartbeat_timeout_s, MEASURE_LINK_S))
             caps = None
             if not opt.mission_only:
                 caps = sess.request_capabilities(opt.capability_timeout_s)
@@ -121,7 +134,7 @@ class NativeBackend:
                 sent += self._upload_one(sess, mtype, items, firmware, transfers)
             fence = None
             if not opt.mission_only and firmware == Firmware.ARDUPILOT:
-                fence = _enable_fence(sess, missions.ceiling_m, max(3.0, opt.timeout_s * (opt.retries + 1)))
+                fence = _enable_fence(sess, missions.ceiling_m, opt.stall_s)
         except _Rejected as r:
             return VehicleResult(
                 vehicle_id=vehicle.vehicle_id,
@@ -130,17 +143,17 @@ class NativeBackend:
                 firmware=sess.firmware if sess and sess.heartbeat is not None else None,
                 mission_type=None if r.mission_type is None else mission_type_name(r.mission_type), seq=r.seq,
                 item=r.item, reason=r.reason, statustext=tuple(sess.statustexts[-5:]) if sess else (),
-                transfers=tuple(transfers), items_sent=sent, elapsed_s=time.monotonic() - t0)
+                transfers=tuple(transfers), items_sent=sent, elapsed_s=time.monotonic() - t0,
+                link=link_figures(sess))
         return VehicleResult(vehicle_id=vehicle.vehicle_id, sysid=sess.sysid, connection=vehicle.connection,
                              accepted=True, result="ACCEPTED", firmware=sess.firmware,
                              statustext=tuple(sess.statustexts[-5:]), transfers=tuple(transfers), items_sent=sent,
-                             elapsed_s=time.monotonic() - t0, fence=fence)
+                             elapsed_s=time.monotonic() - t0, fence=fence, link=link_figures(sess))
 
     def _config(self) -> TransferConfig:
         o = self.options
-        # restarts from MISSION_COUNT after a stall or a vehicle's cancel: more patience (--retries) buys more
-        return TransferConfig(timeout_s=o.timeout_s, retries=o.retries, no_space_wait_s=o.no_space_wait_s,
-                              restarts=max(1, o.retries // 10))
+        return TransferConfig(timeout_s=o.timeout_s, retries=o.retries, stall_s=o.stall_s,
+                              no_space_wait_s=o.no_space_wait_s)
 
     def _upload_one(self, sess: VehicleSession, mtype: int, items: tuple[MissionItem, ...], firmware: str,
                     transfers: list[TransferSummary]) -> int:
@@ -157,11 +170,19 @@ class NativeBackend:
         if watch_px4:
             sess.observers.append(record)
         try:
-            up = sess.run(Upload(items, mtype, self._config()))
+            up = sess.run(Upload(items, mtype, self._config(), timer=sess.timer))
             ack_at = sess.clock()
             texts_at_ack = len(sess.statustexts)
             transfers.append(_summary(up))
-            if not up.ok:
+            if up.result == UNCONFIRMED and self.options.readback:
+                # The vehicle's ERROR may answer a re-sent copy of our last item after it had stored the list:
+                # the read-back decides. Holding exactly our items is success; anything else is the ERROR.
+                try:
+                    self._readback(sess, mtype, items, firmware, up, transfers)
+                except _Rejected as exc:
+                    raise _Rejected("ERROR", f"{up.reason}; read back: {exc.reason}", mtype, up.seq,
+                                    describe(items[-1])) from None
+            elif not up.ok:
                 item = describe(items[up.seq]) if up.seq is not None and 0 <= up.seq < len(items) else ""
                 reason = up.reason
                 if up.result != "TIMEOUT":  # the vehicle usually explains a refusal in a STATUSTEXT
@@ -176,7 +197,7 @@ class NativeBackend:
                                f"now incomplete (cut at MISSION_COUNT and partly overwritten), re-upload it "
                                f"before flying")
                 raise _Rejected(up.result, reason, mtype, up.seq, item)
-            if self.options.readback:
+            elif self.options.readback:
                 self._readback(sess, mtype, items, firmware, up, transfers)
             if watch_px4:
                 self._feasibility(sess, up, ack_at, seen, texts_at_ack)
@@ -187,7 +208,7 @@ class NativeBackend:
 
     def _readback(self, sess: VehicleSession, mtype: int, items: tuple[MissionItem, ...], firmware: str,
                   up: TransferResult, transfers: list[TransferSummary]) -> None:
-        down = sess.run(Download(mtype, self._config()))
+        down = sess.run(Download(mtype, self._config(), timer=sess.timer))
         transfers.append(_summary(down))
         if not down.ok:
             raise _Rejected(down.result, f"read-back failed: {down.reason}", mtype, down.seq)
@@ -240,7 +261,7 @@ def _enable_fence(sess: VehicleSession, ceiling_m: float | None, wait_s: float) 
         wanted.append(("FENCE_ALT_MAX", float(ceiling_m)))
     wanted.append(("FENCE_ENABLE", 1.0))  # last: enabled only once its limits are the plan's
     got: dict[str, Any] = {}
-    wait = wait_s  # per value: each PARAM_SET / PARAM_REQUEST_READ is re-sent every 0.5 s meanwhile
+    wait = wait_s  # per value: each PARAM_SET / PARAM_REQUEST_READ is re-sent at the link's timeout meanwhile
     for name, value in wanted:
         back = sess.set_param(name, value, timeout_s=wait)
         if back is None or abs(back - value) > 1e-3 * max(1.0, abs(value)):
@@ -260,4 +281,14 @@ def _enable_fence(sess: VehicleSession, ceiling_m: float | None, wait_s: float) 
 
 def _summary(r: TransferResult) -> TransferSummary:
     return TransferSummary(mission_type_name(r.mission_type), r.kind, r.count, r.result, round(r.elapsed_s, 4),
-                           r.retries + r.restarts, r.opaque_id)
+                           r.retries + r.restarts, r.opaque_id, r.sent)
+
+
+def link_figures(sess: VehicleSession | None) -> dict[str, Any] | None:
+    """What the session's timer learnt about the link (ms), for the vehicle's result."""
+    if sess is None:
+        return None
+    t = sess.timer
+    return {"round_trip_ms": None if t.srtt_s is None else round(t.srtt_s * 1000, 2),
+            "variation_ms": None if t.srtt_s is None else round(t.rttvar_s * 1000, 2),
+            "timeout_ms": round(t.rto_s * 1000, 1), "samples": t.samples, "timeouts": t.timeouts}

@@ -1,10 +1,13 @@
 """Reliability benchmark: uploads over faulty links, and one big fleet's resource use.
 
-`bench_faults` uploads an N-item mission (NAV_TAKEOFF + waypoints, valid on both profiles) to a stub fleet whose
-sockets drop / duplicate / reorder / delay datagrams both ways, for every (loss, retries, timeout) case, `runs`
-times, and reports the share of vehicles accepted (read back and verified), the wall time per run, the failure
-kinds, and how many vehicles were reported accepted while holding other items than sent (must be 0). Each case's
-fleet runs in its own child process; cases run side by side (`parallel`), as they mostly wait on timeouts.
+`bench_faults` uploads to a stub fleet whose sockets drop / duplicate / reorder / delay datagrams both ways what a
+real job uploads: a fence (inclusion and exclusion polygons), rally points and an N-item mission (NAV_TAKEOFF +
+waypoints, valid on both profiles), each read back, and the fence enabled (ArduPilot), with the client's default
+settings (timeouts from the measured round trip, a progress deadline), `runs` times per case. It reports the
+share of vehicles accepted, the wall time per run, the failure kinds, how many vehicles were reported accepted
+while holding other items than sent (must be 0), and how many of our messages were needless re-sends (the stub
+counts, where the truth is known, copies that arrived while the answer to an earlier copy was on its way). Each
+case's fleet runs in its own child process; cases run side by side (`parallel`).
 
 `bench_resources` uploads M items to each of V vehicles (default 50 x 200) in one run: wall time, client and stub
 CPU seconds, peak RSS of both processes, and whether threads or sockets were left behind.
@@ -37,29 +40,37 @@ from gcs_planner.errors import LinkError, ScenarioError
 from gcs_planner.files import write_json_atomic
 
 if TYPE_CHECKING:  # the link stack (pymavlink) loads only when a benchmark runs, not for `gcs-planner --help`
+    from gcs_planner.mission.encode import VehicleMissions
     from gcs_planner.mission.items import MissionItem
     from gcs_planner.service.results import FleetResult, UploadOptions
 
 
 @dataclass(frozen=True)
 class FaultCase:
-    """One link condition and client setting. Probabilities per datagram, each way; latency one way (ms)."""
+    """One link condition (probabilities per datagram, each way; latency one way, ms) and, only when given, a
+    client setting other than the defaults (first-exchange retries and timeout)."""
 
     loss: float
-    retries: int
-    timeout_s: float = 1.5
+    retries: int | None = None
+    timeout_s: float | None = None
     duplicate: float = 0.0
     reorder: float = 0.0
     latency_ms: float = 0.0
     profile: str = "ardupilot"
 
     @property
+    def settings(self) -> str:
+        if self.retries is None and self.timeout_s is None:
+            return "defaults"
+        return ", ".join(x for x in (None if self.retries is None else f"retries {self.retries}",
+                                     None if self.timeout_s is None else f"timeout {self.timeout_s * 1000:g} ms") if x)
+
+    @property
     def label(self) -> str:
         extra = ""
         if self.duplicate or self.reorder or self.latency_ms:
             extra = f", dup {self.duplicate:.0%} reorder {self.reorder:.0%} latency {self.latency_ms:g} ms"
-        return (f"{self.profile} loss {self.loss:.0%}{extra}, retries {self.retries}, "
-                f"timeout {self.timeout_s * 1000:g} ms")
+        return f"{self.profile} loss {self.loss:.0%}{extra}, {self.settings}"
 
 
 @dataclass(frozen=True)
@@ -77,6 +88,13 @@ class FaultRow:
     max_s: float
     failures: dict[str, int] = field(default_factory=dict)  # result name -> count
     wrong_accepted: int = 0  # accepted but the vehicle holds other items: must stay 0
+    messages: int = 0  # our mission-protocol, command and parameter messages the vehicles' sockets read
+    needless: int = 0  # of which needless re-sends (sitl_stub.resends)
+    round_trip_ms: float | None = None  # median of the vehicles' measured smoothed round trips
+
+    @property
+    def needless_share(self) -> float:
+        return self.needless / self.messages if self.messages else 0.0
 
 
 @dataclass(frozen=True)
@@ -105,6 +123,8 @@ def _stub_main(conn: Any, config: dict[str, Any]) -> None:
             cmd = conn.recv()
             if cmd == "stored":
                 conn.send([fleet.stored_mission(k) for k in range(len(fleet.sysids))])
+            elif cmd == "report":
+                conn.send(fleet.report())
             elif cmd == "usage":
                 ru = resource.getrusage(resource.RUSAGE_SELF)
                 conn.send((ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0))
@@ -157,13 +177,13 @@ class _StubProcess:
         self.close()
 
 
-def _timed_upload(vehicles: int, mission: tuple[MissionItem, ...], stub: _StubProcess,
+def _timed_upload(vehicles: int, missions: VehicleMissions, stub: _StubProcess,
                   opts: UploadOptions) -> tuple[FleetResult, float]:
     """Heartbeats first (untimed, as a ground station is connected before it uploads), then the timed
     concurrent upload + read-back."""
     from gcs_planner.service.backend import NativeBackend
     from gcs_planner.service.upload import upload_fleet
-    from gcs_planner.service.upload_bench import bench_targets, same_mission_upload
+    from gcs_planner.service.upload_bench import bench_targets, same_upload
 
     targets = bench_targets(stub.addresses, stub.sysids)
     backend = NativeBackend(targets, opts)
@@ -171,45 +191,60 @@ def _timed_upload(vehicles: int, mission: tuple[MissionItem, ...], stub: _StubPr
         for t in targets:
             backend.session(t).wait_heartbeat(opts.heartbeat_timeout_s)
         t0 = time.perf_counter()
-        res = upload_fleet(same_mission_upload(range(vehicles), mission), targets, opts, backend=backend)
+        res = upload_fleet(same_upload(range(vehicles), missions), targets, opts, backend=backend)
         return res, time.perf_counter() - t0
     finally:
         backend.close()
 
 
-def _holds(mission: tuple[MissionItem, ...], stored: list[dict], profile: str) -> bool:
-    items = stored[1:] if profile == "ardupilot" else stored
-    return len(items) == len(mission) and all(
-        (a.command, a.x, a.y) == (b["command"], b["x"], b["y"]) and abs(a.z - b["z"]) <= 1e-3
-        for a, b in zip(mission, items, strict=True))
+def _same_items(sent: tuple[MissionItem, ...], stored: list[dict]) -> bool:
+    return len(stored) == len(sent) and all(
+        (a.command, a.x, a.y) == (b["command"], b["x"], b["y"]) and abs(a.z - (b["z"] or 0.0)) <= 1e-3
+        for a, b in zip(sent, stored, strict=True))
+
+
+def _holds(missions: VehicleMissions, stored: dict[str, Any], profile: str) -> bool:
+    """The vehicle holds exactly what was sent: mission (after ArduPilot's home), fence and rally."""
+    mission = stored["mission"][1:] if profile == "ardupilot" else stored["mission"]
+    return (_same_items(missions.mission, mission) and _same_items(missions.fence, stored["fence"])
+            and _same_items(missions.rally, stored["rally"]))
 
 
 # ------------------------------------------------------------------ faults
 def run_fault_case(case: FaultCase, vehicles: int, items: int, runs: int, seed: int = 1) -> FaultRow:
     """`runs` fresh fleets (seed + run) with the case's faults; one concurrent upload + read-back each."""
     from gcs_planner.service.results import UploadOptions
-    from gcs_planner.service.upload_bench import bench_mission
+    from gcs_planner.service.upload_bench import bench_missions
 
-    mission = bench_mission(items)
-    opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, retries=case.retries, timeout_s=case.timeout_s,
-                         heartbeat_timeout_s=max(10.0, 4 * case.timeout_s))
+    missions = bench_missions(items)
+    knobs: dict[str, Any] = {}
+    if case.retries is not None:
+        knobs["retries"] = case.retries
+    if case.timeout_s is not None:
+        knobs["timeout_s"] = case.timeout_s
+    opts = UploadOptions(feasibility_wait_s=0.0, heartbeat_timeout_s=10.0, **knobs)
     times: list[float] = []
-    accepted = all_ok = wrong = 0
+    accepted = all_ok = wrong = messages = needless = 0
+    round_trips: list[float] = []
     failures: Counter[str] = Counter()
     for run in range(runs):
         config = {"vehicles": vehicles, "profile": case.profile, "no_space_s": 0.0, "max_items": 100_000,
                   "loss": case.loss, "duplicate": case.duplicate, "reorder": case.reorder,
                   "latency_ms": case.latency_ms, "seed": seed * 1000 + run}
         with _StubProcess(config) as stub:
-            res, took = _timed_upload(vehicles, mission, stub, opts)
+            res, took = _timed_upload(vehicles, missions, stub, opts)
             times.append(took)
             time.sleep(max(0.2, 2 * case.latency_ms / 1000.0))  # delayed datagrams land before we look
-            stored = stub.ask("stored")
+            report = stub.ask("report")
+        messages += report["link"]["gcs_messages"]
+        needless += report["link"]["needless_resends"]
         ok_here = 0
         for k, v in enumerate(res.vehicles):
+            if v.link and v.link.get("round_trip_ms") is not None:
+                round_trips.append(float(v.link["round_trip_ms"]))
             if v.accepted:
                 ok_here += 1
-                if not _holds(mission, stored[k], case.profile):
+                if not _holds(missions, report["vehicles"][k], case.profile):
                     wrong += 1
             else:
                 failures[v.result] += 1
@@ -218,17 +253,41 @@ def run_fault_case(case: FaultCase, vehicles: int, items: int, runs: int, seed: 
     return FaultRow(case=case, vehicles=vehicles, items=items, runs=runs, accepted=accepted,
                     success_rate=round(accepted / (vehicles * runs), 4), runs_all_accepted=all_ok,
                     median_s=round(statistics.median(times), 2), max_s=round(max(times), 2),
-                    failures=dict(failures), wrong_accepted=wrong)
+                    failures=dict(failures), wrong_accepted=wrong, messages=messages, needless=needless,
+                    round_trip_ms=round(statistics.median(round_trips), 2) if round_trips else None)
+
+
+# (case, wall time goal s per run) of the lossy-link issue, on the default settings
+GOALS_S = {(0.1, 0.0, "ardupilot"): 10.0, (0.1, 0.0, "px4"): 10.0, (0.3, 0.0, "ardupilot"): 70.0,
+           (0.3, 0.0, "px4"): 45.0}
+NEEDLESS_GOAL = 0.10  # at 200 ms latency and 10 % loss
 
 
 def default_cases(profile: str = "ardupilot") -> list[FaultCase]:
-    """The issue's grid: loss 0 / 10 / 30 % each way x retries 5 (spec default) / 30; a short-timeout variant at
-    30 %; duplication + reordering 10 % with 200 ms latency (and 10 % loss)."""
-    return [FaultCase(0.0, 5, profile=profile),
-            FaultCase(0.1, 5, profile=profile), FaultCase(0.1, 30, profile=profile),
-            FaultCase(0.3, 5, profile=profile), FaultCase(0.3, 30, profile=profile),
-            FaultCase(0.3, 30, timeout_s=0.5, profile=profile),
-            FaultCase(0.1, 5, duplicate=0.1, reorder=0.1, latency_ms=200.0, profile=profile)]
+    """Loss 0 / 10 / 30 % each way; 200 ms latency with 10 % loss; and that with 10 % duplication and
+    reordering on top. All on the client's defaults."""
+    return [FaultCase(0.0, profile=profile), FaultCase(0.1, profile=profile), FaultCase(0.3, profile=profile),
+            FaultCase(0.1, latency_ms=200.0, profile=profile),
+            FaultCase(0.1, duplicate=0.1, reorder=0.1, latency_ms=200.0, profile=profile)]
+
+
+def goal_notes(rows: Sequence[FaultRow]) -> list[str]:
+    """One line per goal of the issue that the rows can judge: met or not, with the figure."""
+    notes = []
+    for r in rows:
+        c = r.case
+        if c.retries is not None or c.timeout_s is not None or c.duplicate or c.reorder:
+            continue
+        goal = GOALS_S.get((c.loss, c.latency_ms, c.profile))
+        if goal is not None:
+            ok = r.max_s <= goal and r.success_rate == 1.0 and r.wrong_accepted == 0
+            notes.append(f"{c.profile} {c.loss:.0%} loss: every run <= {goal:g} s with 100 % accepted: "
+                         f"{'met' if ok else 'NOT met'} (max {r.max_s:.1f} s, {r.success_rate:.1%} over {r.runs} runs)")
+        elif c.latency_ms == 200.0 and c.loss == 0.1:
+            ok = r.success_rate == 1.0 and r.needless_share <= NEEDLESS_GOAL
+            notes.append(f"{c.profile} 200 ms latency, 10 % loss: 100 % accepted and <= {NEEDLESS_GOAL:.0%} needless "
+                         f"re-sends: {'met' if ok else 'NOT met'} ({r.success_rate:.1%}, {r.needless_share:.1%})")
+    return notes
 
 
 def bench_faults(cases: Sequence[FaultCase], vehicles: int = 10, items: int = 100, runs: int = 3,
@@ -257,10 +316,11 @@ def _fds() -> int:
 
 def bench_resources(vehicles: int = 50, items: int = 200, profile: str = "px4") -> ResourceRow:
     """One upload + read-back of `items` to each of `vehicles` at once; CPU, memory, leftovers."""
+    from gcs_planner.mission.encode import VehicleMissions
     from gcs_planner.service.results import UploadOptions
     from gcs_planner.service.upload_bench import bench_mission
 
-    mission = bench_mission(items)
+    mission = VehicleMissions(0, bench_mission(items), (), ())
     opts = UploadOptions(mission_only=True, feasibility_wait_s=0.0, heartbeat_timeout_s=20.0)
     config = {"vehicles": vehicles, "profile": profile, "no_space_s": 0.0, "max_items": 100_000}
     with _StubProcess(config) as stub:
@@ -281,17 +341,19 @@ def bench_resources(vehicles: int = 50, items: int = 200, profile: str = "px4") 
 
 # ------------------------------------------------------------------ rendering and CLI
 def render_faults(rows: Sequence[FaultRow]) -> str:
-    lines = ["| profile | loss each way | dup / reorder / latency | retries | timeout ms | vehicles x items | runs | "
-             "success rate | runs all accepted | median s | max s | failures | wrong accepted |",
-             "| --- | ---: | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | --- | ---: |"]
+    lines = ["| profile | loss each way | dup / reorder / latency | settings | vehicles x items | runs | "
+             "success rate | runs all accepted | median s | max s | round trip ms | needless re-sends | failures | "
+             "wrong accepted |",
+             "| --- | ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |"]
     for r in rows:
         c = r.case
         extra = (f"{c.duplicate:.0%} / {c.reorder:.0%} / {c.latency_ms:g} ms"
                  if c.duplicate or c.reorder or c.latency_ms else "-")
         fails = ", ".join(f"{k} {v}" for k, v in sorted(r.failures.items())) or "-"
-        lines.append(f"| {c.profile} | {c.loss:.0%} | {extra} | {c.retries} | {c.timeout_s * 1000:g} | "
-                     f"{r.vehicles} x {r.items} | {r.runs} | {r.success_rate:.1%} | {r.runs_all_accepted}/{r.runs} | "
-                     f"{r.median_s:.1f} | {r.max_s:.1f} | {fails} | {r.wrong_accepted} |")
+        rtt = "-" if r.round_trip_ms is None else f"{r.round_trip_ms:.1f}"
+        lines.append(f"| {c.profile} | {c.loss:.0%} | {extra} | {c.settings} | {r.vehicles} x {r.items} | {r.runs} | "
+                     f"{r.success_rate:.1%} | {r.runs_all_accepted}/{r.runs} | {r.median_s:.1f} | {r.max_s:.1f} | "
+                     f"{rtt} | {r.needless_share:.1%} of {r.messages} | {fails} | {r.wrong_accepted} |")
     return "\n".join(lines)
 
 
@@ -319,9 +381,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--fault-items", type=int, default=100, help="mission items per vehicle [100]")
     g.add_argument("--fault-runs", type=int, default=3, help="runs per case [3]")
     g.add_argument("--fault-profiles", default="ardupilot", help="stub profiles, comma-separated [ardupilot]")
-    g.add_argument("--loss", default=None, help="custom grid: loss levels, e.g. 0,0.1,0.3 (with --retries-grid)")
-    g.add_argument("--retries-grid", default="5,30", help="custom grid: retry settings [5,30]")
-    g.add_argument("--timeout-ms-grid", default="1500", help="custom grid: per-message timeouts, ms [1500]")
+    g.add_argument("--loss", default=None, help="custom grid: loss levels, e.g. 0,0.1,0.3 (default settings)")
+    g.add_argument("--latency-ms", default="0", help="custom grid: one-way latencies, ms [0]")
+    g.add_argument("--retries-grid", default=None, help="custom grid: first-exchange retries to try instead of "
+                                                        "the default")
+    g.add_argument("--timeout-ms-grid", default=None, help="custom grid: first-exchange timeouts, ms, instead of "
+                                                           "the default")
     g.add_argument("--parallel", type=int, default=4, help="cases run side by side [4]")
     g.add_argument("--resource-vehicles", type=int, default=50, help="vehicles for --resources [50]")
     g.add_argument("--resource-items", type=int, default=200, help="items per vehicle for --resources [200]")
@@ -345,9 +410,13 @@ def run_reliability_bench(args: argparse.Namespace) -> int:
         if args.loss is None:
             cases = [c for p in profiles for c in default_cases(p)]
         else:
-            cases = [FaultCase(loss, int(r), timeout_s=t / 1000.0, profile=p) for p in profiles
-                     for loss in _floats(args.loss, "--loss") for r in _floats(args.retries_grid, "--retries-grid")
-                     for t in _floats(args.timeout_ms_grid, "--timeout-ms-grid")]
+            retries: list[int | None] = ([None] if args.retries_grid is None else
+                                         [int(r) for r in _floats(args.retries_grid, "--retries-grid")])
+            timeouts: list[float | None] = ([None] if args.timeout_ms_grid is None else
+                                            [t / 1000.0 for t in _floats(args.timeout_ms_grid, "--timeout-ms-grid")])
+            cases = [FaultCase(loss, r, timeout_s=t, latency_ms=lat, profile=p) for p in profiles
+                     for loss in _floats(args.loss, "--loss") for lat in _floats(args.latency_ms, "--latency-ms")
+                     for r in retries for t in timeouts]
 
         def show(row: FaultRow) -> None:
             if not getattr(args, "json", False):
@@ -357,8 +426,9 @@ def run_reliability_bench(args: argparse.Namespace) -> int:
         rows = bench_faults(cases, args.fault_vehicles, args.fault_items, args.fault_runs, args.parallel, show)
         ok = ok and all(r.wrong_accepted == 0 for r in rows)
         out["faults"] = [asdict(r) for r in rows]
-        text.append(f"faulty links: {args.fault_vehicles} vehicles x {args.fault_items} items, upload + read-back, "
-                    f"stub in a child process per case\n" + render_faults(rows))
+        text.append(f"faulty links: {args.fault_vehicles} vehicles, each a fence, rally points and a "
+                    f"{args.fault_items}-item mission, uploaded and read back (and the fence enabled), stub in a "
+                    f"child process per case\n" + render_faults(rows) + "\n\n" + "\n".join(goal_notes(rows)))
     if resources:
         row = bench_resources(args.resource_vehicles, args.resource_items)
         ok = ok and row.all_accepted and row.threads_left <= 0 and row.fds_left <= 0

@@ -8,7 +8,12 @@ from typing import Any
 
 from gcs_planner.errors import FileFormatError
 from gcs_planner.protocol.identity import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID
-from gcs_planner.protocol.transfer import DEFAULT_NO_SPACE_WAIT_S, DEFAULT_RETRIES, DEFAULT_TIMEOUT_S
+from gcs_planner.protocol.transfer import (
+    DEFAULT_NO_SPACE_WAIT_S,
+    DEFAULT_RETRIES,
+    DEFAULT_STALL_S,
+    DEFAULT_TIMEOUT_S,
+)
 
 Home = tuple[float, float, float]  # (lat_deg, lon_deg, alt_amsl_m)
 MAX_WAIT_S = 3600.0  # (s) no single wait of an upload is longer than an hour
@@ -39,24 +44,27 @@ class VehicleTarget:
 
 @dataclass(frozen=True)
 class UploadOptions:
-    """Knobs of an upload. Times in seconds. `feasibility_wait_s` is how long after the mission ACK a PX4-like
-    vehicle may still drop the mission (MISSION_CURRENT.mission_state = NO_MISSION)."""
+    """Knobs of an upload. Times in seconds. `timeout_s` / `retries`: the first exchange with a vehicle whose
+    link is not measured yet (the spec's 1.5 s, 5 retries); afterwards each link's measured round trip sets the
+    timeouts, and `stall_s` without progress ends a transfer or command. `feasibility_wait_s` is how long after
+    the mission ACK a PX4-like vehicle may still drop the mission (MISSION_CURRENT.mission_state = NO_MISSION)."""
 
     timeout_s: float = DEFAULT_TIMEOUT_S
     retries: int = DEFAULT_RETRIES
+    stall_s: float = DEFAULT_STALL_S
     gcs_sysid: int = DEFAULT_GCS_SYSID
     gcs_compid: int = DEFAULT_GCS_COMPID
     mission_only: bool = False
     signing_key: bytes | None = field(default=None, repr=False)
     feasibility_wait_s: float = 2.0
     heartbeat_timeout_s: float = 5.0
-    capability_timeout_s: float = 3.0
+    capability_timeout_s: float = DEFAULT_STALL_S
     no_space_wait_s: float = DEFAULT_NO_SPACE_WAIT_S
     readback: bool = True
 
     def __post_init__(self) -> None:
         # every wait of an upload is bounded by these: inf or NaN would make one unbounded (NaN never expires)
-        for name in ("timeout_s", "heartbeat_timeout_s", "capability_timeout_s"):
+        for name in ("timeout_s", "stall_s", "heartbeat_timeout_s", "capability_timeout_s"):
             check_wait_s(f"upload option {name}", getattr(self, name))
         for name in ("feasibility_wait_s", "no_space_wait_s"):
             check_wait_s(f"upload option {name}", getattr(self, name), zero_ok=True)
@@ -67,7 +75,8 @@ class UploadOptions:
 @dataclass(frozen=True)
 class TransferSummary:
     """One transfer as it happened: mission type name, direction, item count, result name, seconds taken,
-    retries, and the vehicle's opaque_id for the list (0 when it gives none)."""
+    retries (re-sends on our timeouts, plus restarts), the vehicle's opaque_id for the list (0 when it gives none)
+    and every message we sent."""
 
     mission_type: str
     direction: str
@@ -76,6 +85,7 @@ class TransferSummary:
     elapsed_s: float
     retries: int = 0
     opaque_id: int = 0
+    sent: int = 0
 
 
 @dataclass(frozen=True)
@@ -89,6 +99,7 @@ class FlightOutcome:
     reason: str = ""
     flight_time_s: float | None = None  # start to disarmed, on the vehicle's own clock
     positions: int = 0  # GLOBAL_POSITION_INT samples recorded
+    start_resends: int = 0  # MISSION_START re-sent after a loss (within the plan's start tolerance)
 
 
 @dataclass(frozen=True)
@@ -113,6 +124,7 @@ class VehicleResult:
     elapsed_s: float = 0.0
     flight: FlightOutcome | None = None
     fence: dict[str, Any] | None = None  # the fence as enabled and read back (ArduPilot FENCE_* parameters)
+    link: dict[str, Any] | None = None  # the link as measured: round trip and timeout (ms), samples, timeouts
 
     @property
     def completed(self) -> bool:

@@ -15,14 +15,14 @@ import json
 import statistics
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from gcs_planner.errors import LinkError, ScenarioError
 from gcs_planner.files import write_json_atomic
 from gcs_planner.geo import Origin, enu_to_geodetic
-from gcs_planner.mission.encode import VehicleMissions
+from gcs_planner.mission.encode import VehicleMissions, polygon_fence, rally_points
 from gcs_planner.mission.items import Command, Frame, MissionItem, deg_to_e7
 from gcs_planner.service.backend import NativeBackend
 from gcs_planner.service.results import UploadOptions, VehicleTarget
@@ -79,11 +79,27 @@ def bench_targets(addresses: Sequence[tuple[str, int]], sysids: Sequence[int]) -
             for k, ((h, p), s) in enumerate(zip(addresses, sysids, strict=True))]
 
 
+def bench_missions(items: int) -> VehicleMissions:
+    """What a real job uploads, around BENCH_HOME: an `items`-item mission (bench_mission), a fence (an inclusion
+    square 1 km wide and an exclusion square inside it, both well clear of the mission's line) and two rally
+    points, with a 60 m ceiling."""
+    origin = Origin(*BENCH_HOME)
+    fence = polygon_fence(origin, [(-500.0, -500.0), (500.0, -500.0), (500.0, 500.0), (-500.0, 500.0)],
+                          [[(100.0, 100.0), (150.0, 100.0), (150.0, 150.0), (100.0, 150.0)]])
+    rally = rally_points(origin, [(0.0, 10.0), (50.0, -10.0)], 30.0)
+    return VehicleMissions(0, bench_mission(items), fence, rally, ceiling_m=60.0)
+
+
+def same_upload(vehicle_ids: Sequence[int], missions: VehicleMissions) -> PreparedUpload:
+    """An upload of the same `missions` to every vehicle id, without a plan behind it (benchmarks)."""
+    return PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
+                          missions={k: replace(missions, vehicle_id=k) for k in vehicle_ids},
+                          problems={k: () for k in vehicle_ids})
+
+
 def same_mission_upload(vehicle_ids: Sequence[int], mission: tuple[MissionItem, ...]) -> PreparedUpload:
     """An upload of `mission` (no fence, no rally) to every vehicle id, without a plan behind it (benchmarks)."""
-    return PreparedUpload(plan=None, fleet=None,  # type: ignore[arg-type]
-                          missions={k: VehicleMissions(k, mission, (), ()) for k in vehicle_ids},
-                          problems={k: () for k in vehicle_ids})
+    return same_upload(vehicle_ids, VehicleMissions(0, mission, (), ()))
 
 
 def bench_uploads(counts: Sequence[int], items: int, *, profile: str = "px4", runs: int = 3,
