@@ -195,3 +195,47 @@ def test_paper10_fleet_flies_on_the_plans_clock_on_arducopter(tmp_path: Path) ->
 
     plan = read_plan(tmp_path / "trajectories.json")
     _check(rep.fleet, plan, None, rep.separation_required_m)
+
+
+def test_paper5_fleet_uploads_reads_back_and_starts_through_a_lossy_relay(tmp_path: Path) -> None:
+    """30 % loss each way between gcs-planner and every ArduCopter (sitl_stub.relay on the wire, defaults, no
+    tuning flags): fence, rally and mission uploaded and read back, the fence enabled, the fleet started and
+    flown to the end, judged from the positions that came through the same lossy links."""
+    from gcs_planner.service.arducopter_sitl import free_udp_port
+    from gcs_planner.service.results import UploadOptions, VehicleTarget
+    from gcs_planner.service.upload import upload_fleet
+    from sitl_stub.faults import FaultSpec
+    from sitl_stub.relay import FaultyRelay
+
+    prepared, fleet = _prepared(tmp_path, "paper-5.toml")
+    homes = [v.home for v in fleet.vehicles]
+    sysids = [v.sysid for v in fleet.vehicles]
+    relays: list[FaultyRelay] = []
+    with ArduCopterFleet(homes, sysids, speedup=5.0) as sitl:
+        try:
+            targets = []
+            for k, (v, s) in enumerate(zip(fleet.vehicles, sitl.vehicles, strict=True)):
+                gcs_port = free_udp_port()
+                relays.append(FaultyRelay(("127.0.0.1", gcs_port), FaultSpec(loss=0.3), seed=100 + k,
+                                          listen_port=s.gcs_port).start())
+                targets.append(VehicleTarget(v.id, f"udpin:127.0.0.1:{gcs_port}", v.sysid, v.home))
+            t0 = time.monotonic()
+            res = upload_fleet(prepared, targets, UploadOptions(heartbeat_timeout_s=30.0), fly=True,
+                               flight_timeout_s=300.0)
+            wall = time.monotonic() - t0
+        finally:
+            for r in relays:
+                r.close()
+    for v in res.vehicles:
+        # every list uploaded (ACCEPTED, or its ACK lost and ArduPilot's ERROR for our re-sent last item: the
+        # UNCONFIRMED upload) and read back identical
+        kinds = {(t.direction, t.mission_type, t.result) for t in v.transfers}
+        assert v.accepted and all(
+            (("upload", m, "ACCEPTED") in kinds or ("upload", m, "UNCONFIRMED") in kinds)
+            and ("download", m, "ACCEPTED") in kinds for m in ("MISSION", "FENCE", "RALLY")), \
+            (v.vehicle_id, v.result, v.reason, kinds)
+    for r in relays:  # the faults really happened, both ways
+        assert r.counters["to_gcs"]["dropped"] > 0 and r.counters["to_vehicle"]["dropped"] > 0, r.counters
+    fig = _check(res, prepared.plan, fleet, prepared.plan.limits.separation_m)
+    print(f"through 30 % loss: wall {wall:.0f} s, min separation {fig['min_separation_m']:.2f} m, "
+          f"start spread {fig['max_spread_s']:.2f} s")
