@@ -86,3 +86,20 @@ def test_failed_export_leaves_no_old_fleet_beside_new_trajectories(tmp_path: Pat
     assert not (tmp_path / "fleet.json").exists()
     assert not list(tmp_path.glob("vehicle-*"))
     assert json.loads((tmp_path / "trajectories.json").read_text())["drones"][1]["id"] == 300
+
+
+@pytest.mark.parametrize(("argv", "never"), [
+    (["--help"], ("numpy", "matplotlib", "scipy", "cvxpy", "pymavlink", "gcs_planner.planning.methods")),
+    (["check", "missions/examples/paper-5"], ("matplotlib", "scipy", "cvxpy", "pymavlink",
+                                               "gcs_planner.planning.methods", "gcs_planner.planning.trsco")),
+])
+def test_help_and_check_never_load_the_planner_or_matplotlib(argv: list[str], never: tuple[str, ...]) -> None:
+    """Sub-commands import what they use when they run: `--help` and `check` answer at once."""
+    code = ("import contextlib, io, sys\nfrom gcs_planner.cli.main import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
+            f"    rc = main({argv!r})\n"
+            f"print(rc, [m for m in {never!r} if m in sys.modules])\n")
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=60,
+                         check=True).stdout.split(maxsplit=1)
+    assert out[0] == "0" and out[1].strip() == "[]", out

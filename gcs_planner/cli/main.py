@@ -28,7 +28,19 @@ COMMANDS: dict[str, tuple[str, str]] = {
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def _wanted(argv: Sequence[str]) -> str | None:
+    """The sub-command named in argv (the first word that is one), or None (top-level help, no command)."""
+    for word in argv:
+        if word in COMMANDS:
+            return word
+        if not word.startswith("-"):
+            return None  # an unknown word: argparse reports it
+    return None
+
+
+def build_parser(only: str | None = None) -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    """The parser; only the `only` command's module is imported (and given its arguments), so `--help` and a
+    command's start-up never pay for the other commands' imports (the planner, matplotlib, the link stack)."""
     parser = argparse.ArgumentParser(prog="gcs-planner", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -36,6 +48,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     for name, (module_name, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks")
+        if name != only:
+            continue
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
@@ -48,9 +62,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser, modules = build_parser()
+    words = list(argv) if argv is not None else sys.argv[1:]
+    parser, modules = build_parser(_wanted(words))
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(words)
     except SystemExit as exc:  # argparse: usage errors exit 2, --help exits 0
         return int(exc.code or 0)
     if not args.command:
@@ -58,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     import shlex
 
-    args.command_line = "gcs-planner " + shlex.join(list(argv) if argv is not None else sys.argv[1:])
+    args.command_line = "gcs-planner " + shlex.join(words)
     if args.command not in modules:
         print(f"gcs-planner: error: command {args.command!r} is not available in this build", file=sys.stderr)
         return EXIT_USAGE
