@@ -12,6 +12,7 @@ from gcs_planner.protocol.round_trip import (
     CEILING_S,
     FLOOR_S,
     INITIAL_TIMEOUT_S,
+    TRIES_PER_WINDOW,
     RoundTripTimer,
 )
 
@@ -76,6 +77,30 @@ def test_an_answer_faster_than_any_round_trip_reveals_a_spurious_resend() -> Non
     t.sample(0.2)
     t.answered([0.25, 0.01])  # 10 ms after the re-send, but no round trip is under 200 ms: the first copy's
     assert t.samples == 2 and t.history[-1] == pytest.approx(0.25)
+
+
+def test_on_a_fast_link_a_quick_answer_after_a_resend_is_not_taken_for_a_late_one() -> None:
+    """Loopback answers in about a millisecond, with jitter of the same size: an answer 0.3 ms after a re-send
+    may well answer that copy. Taking it for the answer to the copy before would sample the timeout itself, and
+    at 30 % loss the estimate then feeds on itself up to the ceiling (seen in the reliability benchmark)."""
+    t = RoundTripTimer()
+    for _ in range(5):
+        t.sample(0.001)
+    for _ in range(30):  # a lossy stretch: each exchange needed a re-send, answered 0.3 ms after it
+        t.timed_out()
+        t.answered([t.rto_s + 0.0003, 0.0003])
+    assert t.srtt_s is not None and t.srtt_s < 0.005, t.describe()  # the old rule: 9.6 s, the ceiling
+    assert t.rto_s <= 4 * 2 * FLOOR_S
+
+
+def test_resend_interval_leaves_room_for_several_tries_in_a_window() -> None:
+    t = RoundTripTimer()
+    t.sample(2.0)
+    for _ in range(5):
+        t.timed_out()
+    assert t.rto_s > 5.0  # backed off
+    assert t.resend_s(10.0) == pytest.approx(10.0 / TRIES_PER_WINDOW)
+    assert t.resend_s(100.0) == pytest.approx(t.rto_s)
 
 
 def test_a_stuck_timer_unsticks_after_a_streak_of_ambiguous_answers() -> None:

@@ -48,6 +48,7 @@ MISSION_STATE_NO_MISSION = 1
 _HEARTBEAT_PERIOD_S = 1.0
 _HEARTBEAT_REQUEST_PERIOD_S = 0.5  # the slowest re-ask of a heartbeat / position / parameter ...
 _MIN_REQUEST_PERIOD_S = 0.1  # ... and the fastest: a telemetry request is not worth flooding a radio for
+PROBE_PERIOD_S = 0.05  # TIMESYNC probes name their answers: sending them quickly costs a few bytes, no ambiguity
 MSG_HEARTBEAT = 0
 
 
@@ -228,7 +229,8 @@ class VehicleSession:
 
     def _param_exchange(self, name: str, msg: Any, timeout_s: float | None, what: str) -> float | None:
         self.params.pop(name, None)
-        deadline = self.clock() + (self.stall_s if timeout_s is None else _finite(timeout_s, what))
+        window = self.stall_s if timeout_s is None else _finite(timeout_s, what)
+        deadline = self.clock() + window
         sends: list[float] = []
         while True:
             try:
@@ -237,7 +239,8 @@ class VehicleSession:
                 return None
             sends.append(self.clock())
             remaining = deadline - self.clock()
-            if remaining > 0 and self.wait_for(lambda: name in self.params, min(self.timer.rto_s, remaining)):
+            if remaining > 0 and self.wait_for(lambda: name in self.params,
+                                               min(self.timer.resend_s(window), remaining)):
                 self.timer.answered([self.clock() - t for t in sends])
                 return self.params.get(name)
             if deadline - self.clock() <= 0:
@@ -309,9 +312,10 @@ class VehicleSession:
 
     def measure_link(self, within_s: float, samples: int = 3) -> int:
         """Round trips before any transfer, so the first one need not wait the spec's 1.5 s per loss: TIMESYNC
-        probes (ArduPilot and PX4 echo ts1, so every answer names its probe and no re-send is ambiguous), one per
-        request period, until `samples` answers or `within_s` (s). Returns the samples taken (0: the vehicle does
-        not answer TIMESYNC; the timer then starts from the spec's timeout)."""
+        probes (ArduPilot and PX4 echo ts1, so every answer names its probe and no re-send is ambiguous), one
+        every PROBE_PERIOD_S (a lossy link must not leave the timer unmeasured: at 30 % loss each way half the
+        probes come back), until `samples` answers or `within_s` (s). Returns the samples taken (0: the vehicle
+        does not answer TIMESYNC; the timer then starts from the spec's timeout)."""
         deadline = self.clock() + _finite(within_s, "measure_link")
         sent: dict[int, float] = {}
         got = 0
@@ -327,7 +331,7 @@ class VehicleSession:
                     self.channel.send_raw(MAV.MAVLink_timesync_message(0, tag))
                 except LinkError:
                     break
-                next_probe = now + min(_HEARTBEAT_REQUEST_PERIOD_S, max(_MIN_REQUEST_PERIOD_S, 2 * self.timer.rto_s))
+                next_probe = now + PROBE_PERIOD_S
             self.pump(max(0.0, min(deadline, next_probe) - self.clock()))
             for tag in [t for t in self._timesync_answers if t in sent]:
                 self.timer.sample(self._timesync_answers.pop(tag) - sent.pop(tag))
@@ -401,7 +405,7 @@ class VehicleSession:
             if remaining <= 0:
                 return None
             if self.wait_for(lambda: self.command_acks.get(command, MAV_RESULT_IN_PROGRESS) != MAV_RESULT_IN_PROGRESS,
-                             min(self.timer.rto_s, remaining)):
+                             min(self.timer.resend_s(limit), remaining)):
                 if not in_progress:
                     self.timer.answered([self.clock() - t for t in sends])
                 return self.command_acks[command]

@@ -14,7 +14,10 @@ arrives (RFC 6298 5.5-5.7), but at most 4x: on a radio, loss is noise, not conge
 half the exchanges fail, so an unbounded doubling would leave whole seconds between tries. Only exchanges
 answered without a re-send are sampled (Karn's algorithm: the answer to a re-sent message cannot say which copy
 it answers), with two exceptions: an answer that comes back sooner than half the fastest round trip seen after a
-re-send answers an earlier copy (the re-send was spurious, as Eifel detects it: sample the copy before), and after
+re-send answers an earlier copy (the re-send was spurious, as Eifel detects it: sample the copy before; only on
+links slower than EIFEL_MIN_RTT_S, where half a round trip is well above a ground station's scheduling jitter: on
+loopback such a rule mistakes quick answers to the latest copy for late ones and feeds the timeout into its own
+estimate, which then runs away), and after
 AMBIGUOUS_LIMIT answers in a row that all needed re-sends, the time since the latest copy is taken (exact when
 it answers that copy, as on a lossy link; a lower bound otherwise), so a timer whose estimate is far too low
 (the latency jumped) cannot stay stuck re-sending everything: each such sample moves it up.
@@ -34,6 +37,10 @@ CEILING_S = 10.0
 GRANULARITY_S = 0.005
 MAX_BACKOFF = 2  # doublings: the timeout grows at most 4x on consecutive losses
 AMBIGUOUS_LIMIT = 8
+TRIES_PER_WINDOW = 4  # a wait that gives up after W seconds re-sends at least every W / 4
+# Below this fastest round trip an answer "sooner than half of it" is the scheduling jitter of a fast link, not an
+# answer to an earlier copy: the Eifel exception is used only on links slower than this.
+EIFEL_MIN_RTT_S = 2 * FLOOR_S
 
 
 @dataclass
@@ -75,6 +82,11 @@ class RoundTripTimer:
         """How long to wait for an answer now (s)."""
         return min(max(self.ceiling_s, self.initial_s), self.base_s * 2.0 ** self.backoff)
 
+    def resend_s(self, window_s: float) -> float:
+        """How long to wait before re-sending within a wait that gives up after window_s: the timeout, but never
+        so long that fewer than TRIES_PER_WINDOW tries fit in the window (backoff must not spend the patience)."""
+        return max(1e-3, min(self.rto_s, window_s / TRIES_PER_WINDOW))
+
     def sample(self, rtt_s: float) -> None:
         """A round trip measured on an exchange answered without a re-send."""
         if not rtt_s >= 0:  # NaN or negative: a clock problem, not a measurement
@@ -97,7 +109,8 @@ class RoundTripTimer:
             return
         if len(elapsed_s) == 1:
             self.sample(elapsed_s[0])
-        elif self.min_rtt_s is not None and elapsed_s[-1] < 0.5 * self.min_rtt_s:
+        elif (self.min_rtt_s is not None and self.min_rtt_s >= EIFEL_MIN_RTT_S
+              and elapsed_s[-1] < 0.5 * self.min_rtt_s):
             self.sample(elapsed_s[-2])  # faster than any round trip seen: it answers the copy before
         else:
             self.ambiguous += 1

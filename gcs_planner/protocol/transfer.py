@@ -231,7 +231,7 @@ class _Transfer:
         return not self._heard and not self.timer.measured
 
     def _wait_s(self) -> float:
-        return self.config.timeout_s if self._unmeasured_first_exchange() else self.timer.rto_s
+        return self.config.timeout_s if self._unmeasured_first_exchange() else self.timer.resend_s(self.stall_bound_s)
 
     def _arm(self, now_s: float, delay_s: float | None = None) -> None:
         self.deadline_s = now_s + (self._wait_s() if delay_s is None else delay_s)
@@ -344,6 +344,7 @@ class Upload(_Transfer):
         self._restarted_quiet = False  # a restart for quiet since the last progress (one per quiet spell)
         self.restarts = 0
         self.ignored_requests = 0
+        self.crossed_requests = 0  # re-requests that crossed our copy in flight: not answered again
         self.early_acks = 0  # ACCEPTED before the last item was requested: never taken as success
 
     @property
@@ -413,6 +414,15 @@ class Upload(_Transfer):
                 self.ignored_requests += 1
                 return None
             expected = 0 if self._last_sent is None else self._last_sent + 1
+            if (msg.seq == self._last_sent and msg.seq <= self._highest_requested and self._sends
+                    and self.timer.srtt_s is not None and now_s - self._sends[-1] < self.timer.srtt_s):
+                # The vehicle's own re-request of the item we sent less than a round trip ago: it crossed our
+                # copy on the way (PX4 re-requests every 250 ms, faster than a 300 ms radio answers). That copy
+                # may still arrive; sending another is the needless re-send. If it was lost, the vehicle's next
+                # re-request or our own timeout sends it again.
+                self.crossed_requests += 1
+                self._heard = True
+                return None
             if msg.seq == expected:
                 self._answered(now_s)  # the answer to our COUNT / last item
             else:
