@@ -91,6 +91,7 @@ class FaultRow:
     messages: int = 0  # our mission-protocol, command and parameter messages the vehicles' sockets read
     needless: int = 0  # of which needless re-sends (sitl_stub.resends)
     round_trip_ms: float | None = None  # median of the vehicles' measured smoothed round trips
+    reasons: list[str] = field(default_factory=list)  # the first few failures' reasons (run, vehicle: reason)
 
     @property
     def needless_share(self) -> float:
@@ -227,6 +228,7 @@ def run_fault_case(case: FaultCase, vehicles: int, items: int, runs: int, seed: 
     accepted = all_ok = wrong = messages = needless = 0
     round_trips: list[float] = []
     failures: Counter[str] = Counter()
+    reasons: list[str] = []
     for run in range(runs):
         config = {"vehicles": vehicles, "profile": case.profile, "no_space_s": 0.0, "max_items": 100_000,
                   "loss": case.loss, "duplicate": case.duplicate, "reorder": case.reorder,
@@ -248,19 +250,23 @@ def run_fault_case(case: FaultCase, vehicles: int, items: int, runs: int, seed: 
                     wrong += 1
             else:
                 failures[v.result] += 1
+                if len(reasons) < MAX_REASONS:
+                    reasons.append(f"run {run}, vehicle {v.vehicle_id}: {v.result}: {v.reason}")
         accepted += ok_here
         all_ok += ok_here == vehicles
     return FaultRow(case=case, vehicles=vehicles, items=items, runs=runs, accepted=accepted,
                     success_rate=round(accepted / (vehicles * runs), 4), runs_all_accepted=all_ok,
                     median_s=round(statistics.median(times), 2), max_s=round(max(times), 2),
                     failures=dict(failures), wrong_accepted=wrong, messages=messages, needless=needless,
-                    round_trip_ms=round(statistics.median(round_trips), 2) if round_trips else None)
+                    round_trip_ms=round(statistics.median(round_trips), 2) if round_trips else None,
+                    reasons=reasons)
 
 
 # (case, wall time goal s per run) of the lossy-link issue, on the default settings
 GOALS_S = {(0.1, 0.0, "ardupilot"): 10.0, (0.1, 0.0, "px4"): 10.0, (0.3, 0.0, "ardupilot"): 70.0,
            (0.3, 0.0, "px4"): 45.0}
 NEEDLESS_GOAL = 0.10  # at 200 ms latency and 10 % loss
+MAX_REASONS = 5
 
 
 def default_cases(profile: str = "ardupilot") -> list[FaultCase]:
@@ -428,7 +434,8 @@ def run_reliability_bench(args: argparse.Namespace) -> int:
         out["faults"] = [asdict(r) for r in rows]
         text.append(f"faulty links: {args.fault_vehicles} vehicles, each a fence, rally points and a "
                     f"{args.fault_items}-item mission, uploaded and read back (and the fence enabled), stub in a "
-                    f"child process per case\n" + render_faults(rows) + "\n\n" + "\n".join(goal_notes(rows)))
+                    f"child process per case\n" + render_faults(rows) + "\n\n" + "\n".join(goal_notes(rows))
+                    + "".join(f"\nfailure, {r.case.label}: {why[:300]}" for r in rows for why in r.reasons))
     if resources:
         row = bench_resources(args.resource_vehicles, args.resource_items)
         ok = ok and row.all_accepted and row.threads_left <= 0 and row.fds_left <= 0
