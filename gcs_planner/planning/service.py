@@ -66,6 +66,7 @@ def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Prog
         area_m=scenario.area_m,
         no_fly_zones=scenario.no_fly_zones,
         drones=tuple(sorted(result.drones, key=lambda d: d.id)),
+        footprints=scenario.city.footprints or (),
     )
     checked = time.perf_counter()
     report = verify_plan(plan)

@@ -10,7 +10,12 @@ Format (keys exactly; more are fine)::
                  "presets_m": [[x, y] or null per waypoint]}],
      "metrics": {path_length_m, smoothness, coverage_m2, coverage_fraction, paper_coverage_m2,
                  solve_time_s, iterations, verified, min_clearance_m, min_separation_m},
-     "flight": {...}}                                   # optional: how the plan is flown (FlightPlan)
+     "flight": {...},                                   # optional: how the plan is flown (FlightPlan)
+     "footprints": [{"exterior_m": [[x, y], ...], "holes_m": [[[x, y], ...]], "height_m", "min_height_m",
+                     "source"}]}                        # optional: the map's buildings (GeoJSON scenarios)
+
+`footprints` (a scenario with map data) are the buildings themselves; `city.heights_m` is their conservative
+raster. The verifier checks both.
 
 `flight` (written for the ardupilot profile) holds, per drone, the mission the vehicle is told to fly (take-off
 altitude, the waypoints after the climb with their holds, one cruise speed, where the camera records) and the
@@ -34,6 +39,7 @@ import numpy as np
 from gcs_planner.errors import FileFormatError
 from gcs_planner.files import read_json_file, write_json_atomic
 from gcs_planner.geo import Origin
+from gcs_planner.world.footprints import Footprint
 from gcs_planner.world.scenario import (
     MAX_Z_M,
     Limits,
@@ -188,6 +194,7 @@ class Plan:
     metrics: Metrics | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     flight: FlightPlan | None = None
+    footprints: tuple[Footprint, ...] = ()  # map data: the buildings the grid was rasterised from
 
     def with_metrics(self, metrics: Metrics) -> Plan:
         return replace(self, metrics=metrics)
@@ -215,6 +222,8 @@ class Plan:
         }
         if self.flight is not None:
             out["flight"] = self.flight.to_json()
+        if self.footprints:
+            out["footprints"] = [f.to_json() for f in self.footprints]
         out.update(self.extra)
         return out
 
@@ -359,8 +368,10 @@ def plan_from_json(data: Any) -> Plan:
     if isinstance(m, dict) and all(k in m for k in _METRIC_KEYS):
         metrics = Metrics(**{k: (float("nan") if m[k] is None else m[k]) for k in _METRIC_KEYS},
                           extra={k: v for k, v in m.items() if k not in _METRIC_KEYS})
-    known = {"scenario", "method", "origin", "city", "limits", "area", "no_fly_zones", "drones", "metrics", "flight"}
+    known = {"scenario", "method", "origin", "city", "limits", "area", "no_fly_zones", "drones", "metrics", "flight",
+             "footprints"}
     flight = None if data.get("flight") is None else _flight_from_json(data["flight"], {d.id for d in drones})
+    footprints = _footprints_from_json(data.get("footprints", []))
     return Plan(
         scenario=str(data.get("scenario", "")),
         method=str(data.get("method", "")),
@@ -375,7 +386,43 @@ def plan_from_json(data: Any) -> Plan:
         metrics=metrics,
         extra={k: v for k, v in data.items() if k not in known},
         flight=flight,
+        footprints=footprints,
     )
+
+
+def _footprints_from_json(raw: Any) -> tuple[Footprint, ...]:
+    """The `footprints` field: simple polygons (holes inside), heights within 0..MAX_Z_M, bottom below roof."""
+    if not isinstance(raw, list):
+        raise FileFormatError("footprints must be a list")
+    out = []
+    for k, f in enumerate(raw):
+        w = f"footprints[{k}]"
+        ext_raw, holes_raw = _get(f, "exterior_m", w), f.get("holes_m", [])
+        if not isinstance(ext_raw, list) or not isinstance(holes_raw, list):
+            raise FileFormatError(f"{w}: exterior_m and holes_m must be lists")
+        ext = tuple(_pt(p, 2, f"{w}.exterior_m[{m}]") for m, p in enumerate(ext_raw))
+        problem = polygon_problem(ext)  # type: ignore[arg-type]
+        if problem:
+            raise FileFormatError(f"{w}.exterior_m {problem}")
+        holes = []
+        for r, ring in enumerate(holes_raw):
+            if not isinstance(ring, list):
+                raise FileFormatError(f"{w}.holes_m[{r}] must be a list of [x, y]")
+            hole = tuple(_pt(p, 2, f"{w}.holes_m[{r}][{m}]") for m, p in enumerate(ring))
+            problem = polygon_problem(hole)  # type: ignore[arg-type]
+            if problem:
+                raise FileFormatError(f"{w}.holes_m[{r}] {problem}")
+            holes.append(hole)
+        height = _f(_get(f, "height_m", w), f"{w}.height_m")
+        low = _f(f.get("min_height_m", 0.0), f"{w}.min_height_m")
+        if not 0 <= low < height <= MAX_Z_M:
+            raise FileFormatError(f"{w}: min_height_m {low} and height_m {height} must satisfy 0 <= min < height <= "
+                                  f"{MAX_Z_M:g}")
+        fp = Footprint(ext, tuple(holes), height, low, str(f.get("source", "")))  # type: ignore[arg-type]
+        if not fp.polygon().is_valid:
+            raise FileFormatError(f"{w}: the holes must lie inside the outline and apart from each other")
+        out.append(fp)
+    return tuple(out)
 
 
 def _flight_from_json(raw: Any, drone_ids: set[int]) -> FlightPlan:

@@ -11,6 +11,11 @@ What is checked (each violation names drone, segment, kind and amount):
   is a convex piecewise quadratic in the segment parameter; it is minimised exactly over its pieces (break points
   where the segment crosses a box face plane, plus each piece's stationary point). A bounding-box prefilter picks
   candidate cells; long segments are split only for the prefilter.
+* ``clearance`` against footprints (a plan from map data, ``plan.footprints``): the same rule against each building
+  part's own prism, polygon (with its holes) x [min_height_m, height_m], not only against the grid rasterised from
+  them. Each polygon is cut into triangles; the squared distance from a point of the segment to a triangle's prism
+  is convex along the segment, and is minimised by golden-section search (to well under TOL_M). An STR tree of
+  the polygons picks the candidates (horizontal distance <= clearance_m).
 * ``separation``: drones move linearly in time between waypoints from one common mission start and wait on their
   pads before their first and after their last time; on every interval between the two drones' merged waypoint
   times the relative position is linear, so the minimum distance is the closed-form minimum of a quadratic.
@@ -96,8 +101,10 @@ def verify_plan(plan: Plan, *, flown: bool = False) -> VerifyReport:
         out += _check_waypoints(plan, d.id, d.pad_m, np.asarray(d.waypoints_m, float), np.asarray(d.times_s, float),
                                 d.presets_m, flown)
     clear_v, min_clear = _check_clearance(plan)
+    foot_v, min_foot = _check_footprints(plan)
     sep_v, min_sep = _check_separation(plan)
-    out += clear_v + sep_v + _check_no_fly(plan)
+    out += clear_v + foot_v + sep_v + _check_no_fly(plan)
+    min_clear = min(min_clear, min_foot)
     out.sort(key=lambda v: (v.drone_id, v.segment, v.kind))
     return VerifyReport(not out, tuple(out), min_clear, min_sep)
 
@@ -311,6 +318,118 @@ def _check_clearance(plan: Plan) -> tuple[list[Violation], float]:
             out.append(Violation(did, s, "clearance", float(c - dist[m]),
                                  f"segment {s} passes {dist[m]:.3f} m from building cell ({ci[m]}, {cj[m]}) "
                                  f"of height {hh[m]:.1f} m, less than clearance_m {c}"))
+    return out, float(dist.min())
+
+
+# --- clearance against building footprints (map data) --------------------------------------------------------
+
+_GOLDEN_STEPS = 72  # golden-section steps: the parameter interval shrinks to 0.618^72 ~ 1e-15 of the segment
+_FOOT_ROWS = 200_000  # (segment, triangle) rows evaluated at once (~40 MB of temporaries)
+
+
+def _triangles(poly: Polygon) -> np.ndarray:
+    """T x 3 x 2 corners of a constrained Delaunay triangulation of the polygon (holes left out)."""
+    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
+    return np.asarray([np.asarray(t.exterior.coords)[:3] for t in tris], float).reshape(-1, 3, 2)
+
+
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    v, u = b - a, p - a
+    vv = (v * v).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(vv > 0, (u * v).sum(axis=1) / vv, 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    return np.hypot(u[:, 0] - t * v[:, 0], u[:, 1] - t * v[:, 1])
+
+
+def _prism_distance2(p: np.ndarray, tri: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Squared 3-D distance from points p (R x 3) to the prisms tri (R x 3 x 2) x [lo, hi]."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    q = p[:, :2]
+
+    def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+
+    d1, d2, d3 = cross(b - a, q - a), cross(c - b, q - b), cross(a - c, q - c)
+    inside = ((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0))
+    dxy = np.minimum(np.minimum(_point_segment_distance(q, a, b), _point_segment_distance(q, b, c)),
+                     _point_segment_distance(q, c, a))
+    dxy = np.where(inside, 0.0, dxy)
+    gz = np.maximum(np.maximum(lo - p[:, 2], p[:, 2] - hi), 0.0)
+    return dxy * dxy + gz * gz
+
+
+def _segment_prism_distance(a: np.ndarray, b: np.ndarray, tri: np.ndarray, lo: np.ndarray,
+                            hi: np.ndarray) -> np.ndarray:
+    """Minimum distance from segments a->b to triangle prisms, row-wise: golden-section search of a convex
+    function of the segment parameter (the distance to a convex set is convex along a line), ends included."""
+    d = b - a
+
+    def f(t: np.ndarray) -> np.ndarray:
+        return _prism_distance2(a + t[:, None] * d, tri, lo, hi)
+
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    t0, t1 = np.zeros(len(a)), np.ones(len(a))
+    best = np.minimum(f(t0), f(t1))
+    x1, x2 = t1 - g * (t1 - t0), t0 + g * (t1 - t0)
+    f1, f2 = f(x1), f(x2)
+    for _ in range(_GOLDEN_STEPS):
+        left = f1 < f2  # the minimum is in [t0, x2]: x1 becomes the new x2; else in [x1, t1]: x2 the new x1
+        t1 = np.where(left, x2, t1)
+        t0 = np.where(left, t0, x1)
+        x1, x2 = np.where(left, t1 - g * (t1 - t0), x2), np.where(left, x1, t0 + g * (t1 - t0))
+        fv = f(np.where(left, x1, x2))
+        f1, f2 = np.where(left, fv, f2), np.where(left, f1, fv)
+        best = np.minimum(best, fv)
+    return np.sqrt(best)
+
+
+def _check_footprints(plan: Plan) -> tuple[list[Violation], float]:
+    c = plan.limits.clearance_m
+    if not plan.footprints or c <= 0:
+        return [], math.inf
+    polys = [f.polygon() for f in plan.footprints]
+    tree = shapely.STRtree(polys)
+    a_l, b_l, own_l, seg_l = [], [], [], []
+    for d in plan.drones:
+        w = np.asarray(d.waypoints_m, float)
+        a_l.append(w[:-1])
+        b_l.append(w[1:])
+        own_l.append(np.full(len(w) - 1, d.id))
+        seg_l.append(np.arange(len(w) - 1))
+    A, B, own, seg = (np.concatenate(v) for v in (a_l, b_l, own_l, seg_l))
+    flat = np.hypot(*(B[:, :2] - A[:, :2]).T) <= 1e-9
+    geoms = np.where(flat, shapely.points(A[:, :2]), shapely.linestrings(np.stack([A[:, :2], B[:, :2]], axis=1)))
+    si, fi = tree.query(geoms, predicate="dwithin", distance=c)
+    lo_z = np.array([f.min_height_m for f in plan.footprints])
+    hi_z = np.array([f.height_m for f in plan.footprints])
+    zmin, zmax = np.minimum(A[si, 2], B[si, 2]), np.maximum(A[si, 2], B[si, 2])
+    gap = np.maximum(np.maximum(lo_z[fi] - zmax, zmin - hi_z[fi]), 0.0)
+    keep = gap < c
+    si, fi = si[keep], fi[keep]
+    if len(si) == 0:
+        return [], math.inf
+    tris = {int(k): _triangles(polys[int(k)]) for k in np.unique(fi)}
+    counts = np.array([len(tris[int(k)]) for k in fi])
+    pair = np.repeat(np.arange(len(si)), counts)
+    tri = np.concatenate([tris[int(k)] for k in fi])
+    dist_rows = np.concatenate([
+        _segment_prism_distance(A[si[pair[k:k + _FOOT_ROWS]]], B[si[pair[k:k + _FOOT_ROWS]]], tri[k:k + _FOOT_ROWS],
+                                lo_z[fi[pair[k:k + _FOOT_ROWS]]], hi_z[fi[pair[k:k + _FOOT_ROWS]]])
+        for k in range(0, len(pair), _FOOT_ROWS)])
+    dist = np.full(len(si), math.inf)
+    np.minimum.at(dist, pair, dist_rows)
+    out: list[Violation] = []
+    worst: dict[tuple[int, int], int] = {}
+    for m in np.nonzero(dist < c - TOL_M)[0]:
+        key = (int(own[si[m]]), int(seg[si[m]]))
+        if key not in worst or dist[m] < dist[worst[key]]:
+            worst[key] = int(m)
+    for (did, s), m in sorted(worst.items()):
+        f = plan.footprints[int(fi[m])]
+        out.append(Violation(did, s, "clearance", float(c - dist[m]),
+                             f"segment {s} passes {dist[m]:.3f} m from building {f.source or int(fi[m])} "
+                             f"(footprint, {f.min_height_m:g}-{f.height_m:g} m), less than clearance_m {c}"))
     return out, float(dist.min())
 
 

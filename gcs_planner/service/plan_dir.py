@@ -1,6 +1,7 @@
 """Write a whole plan directory from a Plan without ever leaving it mixed.
 
-Everything (trajectories.json, plan.png, fleet.json, vehicle-<id>.plan/.waypoints) is rendered in memory first;
+Everything (trajectories.json, plan.png, plan.geojson, plan.kml, fleet.json, vehicle-<id>.plan/.waypoints) is
+rendered in memory first;
 then the files are written atomically, stale vehicle files of an earlier plan are removed, and trajectories.json
 comes last. When the mission export fails, any earlier fleet.json and vehicle files are removed, so the
 directory never pairs new trajectories with an old fleet's missions.
@@ -14,6 +15,7 @@ from pathlib import Path
 
 from gcs_planner.errors import OutputError, PlannerError, PlanningError
 from gcs_planner.files import ensure_dir, write_bytes_atomic, write_text_atomic
+from gcs_planner.gis import GEOJSON_FILE, KML_FILE, plan_geojson_text, plan_kml
 from gcs_planner.mission.fleet_file import FLEET_FILE
 from gcs_planner.planning.trajectories import Plan
 
@@ -41,6 +43,10 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, firmware: str, *, max_items:
     except ValueError as exc:
         raise OutputError(f"{out / TRAJECTORIES_FILE}: the plan holds a value JSON cannot carry: {exc}") from None
     png = _render_png(plan) if plot else None
+    try:
+        gis = {GEOJSON_FILE: plan_geojson_text(plan).encode("utf-8"), KML_FILE: plan_kml(plan)}
+    except ValueError as exc:
+        raise OutputError(f"{out / GEOJSON_FILE}: the plan holds a value GeoJSON cannot carry: {exc}") from None
     export_error = ""
     try:
         from gcs_planner.mission.export import render_plan_dir
@@ -63,6 +69,9 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, firmware: str, *, max_items:
     if png is not None:
         write_bytes_atomic(out / PLOT_FILE, png)
         written.append(PLOT_FILE)
+    for name, data in gis.items():
+        write_bytes_atomic(out / name, data)
+        written.append(name)
     for name, text in mission_files.items():
         if name != FLEET_FILE:
             write_text_atomic(out / name, text)

@@ -1,7 +1,8 @@
 """The city: building heights on a square grid of cells.
 
 Cell (i, j) covers x in [i*cell_m, (i+1)*cell_m) and y in [j*cell_m, (j+1)*cell_m); ``heights_m[i, j]`` is
-always x index i, y index j. Buildings are full-cell prisms from the ground (height 0 = street).
+always x index i, y index j. Buildings are full-cell prisms from the ground (height 0 = street); map footprints
+are put on the grid conservatively (gcs_planner.world.footprints).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs_planner.errors import ScenarioError
+from gcs_planner.world.footprints import rasterise_footprints
 from gcs_planner.world.scenario import CitySpec
 
 
@@ -67,6 +69,8 @@ def generate_city(spec: CitySpec) -> City:
     """
     if spec.heights_csv is not None:
         return City(read_heights_csv(spec.heights_csv), spec.cell_m)
+    if spec.footprints is not None:  # map data: every cell a footprint touches, to its tallest roof
+        return City(rasterise_footprints(spec.footprints, spec.size_cells, spec.cell_m), spec.cell_m)
     n = spec.size_cells
     rng = np.random.default_rng(spec.seed)
     heights = np.zeros((n, n))

@@ -17,6 +17,7 @@ from shapely.validation import explain_validity
 
 from gcs_planner.errors import ScenarioError
 from gcs_planner.geo import Origin
+from gcs_planner.world.footprints import Footprint
 
 Point2 = tuple[float, float]
 Polygon = tuple[Point2, ...]
@@ -24,7 +25,8 @@ Polygon = tuple[Point2, ...]
 
 @dataclass(frozen=True)
 class CitySpec:
-    """How to make the city: generated (size, density, heights, seed) or read from a heights CSV."""
+    """How to make the city: generated (size, density, heights, seed), read from a heights CSV, or rasterised from
+    building footprints (GeoJSON map data, `footprints`)."""
 
     size_cells: int
     cell_m: float
@@ -35,6 +37,7 @@ class CitySpec:
     footprint_max_cells: int = 6
     seed: int = 0
     heights_csv: Path | None = None
+    footprints: tuple[Footprint, ...] | None = None
 
     @property
     def size_m(self) -> float:
@@ -82,10 +85,14 @@ class Scenario:
     limits: Limits
     no_fly_zones: tuple[Polygon, ...] = ()
     fov_deg: float = 20.0
+    area_box_m: tuple[Point2, Point2] | None = None  # map data with an area: the operating area's box
 
     @property
     def area_m(self) -> tuple[Point2, Point2]:
-        """Operating area (and inclusion fence): the city square widened by the margin on every side."""
+        """Operating area (and inclusion fence): the city square widened by the margin on every side (or the map's
+        area box)."""
+        if self.area_box_m is not None:
+            return self.area_box_m
         s = self.city.size_m
         return ((-self.margin_m, -self.margin_m), (s + self.margin_m, s + self.margin_m))
 
@@ -102,6 +109,7 @@ _SECTIONS: dict[str, set[str]] = {
     "fleet": {"drones", "waypoints", "speed_mps", "pads"},
     "limits": {"altitude_min_m", "altitude_max_m", "clearance_m", "separation_m", "deviation_m", "max_path_m"},
     "camera": {"fov_deg"},
+    "map": {"buildings", "no_fly_zones", "pads", "area", "features", "cell_m", "storey_m", "size_cells"},
 }
 _TOP = {"name", "no_fly_zones", *_SECTIONS}
 
@@ -229,7 +237,10 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
         for key in table:
             if key not in keys:
                 raise ScenarioError(f"scenario: unknown key {section}.{key} (known: {', '.join(sorted(keys))})")
-    for section in ("origin", "city", "fleet", "limits"):
+    has_map = "map" in data
+    if has_map and "city" in data:
+        raise ScenarioError("scenario: [city] and [map] cannot both describe the buildings; keep one")
+    for section in ("origin", "map" if has_map else "city", "fleet", "limits"):
         if section not in data:
             raise ScenarioError(f"scenario: missing section [{section}]")
 
@@ -238,7 +249,10 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
         raise ScenarioError(f"scenario: name must be a non-empty string, got {name!r}")
 
     o = data["origin"]
-    origin = Origin(_num(o, "origin", "lat"), _num(o, "origin", "lon"), _num(o, "origin", "alt_amsl_m"))
+    if has_map and "lat" not in o and "lon" not in o:  # the map data places the origin (its south-west corner)
+        origin = Origin(0.0, 0.0, _num(o, "origin", "alt_amsl_m"))
+    else:
+        origin = Origin(_num(o, "origin", "lat"), _num(o, "origin", "lon"), _num(o, "origin", "alt_amsl_m"))
     if not -90.0 <= origin.lat_deg <= 90.0:
         raise ScenarioError(f"scenario: origin.lat {origin.lat_deg} is outside -90..90")
     if not -180.0 <= origin.lon_deg <= 180.0:
@@ -246,12 +260,23 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
     if altitude_problem(origin.alt_amsl_m):
         raise ScenarioError(f"scenario: origin.alt_amsl_m {altitude_problem(origin.alt_amsl_m)}")
 
-    city = _parse_city(data["city"], base_dir)
-
     area = data.get("area", {})
     margin_m = _num(area, "area", "margin_m", 10.0)
     if margin_m < 0:
         raise ScenarioError(f"scenario: area.margin_m must be >= 0, got {margin_m}")
+    map_data = None
+    if has_map:
+        map_data = _parse_map(data["map"], None if "lat" not in o and "lon" not in o else origin, origin.alt_amsl_m,
+                              margin_m, base_dir)
+        origin = map_data.origin
+        if map_data.area_m is not None:
+            if "margin_m" in area:
+                raise ScenarioError("scenario: area.margin_m cannot be combined with map.area (the area file is "
+                                    "the operating area)")
+            margin_m = 0.0
+        city = _map_city(map_data)
+    else:
+        city = _parse_city(data["city"], base_dir)
     if city.size_m + margin_m > MAX_XY_M:
         raise ScenarioError(f"scenario: the operating area (city.size_cells x city.cell_m = {city.size_m:g} m, plus "
                             f"area.margin_m {margin_m:g}) reaches more than {MAX_XY_M:g} m from the origin")
@@ -294,7 +319,17 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
     if problem:
         raise ScenarioError(f"scenario: {problem}")
     pads = _points(f["pads"], "fleet.pads") if "pads" in f else None
+    if map_data is not None and map_data.pads_m:
+        if pads is not None:
+            raise ScenarioError("scenario: pads come from map.pads (or kind = \"pad\" features) or from fleet.pads, "
+                                "not both")
+        pads = map_data.pads_m
+    if map_data is not None and map_data.area_m is not None and pads is None:
+        raise ScenarioError("scenario: map.area needs pads (map.pads or fleet.pads): default pads sit in a margin "
+                            "around the grid, and the area file leaves none")
     (ax0, ay0), (ax1, ay1) = ((-margin_m, -margin_m), (city.size_m + margin_m, city.size_m + margin_m))
+    if map_data is not None and map_data.area_m is not None:
+        (ax0, ay0), (ax1, ay1) = map_data.area_m
     if pads is not None:
         if len(pads) < drones:
             raise ScenarioError(f"scenario: fleet.pads has {len(pads)} pads for {drones} drones (fleet.drones)")
@@ -322,13 +357,53 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
         if problem:
             raise ScenarioError(f"scenario: no_fly_zones[{k}].polygon {problem}")
         zones.append(poly)
+    if map_data is not None:
+        zones += [*map_data.no_fly_zones_m, *map_data.outside_zones_m]
 
     cam = data.get("camera", {})
     fov = _num(cam, "camera", "fov_deg", 20.0)
     if not 0 < fov < 180:
         raise ScenarioError(f"scenario: camera.fov_deg must be in (0, 180), got {fov}")
 
-    return Scenario(name, origin, city, margin_m, fleet, limits, tuple(zones), fov)
+    return Scenario(name, origin, city, margin_m, fleet, limits, tuple(zones), fov,
+                    map_data.area_m if map_data is not None else None)
+
+
+def _parse_map(m: dict[str, Any], origin: Origin | None, alt_amsl_m: float, margin_m: float,
+               base_dir: Path | None) -> Any:
+    """[map]: the GeoJSON files (gcs_planner.world.geojson), read and checked into a MapData."""
+    from gcs_planner.world.geojson import DEFAULT_STOREY_M, FILE_KEYS, MapSpec, read_map
+
+    files = []
+    for key in (*FILE_KEYS, "features"):
+        if key not in m:
+            continue
+        name = m[key]
+        if not isinstance(name, str) or not name:
+            raise ScenarioError(f"scenario: map.{key} must be a file name, got {name!r}")
+        path = Path(name)
+        if not path.is_absolute() and base_dir is not None:
+            path = base_dir / path
+        files.append((FILE_KEYS.get(key), path, key))
+    if not files:
+        raise ScenarioError(f"scenario: [map] names no file (keys: {', '.join((*FILE_KEYS, 'features'))})")
+    cell_m = _num(m, "map", "cell_m")
+    storey_m = _num(m, "map", "storey_m", DEFAULT_STOREY_M)
+    if not 0 < storey_m <= 100:
+        raise ScenarioError(f"scenario: map.storey_m must be within (0, 100] m, got {storey_m}")
+    size = _int(m, "map", "size_cells") if "size_cells" in m else None
+    if size is not None and size < 2:
+        raise ScenarioError(f"scenario: map.size_cells must be >= 2, got {size}")
+    if origin is not None and not (-90.0 <= origin.lat_deg <= 90.0 and -180.0 <= origin.lon_deg <= 180.0):
+        raise ScenarioError(f"scenario: origin ({origin.lat_deg}, {origin.lon_deg}) is outside lat/lon range")
+    spec = MapSpec(tuple(files), cell_m, storey_m, size)
+    return read_map(spec, None if origin is None else (origin.lat_deg, origin.lon_deg), alt_amsl_m, margin_m)
+
+
+def _map_city(map_data: Any) -> CitySpec:
+    hs = [f.height_m for f in map_data.footprints] or [0.0]
+    return CitySpec(size_cells=map_data.size_cells, cell_m=map_data.cell_m, density=0.0, height_min_m=min(hs),
+                    height_max_m=max(hs), footprints=map_data.footprints)
 
 
 def _parse_city(c: dict[str, Any], base_dir: Path | None) -> CitySpec:
