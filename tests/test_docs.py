@@ -66,11 +66,13 @@ def _commands() -> list[tuple[str, str]]:
 
 
 def _quoted_bench_commands() -> set[str]:
-    """Every `gcs-planner bench ... --out docs/bench/...` quoted in backticks (may be wrapped over lines)."""
+    """Every `gcs-planner bench ... --out docs/bench/...` (or another benchmark module's) quoted in backticks (may
+    be wrapped over lines)."""
     found = set()
     for doc in DOCS:
         text = doc.read_text(encoding="utf-8")
-        for m in re.finditer(r"`((?:gcs-planner bench|python -m gcs_planner\.planning\.paper\.table)[^`]*)`", text):
+        for m in re.finditer(r"`((?:gcs-planner bench|python -m gcs_planner\.planning\.paper\.table"
+                             r"|python -m gcs_planner\.server\.loadtest)[^`]*)`", text):
             if "--out docs/bench/" in m.group(1):
                 found.add(" ".join(m.group(1).split()))
     return found

@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "upload": ("gcs_planner.cli.upload_cmd", "upload a plan directory to N vehicles over MAVLink"),
     "fly": ("gcs_planner.cli.fly_cmd", "plan, start a simulated fleet, upload, fly and report (the main job)"),
     "bench": ("gcs_planner.cli.bench_cmd", "benchmarks: planners side by side, or uploads to a stub fleet"),
+    "serve": ("gcs_planner.cli.serve_cmd", "the planner service: a JSON API and a web console (127.0.0.1 by default)"),
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
