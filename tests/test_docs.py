@@ -198,3 +198,19 @@ def test_sync_fills_empty_blocks_without_touching_the_text_between(tmp_path: Pat
     assert "prose between" in text and "end" in text and "stale" not in text
     assert embedded_records(text) == [("a/bench.md", "| a |\n|---|\n| 1 |"), ("b/bench.md", "| b |\n|---|\n| 2 |")]
     assert not sync_records(doc, root=tmp_path)  # idempotent
+
+
+def test_every_package_folder_has_its_docs_page_and_readme_row() -> None:
+    """docs/ covers every package folder: each is named in README's layout, in docs/architecture.md and in the
+    docs index (docs/README.md) beside the page that describes it."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    architecture = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
+    index = (ROOT / "docs" / "README.md").read_text(encoding="utf-8")
+    folders = sorted(p.name for p in (ROOT / "gcs_planner").iterdir()
+                     if p.is_dir() and (p / "__init__.py").is_file())
+    assert len(folders) >= 8
+    for name in folders:
+        path = f"gcs_planner/{name}/"
+        assert path in readme, f"README.md's layout does not name {path}"
+        assert path in architecture, f"docs/architecture.md does not name {path}"
+        assert path in index or f"`{name}/" in index, f"docs/README.md does not point at a page for {path}"

@@ -98,3 +98,25 @@ def test_error_in_answer_to_the_last_item_is_unconfirmed_not_a_refusal() -> None
     mid.receive(MissionRequest(0, M), 0.1)
     mid.receive(MissionAck(MissionResult.ERROR, M), 0.2)
     assert mid.result is not None and mid.result.result == "ERROR" and mid.result.seq == 0
+
+
+def test_late_answers_to_a_resent_last_item_do_not_fail_the_read_back() -> None:
+    """The last item went out twice (its answer was slow); the first copy's ACCEPTED ends the upload and the
+    second copy's answer (ArduPilot: ERROR, the transfer being over) arrives during the read-back of the same
+    list. The read-back knows one such answer is owed and ignores it; a second ERROR is the vehicle's refusal."""
+    from gcs_planner.protocol.messages import MissionItemMessage as Item
+    from gcs_planner.protocol.transfer import Download
+
+    up = _upload(n=2)
+    up.start(0.0)
+    up.receive(MissionRequest(0, M), 0.1)
+    up.receive(MissionRequest(1, M), 0.2)
+    assert up.poll(0.2 + 0.5) == (Item(up.items[1]),)  # our timeout: the last item again
+    up.receive(MissionAck(MissionResult.ACCEPTED, M), 0.75)
+    assert up.result is not None and up.result.ok and up.result.unanswered_copies == 1
+    down = Download(M, TransferConfig(timeout_s=0.5, retries=3), stale_acks=up.result.unanswered_copies)
+    down.start(1.0)
+    down.receive(MissionAck(MissionResult.ERROR, M), 1.01)  # the late answer to the second copy
+    assert not down.done and down.stale_acks_ignored == 1
+    down.receive(MissionAck(MissionResult.ERROR, M), 1.02)  # one more than owed: a refusal
+    assert down.result is not None and down.result.result == "ERROR"

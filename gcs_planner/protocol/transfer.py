@@ -114,6 +114,10 @@ class TransferResult:
     out_of_sequence: int = 0
     restarts: int = 0
     sent: int = 0  # every message we sent
+    # Copies of an upload's last message still unanswered when it ended: their answers may come after the end
+    # (ArduPilot answers each with MISSION_ACK ERROR, PX4 with the ACK again). The read-back that follows
+    # must not take them for its own.
+    unanswered_copies: int = 0
 
 
 @dataclass(frozen=True)
@@ -273,7 +277,7 @@ class _Transfer:
             reason=reason, items=items, opaque_id=self._opaque_id, retries=self._retries_used,
             elapsed_s=now_s - (now_s if self._started_s is None else self._started_s),
             out_of_sequence=self._out_of_sequence, restarts=int(getattr(self, "restarts", 0)),
-            sent=self._sent_count)
+            sent=self._sent_count, unanswered_copies=int(getattr(self, "_unanswered_copies", 0)))
 
     def _quiet(self, now_s: float) -> tuple[ProtocolMessage, ...] | None:
         """Called at each of our timeouts before the stall bound: messages to try another way, or None."""
@@ -444,6 +448,8 @@ class Upload(_Transfer):
 
     def _on_ack(self, msg: MissionAck, now_s: float) -> tuple[ProtocolMessage, ...] | None:
         self._opaque_id = msg.opaque_id
+        if self._last_sent == len(self.items) - 1:
+            self._unanswered_copies = max(0, len(self._sends) - 1)  # this ACK answers one copy of the last item
         if msg.result == MissionResult.ACCEPTED:
             if self._highest_requested < len(self.items) - 1:
                 # An ACCEPTED before the last item was asked for is never success, read-back or not: the vehicle
@@ -503,10 +509,14 @@ class Download(_Transfer):
     kind = "download"
 
     def __init__(self, mission_type: int, config: TransferConfig | None = None,
-                 timer: RoundTripTimer | None = None) -> None:
+                 timer: RoundTripTimer | None = None, stale_acks: int = 0) -> None:
+        """`stale_acks`: ERROR acks still owed to the upload just before (TransferResult.unanswered_copies), to
+        be ignored rather than taken for the vehicle refusing this download."""
         super().__init__(mission_type, config, timer)
         self._count_n: int | None = None
         self._received: list[MissionItem] = []
+        self._stale_acks = max(0, int(stale_acks))
+        self.stale_acks_ignored = 0
 
     def _count(self) -> int:
         return self._count_n or 0
@@ -557,6 +567,11 @@ class Download(_Transfer):
             if len(self._received) == self._count_n:
                 return self._complete(now_s)
             return self._out((MissionRequest(self._expected(), self.mission_type),), now_s, fresh=True)
+        if isinstance(msg, MissionAck) and msg.result == MissionResult.ERROR and self._stale_acks:
+            self._stale_acks -= 1  # ArduPilot's answer to a late copy of the last item we uploaded
+            self.stale_acks_ignored += 1
+            self._heard = True
+            return None
         if isinstance(msg, MissionAck) and msg.result != MissionResult.ACCEPTED:
             self._finish(now_s, False, result_name(msg.result), seq=self._timeout_seq(),
                          reason=_error_reason(msg.result, None) + " (during download)")

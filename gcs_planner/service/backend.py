@@ -208,7 +208,7 @@ class NativeBackend:
 
     def _readback(self, sess: VehicleSession, mtype: int, items: tuple[MissionItem, ...], firmware: str,
                   up: TransferResult, transfers: list[TransferSummary]) -> None:
-        down = sess.run(Download(mtype, self._config(), timer=sess.timer))
+        down = sess.run(Download(mtype, self._config(), timer=sess.timer, stale_acks=up.unanswered_copies))
         transfers.append(_summary(down))
         if not down.ok:
             raise _Rejected(down.result, f"read-back failed: {down.reason}", mtype, down.seq)
