@@ -105,7 +105,7 @@ class MissionServer:
         self.statustexts: list[str] = []  # refusals to announce (the vehicle sends and clears them)
         self.counters: dict[str, int] = {"ignored_not_partner": 0, "ignored_unexpected": 0,
                                          "ignored_wrong_seq": 0, "rerequests": 0, "ignored_broadcast": 0,
-                                         "items_while_idle": 0}
+                                         "items_while_idle": 0, "denied_while_receiving": 0}
 
     # ---------------------------------------------------------------- helpers
     def home_item(self) -> Item:
@@ -322,6 +322,10 @@ class MissionServer:
         if mission_type not in (0, 1, 2):
             return self._refuse(addr, partner, mission_type, Result.UNSUPPORTED,
                                 f"mission type {mission_type} not supported", direction="download")
+        if self.profile == "ardupilot" and self.uploads.get(mission_type) is not None:
+            # ArduPilot DENIES a download of a list it is receiving (until that upload completes or is cancelled)
+            self.counters["denied_while_receiving"] += 1
+            return [self._ack(addr, partner, mission_type, Result.DENIED)]
         items = self.stores[mission_type]
         last = self.transfers[-1] if self.transfers else None
         if not (last and last["direction"] == "download" and last["result"] == "PENDING"
@@ -333,6 +337,9 @@ class MissionServer:
 
     def _on_request(self, seq: int, mission_type: int, partner: tuple[int, int], addr: Addr) -> list[Out]:
         if self.uploads.get(mission_type) is not None:
+            if self.profile == "ardupilot":
+                self.counters["denied_while_receiving"] += 1
+                return [self._ack(addr, partner, mission_type, Result.DENIED)]
             self.counters["ignored_unexpected"] += 1
             return []
         items = self.stores.get(mission_type)

@@ -120,3 +120,27 @@ def test_late_answers_to_a_resent_last_item_do_not_fail_the_read_back() -> None:
     assert not down.done and down.stale_acks_ignored == 1
     down.receive(MissionAck(MissionResult.ERROR, M), 1.02)  # one more than owed: a refusal
     assert down.result is not None and down.result.result == "ERROR"
+
+
+def test_a_download_refused_because_the_vehicle_is_receiving_is_asked_again() -> None:
+    """A late duplicate of our MISSION_COUNT starts a phantom upload on ArduPilot after ours ended: it DENIES
+    downloads meanwhile and cancels the phantom after 8 s. The read-back waits and asks again, a bounded number
+    of times; the list is read from the start."""
+    from gcs_planner.protocol.messages import MissionRequestList
+    from gcs_planner.protocol.transfer import MAX_BUSY_RESTARTS, Download
+
+    down = Download(M, TransferConfig(timeout_s=0.5, retries=3))
+    assert down.start(0.0) == (MissionRequestList(M),)
+    assert down.receive(MissionAck(MissionResult.DENIED, M), 0.1) == ()
+    assert not down.done and down.deadline_s is not None and down.deadline_s >= 0.1 + 1.2 - 1e-9
+    assert down.poll(down.deadline_s) == (MissionRequestList(M),)  # asked again after the vehicle's retry period
+    assert down.receive(MissionAck(MissionResult.OPERATION_CANCELLED, M), 1.5) == (MissionRequestList(M),)
+    down.receive(MissionCount(1, M), 1.6)
+    item = bench_mission(1)[0]
+    down.receive(MissionItemMessage(item), 1.7)
+    assert down.result is not None and down.result.ok and down.busy_restarts == 2
+    stubborn = Download(M, TransferConfig(timeout_s=0.5, retries=3))
+    stubborn.start(0.0)
+    for k in range(MAX_BUSY_RESTARTS + 1):
+        stubborn.receive(MissionAck(MissionResult.DENIED, M), 0.1 + k)
+    assert stubborn.result is not None and stubborn.result.result == "DENIED"

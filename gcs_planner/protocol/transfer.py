@@ -59,6 +59,7 @@ DEFAULT_NO_SPACE_RETRY_S = 0.5
 # After ArduPilot's INVALID_SEQUENCE for a re-sent item (it has the item; its request for the next was lost) we
 # wait for its own re-request (every 1 s) instead of sending the same item again and again.
 VEHICLE_REREQUEST_WAIT_S = 1.2
+MAX_BUSY_RESTARTS = 10  # a download asked again at most this often while the vehicle says it is receiving
 
 _RESULT_TEXT = {
     MissionResult.ERROR: "generic error",
@@ -517,6 +518,7 @@ class Download(_Transfer):
         self._received: list[MissionItem] = []
         self._stale_acks = max(0, int(stale_acks))
         self.stale_acks_ignored = 0
+        self.busy_restarts = 0  # downloads asked again because the vehicle was receiving (DENIED / CANCELLED)
 
     def _count(self) -> int:
         return self._count_n or 0
@@ -571,6 +573,22 @@ class Download(_Transfer):
             self._stale_acks -= 1  # ArduPilot's answer to a late copy of the last item we uploaded
             self.stale_acks_ignored += 1
             self._heard = True
+            return None
+        busy = (MissionResult.OPERATION_CANCELLED, MissionResult.DENIED)
+        if isinstance(msg, MissionAck) and msg.result in busy and self.busy_restarts < MAX_BUSY_RESTARTS:
+            # The vehicle is, or was until now, receiving an upload of this list: a late duplicate of our own
+            # MISSION_COUNT starts one on ArduPilot after our upload ended; it DENIES downloads meanwhile and
+            # cancels that upload after 8 s. Nothing is wrong with the list: ask again, from the start (DENIED:
+            # after the vehicle's own retry period; CANCELLED: now).
+            self.busy_restarts += 1
+            self._count_n, self._received = None, []
+            self._heard = True
+            self._progress(now_s)
+            self._sends, self._loss_timer = [], False
+            if msg.result == MissionResult.OPERATION_CANCELLED:
+                self._arm(now_s)
+                return self._out((MissionRequestList(self.mission_type),), now_s, fresh=True)
+            self.deadline_s = now_s + max(self.timer.rto_s, VEHICLE_REREQUEST_WAIT_S)
             return None
         if isinstance(msg, MissionAck) and msg.result != MissionResult.ACCEPTED:
             self._finish(now_s, False, result_name(msg.result), seq=self._timeout_seq(),
