@@ -164,7 +164,9 @@ def _check_invariants(sc: Scenario, out: Outcome) -> None:
             assert v.result == "ACCEPTED"
             assert _same_items(out.mission, stored), f"{sc.name}: vehicle {k} reported accepted, holds other items"
             kinds = [(t.direction, t.result) for t in v.transfers]
-            assert ("upload", "ACCEPTED") in kinds and ("download", "ACCEPTED") in kinds, kinds  # read back
+            # uploaded (or its ACK lost and ArduPilot's ERROR for the re-sent last item: UNCONFIRMED), read back
+            assert (("upload", "ACCEPTED") in kinds or ("upload", "UNCONFIRMED") in kinds) and \
+                ("download", "ACCEPTED") in kinds, kinds
         else:
             assert v.result in LINK_FAILURES, f"{sc.name}: vehicle {k}: unexpected failure {v.result}: {v.reason}"
             assert v.reason and any(w in v.reason.lower() for w in ("within", "cancel", "timed out",
