@@ -395,8 +395,8 @@ def test_download_timeouts_rerequest_then_fail() -> None:
 def test_download_error_ack_from_vehicle() -> None:
     d = Download(M)
     d.start(0.0)
-    d.receive(MissionAck(MissionResult.OPERATION_CANCELLED, M), 0.1)
-    assert d.result is not None and d.result.result == "OPERATION_CANCELLED" and not d.result.ok
+    d.receive(MissionAck(MissionResult.UNSUPPORTED, M), 0.1)  # (DENIED / CANCELLED: the vehicle is busy, asked again)
+    assert d.result is not None and d.result.result == "UNSUPPORTED" and not d.result.ok
 
 
 def test_clear_ok_error_and_timeout() -> None:
