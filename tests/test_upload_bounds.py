@@ -21,7 +21,9 @@ from gcs_planner.service.results import UploadOptions
 @pytest.mark.parametrize("extra", [["--timeout-ms", "inf"], ["--timeout-ms", "nan"], ["--timeout-ms", "1e12"],
                                    ["--flight-timeout-s", "nan"], ["--flight-timeout-s", "inf"],
                                    ["--flight-timeout-s", "0"], ["--retries", "1000000"],
-                                   ["--feasibility-wait-ms", "nan"], ["--feasibility-wait-ms", "inf"]])
+                                   ["--feasibility-wait-ms", "nan"], ["--feasibility-wait-ms", "inf"],
+                                   ["--stall-s", "nan"], ["--stall-s", "inf"], ["--stall-s", "0"],
+                                   ["--stall-s", "1e6"]])
 def test_unbounded_cli_knobs_are_refused(tmp_path: Path, extra: list[str]) -> None:
     p = argparse.ArgumentParser()
     add_arguments(p)
@@ -37,7 +39,7 @@ def test_upload_cli_with_infinite_timeout_exits_2_at_once(tmp_path: Path, capsys
 
 
 @pytest.mark.parametrize("field", ["timeout_s", "heartbeat_timeout_s", "capability_timeout_s", "no_space_wait_s",
-                                   "feasibility_wait_s"])
+                                   "feasibility_wait_s", "stall_s"])
 def test_upload_options_refuse_non_finite_waits(field: str) -> None:
     for bad in (math.inf, math.nan, -1.0):
         with pytest.raises(FileFormatError, match=field):
