@@ -59,7 +59,8 @@ DEFAULT_NO_SPACE_RETRY_S = 0.5
 # After ArduPilot's INVALID_SEQUENCE for a re-sent item (it has the item; its request for the next was lost) we
 # wait for its own re-request (every 1 s) instead of sending the same item again and again.
 VEHICLE_REREQUEST_WAIT_S = 1.2
-MAX_BUSY_RESTARTS = 10  # a download asked again at most this often while the vehicle says it is receiving
+MAX_BUSY_RESTARTS = 30  # a download asked again at most this often while the vehicle says it is receiving (ArduPilot
+# cancels a phantom upload after 8 s; asked every >= 1.2 s this is >= 36 s)
 
 _RESULT_TEXT = {
     MissionResult.ERROR: "generic error",
