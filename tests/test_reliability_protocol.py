@@ -118,7 +118,10 @@ def test_late_answers_to_a_resent_last_item_do_not_fail_the_read_back() -> None:
     down.start(1.0)
     down.receive(MissionAck(MissionResult.ERROR, M), 1.01)  # the late answer to the second copy
     assert not down.done and down.stale_acks_ignored == 1
-    down.receive(MissionAck(MissionResult.ERROR, M), 1.02)  # one more than owed: a refusal
+    down.receive(MissionAck(MissionResult.ERROR, M), 1.02)  # before the COUNT: also a late one (link duplicate)
+    assert not down.done and down.stale_acks_ignored == 2
+    down.receive(MissionCount(2, M), 1.03)
+    down.receive(MissionAck(MissionResult.ERROR, M), 1.04)  # once the list is being read, none is owed: refusal
     assert down.result is not None and down.result.result == "ERROR"
 
 

@@ -570,8 +570,11 @@ class Download(_Transfer):
             if len(self._received) == self._count_n:
                 return self._complete(now_s)
             return self._out((MissionRequest(self._expected(), self.mission_type),), now_s, fresh=True)
-        if isinstance(msg, MissionAck) and msg.result == MissionResult.ERROR and self._stale_acks:
-            self._stale_acks -= 1  # ArduPilot's answer to a late copy of the last item we uploaded
+        if isinstance(msg, MissionAck) and msg.result == MissionResult.ERROR and (self._stale_acks
+                                                                                or self._count_n is None):
+            # (before its MISSION_COUNT: ArduPilot never answers REQUEST_LIST with ERROR; this is its answer to a
+            # copy of our last uploaded item that the link duplicated after the upload ended)
+            self._stale_acks = max(0, self._stale_acks - 1)  # ArduPilot's answer to a late copy of our last item
             self.stale_acks_ignored += 1
             self._heard = True
             return None
