@@ -49,8 +49,9 @@ def test_fleet_accepted_read_back_and_flown(tmp_path: Path, profile: str) -> Non
         assert sv["flight"]["completed"] and sv["flight"]["breaches"] == 0
     saved = json.loads((tmp_path / "report.json").read_text())
     assert saved["ok"] is True and len(saved["fleet"]["vehicles"]) == 3
-    for name in ("trajectories.json", "plan.png", "fleet.json", "vehicle-0.plan", "vehicle-2.waypoints"):
+    for name in ("trajectories.json", "fleet.json", "vehicle-0.plan", "vehicle-2.waypoints"):
         assert (tmp_path / name).is_file()
+    assert not (tmp_path / "plan.png").exists()  # drawn only on request (--png)
 
 
 @pytest.mark.parametrize("profile,result", [("ardupilot", "INVALID_PARAM7"), ("px4", "FEASIBILITY")])
@@ -152,7 +153,7 @@ def test_upload_cli_refuses_unverified_plan_and_bad_input(tmp_path: Path, capsys
 def test_fly_cli_default_scenario_from_another_directory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                          capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.chdir(tmp_path)  # the default scenario must be found beside the package, not only in the cwd
-    code = main(["fly", "--out", str(tmp_path / "run"), "--json"])
+    code = main(["fly", "--out", str(tmp_path / "run"), "--json", "--png"])
     out = json.loads(capsys.readouterr().out)
     assert out["scenario"] == "paper-5" and out["fleet"]["all_accepted"] is True
     assert code == (0 if out["ok"] else 1)

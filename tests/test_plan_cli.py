@@ -37,7 +37,7 @@ def _open_scenario(tmp_path: Path) -> Path:
 
 def test_plan_writes_directory_and_reports_unverified(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "p5"
-    rc = main(["plan", str(MISSIONS / "paper-5.toml"), "--out", str(out), "--method", "reference"])
+    rc = main(["plan", str(MISSIONS / "paper-5.toml"), "--out", str(out), "--method", "reference", "--png"])
     text = capsys.readouterr().out
     assert rc == 1  # the naive flight clips buildings: written, but not verified
     assert "verified: NO" in text
@@ -129,3 +129,13 @@ def test_metrics_on_a_straight_flight() -> None:
     plan2 = Plan("m", "m", plan.origin, 2.0, plan.heights_m, plan.limits, 5.0, plan.area_m, (), (twice,))
     area2, _, paper2 = coverage(plan2, 20.0)
     assert paper2 == pytest.approx(2 * paper) and area2 == pytest.approx(area)
+
+
+def test_plan_png_only_on_request_and_a_stale_one_goes(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "p"
+    assert main(["plan", str(MISSIONS / "paper-5.toml"), "--out", str(out), "--method", "reference", "--png"]) == 1
+    assert (out / "plan.png").is_file()
+    assert main(["plan", str(MISSIONS / "paper-5.toml"), "--out", str(out), "--method", "reference"]) == 1
+    # not drawn this time: the earlier plan's picture must not stand beside the new trajectories
+    assert not (out / "plan.png").exists() and (out / "trajectories.json").is_file()
+    assert "plan.png" in capsys.readouterr().out  # named as removed

@@ -1,7 +1,8 @@
 """`gcs-planner fly [SCENARIO]`: plan, start an embedded simulated fleet on the pads, upload, fly, report.
 
-Writes DIR/trajectories.json, plan.png, fleet.json, vehicle-<id>.plan/.waypoints and report.json (default DIR
-out/fly-<scenario>). Exit 0 only if every vehicle accepted and completed its flight, 1 otherwise, 2 bad input.
+Writes DIR/trajectories.json, plan.geojson, plan.kml, fleet.json, vehicle-<id>.plan/.waypoints, report.json and
+(with --png) plan.png (default DIR out/fly-<scenario>). Exit 0 only if every vehicle accepted and completed its
+flight, 1 otherwise, 2 bad input.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(../shared/ardupilot/arducopter or $GCS_ARDUCOPTER) [stub]")
     parser.add_argument("--speedup", type=float, default=None,
                         help="simulated time / real time [stub 50, arducopter 5]")
+    parser.add_argument("--png", action="store_true", help="also draw plan.png (~0.5 s more, matplotlib)")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
@@ -36,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     with progress_bar(None, "planning, uploading, flying", not args.json) as step:
         speedup = args.speedup if args.speedup is not None else (5.0 if args.sim == "arducopter" else 50.0)
         report = fly(args.scenario, args.out, method=args.method, profile=args.profile, speedup=speedup,
-                     progress=step, sim=args.sim)
+                     progress=step, sim=args.sim, plot=args.png)
     if args.json:
         print(json.dumps(report.to_json(), indent=1, default=str))
         return 0 if report.ok else 1
@@ -55,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     if report.fleet.flown and not report.separation_ok:
         print("WARNING: the fleet flew closer than the scenario's separation: the vehicles did not keep the "
               "plan's timeline (see report.json fleet.figures)")
-    print(f"wrote {report.out_dir}/: trajectories.json, plan.png, fleet.json, vehicle-*.plan, "
-          f"vehicle-*.waypoints, {REPORT_FILE}")
+    print(f"wrote {report.out_dir}/: trajectories.json, {'plan.png, ' if args.png else ''}fleet.json, "
+          f"vehicle-*.plan, vehicle-*.waypoints, {REPORT_FILE}")
     print("fly: ok" if report.ok else "fly: NOT all vehicles accepted and completed")
     return 0 if report.ok else 1

@@ -1,8 +1,8 @@
 """`gcs-planner plan SCENARIO --out DIR`: plan, verify, and write the plan directory.
 
-Writes DIR/trajectories.json, DIR/plan.png and (when the mission export is built) fleet.json and the per-vehicle
-.plan / .waypoints files. Exit 0 if the plan passed the independent verifier, 1 if it was written but not
-verified (the files say so: metrics.verified = false), 2 on bad input.
+Writes DIR/trajectories.json, plan.geojson, plan.kml, (with --png) plan.png and (when the mission export is
+built) fleet.json and the per-vehicle .plan / .waypoints files. Exit 0 if the plan passed the independent
+verifier, 1 if it was written but not verified (the files say so: metrics.verified = false), 2 on bad input.
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="trsco", choices=list(METHODS), help="planning method [trsco]")
     parser.add_argument("--firmware", default="ardupilot", choices=["ardupilot", "px4"],
                         help="mission profile of the exported .plan/.waypoints files [ardupilot]")
+    parser.add_argument("--png", action="store_true",
+                        help="also draw plan.png (top and 3-D views; ~0.5 s more, matplotlib)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -64,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         outcome = plan_scenario_full(scenario, args.method, firmware=args.firmware)
     plan = outcome.plan
     # rendered in memory, then written with trajectories.json last; a failed export leaves no stale fleet files
-    written = write_plan_dir(plan, out, args.firmware)
+    written = write_plan_dir(plan, out, args.firmware, plot=args.png)
     files = list(written.files)
     export_failed = bool(written.export_error)
     export_note = f"mission export failed: {written.export_error}" if export_failed else ""

@@ -94,8 +94,9 @@ def plan_for(scenario_path: Path | None, method: str, progress: Callable[[Any], 
 def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, method: str = "trsco",
         profile: str = Firmware.ARDUPILOT, speedup: float = 200.0, options: UploadOptions | None = None,
         plan: Plan | None = None, stub: Mapping[str, Any] | None = None, flight_timeout_s: float | None = None,
-        progress: ProgressFn | None = None, stub_process: bool = True, sim: str = SIM_STUB) -> FlyReport:
-    """Plan (or take `plan`), write DIR (trajectories.json, plan.png, fleet.json, .plan, .waypoints), start a
+        progress: ProgressFn | None = None, stub_process: bool = True, sim: str = SIM_STUB,
+        plot: bool = False) -> FlyReport:
+    """Plan (or take `plan`), write DIR (trajectories.json, fleet.json, .plan, .waypoints; plan.png if `plot`), start a
     simulated fleet with each vehicle on its pad (`sim`: "stub", the fast sitl_stub, or "arducopter", one real
     ArduCopter SITL per vehicle from ../shared/ardupilot/), upload, fly, write DIR/report.json.
 
@@ -119,7 +120,7 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out {out} exists and is not a directory")
     ensure_dir(out)
-    written = write_plan_dir(plan, out, profile)  # in memory first, trajectories.json last, no stale files
+    written = write_plan_dir(plan, out, profile, plot=plot)  # in memory first, trajectories.json last, no stale files
     if plan.metrics is None or plan.metrics.verified is not True:
         raise PlanningError(f"the plan for {name!r} did not pass the independent verifier; written to {out} but "
                             f"never uploaded or flown (see gcs-planner verify {out})")

@@ -36,7 +36,10 @@ class WrittenPlanDir:
 def write_plan_dir(plan: Plan, out_dir: str | Path, firmware: str, *, max_items: int | None = None,
                    plot: bool = True) -> WrittenPlanDir:
     """Render then write the plan directory; OutputError when it cannot be written, the export's PlannerError
-    is reported in `export_error` (trajectories.json and plan.png are still written: they say why)."""
+    is reported in `export_error` (trajectories.json and plan.png are still written: they say why).
+
+    `plot`: draw plan.png (matplotlib: ~0.5 s of import and drawing, so the CLI draws it only on request); when
+    not drawn, an earlier plan's plan.png is removed."""
     out = Path(out_dir)
     try:
         traj = json.dumps(plan.to_json(), indent=1, allow_nan=False) + "\n"
@@ -59,6 +62,8 @@ def write_plan_dir(plan: Plan, out_dir: str | Path, firmware: str, *, max_items:
     removed: list[str] = []
     if not mission_files and (out / FLEET_FILE).exists():
         stale.insert(0, FLEET_FILE)  # first: an old fleet.json must not outlive its missions
+    if png is None and (out / PLOT_FILE).exists():
+        stale.append(PLOT_FILE)  # an earlier plan's picture must not stand beside these trajectories
     for name in stale:
         try:
             (out / name).unlink(missing_ok=True)
