@@ -30,10 +30,10 @@ import numpy as np
 from gcs_planner.errors import PlanningError
 from gcs_planner.flight.params import ARDUCOPTER, MotionParams
 from gcs_planner.flight.path import Shape, shape_of, takeoff_geometry, thin_path
-from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, sync_arrival_s
+from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, sync_arrival_s, thin
 from gcs_planner.planning.timed import interval_distances
 from gcs_planner.planning.trajectories import DroneFlight, DroneTrajectory, FlightPlan, Plan
-from gcs_planner.planning.verify import VerifyReport, Violation, verify_plan
+from gcs_planner.planning.verify import DroneVerdicts, VerifyReport, Violation, verify_plan
 
 MODEL = "arducopter-wpnav-scurve"
 MERGE_TOL_M = 0.25  # a dropped waypoint lies this close (3-D) to its leg
@@ -106,14 +106,26 @@ def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str =
     cruise = float(plan.speed_mps)
     report: VerifyReport | None = None
     flights: list[ModelledFlight] = []
+    # a mending round changes one or two drones: the others' modelled flights, samples and single-drone verdicts
+    # are the same as in the round before, so they are kept by their mission path (and trajectory) and reused
+    modelled: dict[MissionPath, tuple[ModelledFlight, Track]] = {}
+    verdicts: DroneVerdicts = {}
+
+    def flight_of(path: MissionPath) -> tuple[ModelledFlight, Track]:
+        if path not in modelled:
+            fl = ModelledFlight(path, params)
+            modelled[path] = (fl, fl.samples(TRACK_STEP_S))
+        return modelled[path]
+
     for _round in range(MAX_ROUNDS):
         # arrival at each sync waypoint (the hold does not change it), then one common departure
         arrivals = [sync_arrival_s(_path(dr, cruise, 0.0, tol_m), params) for dr in drones]
         depart = max(arrivals) + SYNC_MIN_HOLD_S
-        flights = [ModelledFlight(_path(dr, cruise, float(math.ceil(depart + dr.extra_wait_s - a - 1e-6)), tol_m),
-                                  params) for dr, a in zip(drones, arrivals, strict=True)]
-        tracks = [fl.samples(TRACK_STEP_S) for fl in flights]
-        report = verify_plan(_flown_plan(plan, tracks), flown=True)
+        pairs = [flight_of(_path(dr, cruise, float(math.ceil(depart + dr.extra_wait_s - a - 1e-6)), tol_m))
+                 for dr, a in zip(drones, arrivals, strict=True)]
+        flights = [fl for fl, _ in pairs]
+        tracks = [tr for _, tr in pairs]
+        report = verify_plan(_flown_plan(plan, tracks), flown=True, memo=verdicts)
         need = _separation_shortfall(plan, tracks, margin_m)
         if report.ok and need is None:
             break
@@ -122,7 +134,9 @@ def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str =
     assert report is not None
     out = []
     for dr, fl in zip(drones, flights, strict=True):
-        times, pts = fl.track(TRACK_STEP_S, TRACK_TOL_M)
+        keys, samples = flight_of(fl.path)[1]
+        kept = thin(keys, samples, TRACK_TOL_M)  # = fl.track(TRACK_STEP_S, TRACK_TOL_M), from the kept samples
+        times, pts = keys[kept], samples[kept]
         cap = None
         if dr.capture is not None:
             cap = (dr.index.index(dr.capture[0]), dr.index.index(dr.capture[1]))
@@ -131,7 +145,7 @@ def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str =
             cruise_mps=cruise, capture=cap, reach_s=tuple(float(r) for r in fl.reach_s),
             land_start_s=float(fl.land_start_s), touchdown_s=float(fl.touchdown_s), disarm_s=float(fl.disarm_s),
             track_times_s=tuple(float(t) for t in times), track_m=tuple(tuple(map(float, p)) for p in pts)))
-    tolerance = start_tolerance_s([fl.samples(TRACK_STEP_S) for fl in flights], plan.limits.separation_m)
+    tolerance = start_tolerance_s([flight_of(fl.path)[1] for fl in flights], plan.limits.separation_m)
     return FlightPlan(firmware=firmware, model=MODEL, motion=params.to_json(), drones=tuple(out), verified=report.ok,
                       min_separation_m=report.min_separation_m, min_clearance_m=report.min_clearance_m,
                       violations=tuple(f"drone {v.drone_id} {v.kind}: {v.detail}" for v in report.violations[:10]),

@@ -36,7 +36,7 @@ checks (pad, band at a waypoint, deviation, area) and -1 for whole-flight checks
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -89,22 +89,45 @@ class VerifyReport:
                 "min_clearance_m": fin(self.min_clearance_m), "min_separation_m": fin(self.min_separation_m)}
 
 
-def verify_plan(plan: Plan, *, flown: bool = False) -> VerifyReport:
+DroneVerdicts = dict[tuple[Any, ...], tuple[list[Violation], float]]
+
+
+def verify_plan(plan: Plan, *, flown: bool = False, memo: DroneVerdicts | None = None) -> VerifyReport:
     """Check every rule above on the whole flight of every drone; never raises for an unsafe plan.
 
     `flown`: the trajectories are a modelled flight (densely sampled motion, gcs_planner.flight), not waypoints
     to fly: the samples of the vertical climb and descent at the pad may be below the band, the speed cap is on
     the horizontal speed (as a vehicle's cruise speed is; it climbs at its own rate on top) and the slowest-leg
-    rule does not apply (a vehicle speeding up from rest is slower than any leg's floor)."""
+    rule does not apply (a vehicle speeding up from rest is slower than any leg's floor).
+
+    `memo`: the single-drone rules' verdicts (waypoints, band, speed, area, clearance, footprints) by the drone's
+    exact trajectory, for a caller that verifies variants of one plan (same world and limits) where most drones
+    do not change between calls (flight.fit's mending rounds). The same verdicts, computed once per trajectory."""
     out: list[Violation] = []
-    for d in plan.drones:
-        out += _check_waypoints(plan, d.id, d.pad_m, np.asarray(d.waypoints_m, float), np.asarray(d.times_s, float),
-                                d.presets_m, flown)
-    clear_v, min_clear = _check_clearance(plan)
-    foot_v, min_foot = _check_footprints(plan)
+    if memo is None:
+        for d in plan.drones:
+            out += _check_waypoints(plan, d.id, d.pad_m, np.asarray(d.waypoints_m, float),
+                                    np.asarray(d.times_s, float), d.presets_m, flown)
+        clear_v, min_clear = _check_clearance(plan)
+        foot_v, min_foot = _check_footprints(plan)
+        out += clear_v + foot_v
+        min_clear = min(min_clear, min_foot)
+    else:
+        min_clear = math.inf
+        for d in plan.drones:
+            w, t = np.asarray(d.waypoints_m, float), np.asarray(d.times_s, float)
+            key = (d.id, d.pad_m, flown, w.tobytes(), t.tobytes(), d.presets_m)
+            if key not in memo:
+                alone = replace(plan, drones=(d,))
+                clear_v, clear_m = _check_clearance(alone)
+                foot_v, foot_m = _check_footprints(alone)
+                memo[key] = (_check_waypoints(plan, d.id, d.pad_m, w, t, d.presets_m, flown) + clear_v + foot_v,
+                             min(clear_m, foot_m))
+            found, near_m = memo[key]
+            out += found
+            min_clear = min(min_clear, near_m)
     sep_v, min_sep = _check_separation(plan)
-    out += clear_v + foot_v + sep_v + _check_no_fly(plan)
-    min_clear = min(min_clear, min_foot)
+    out += sep_v + _check_no_fly(plan)
     out.sort(key=lambda v: (v.drone_id, v.segment, v.kind))
     return VerifyReport(not out, tuple(out), min_clear, min_sep)
 
