@@ -198,6 +198,20 @@ def _timed_upload(vehicles: int, missions: VehicleMissions, stub: _StubProcess,
         backend.close()
 
 
+_SIDE_COUNTERS = ("ignored_unexpected", "ignored_wrong_seq", "ignored_not_partner", "items_while_idle",
+                  "denied_while_receiving", "rerequests")
+
+
+def _vehicle_side(vehicle: dict[str, Any]) -> str:
+    """What the simulated vehicle saw of a failed vehicle's transfers: the ones it did not end ACCEPTED and its
+    protocol counters (what it ignored or refused), so a rare failure in a long record can be diagnosed."""
+    odd = [f"{t.get('direction')} {t.get('mission_type_name')} {t.get('result')}"
+           + (f" ({t['reason']})" if t.get("reason") else "")
+           for t in vehicle.get("transfers", []) if t.get("result") not in ("ACCEPTED", None)]
+    counters = {k: v for k, v in vehicle.get("counters", {}).items() if k in _SIDE_COUNTERS and v}
+    return f" [vehicle side: transfers {odd[-4:] or 'all ACCEPTED'}; counters {counters}]"
+
+
 def _same_items(sent: tuple[MissionItem, ...], stored: list[dict]) -> bool:
     return len(stored) == len(sent) and all(
         (a.command, a.x, a.y) == (b["command"], b["x"], b["y"]) and abs(a.z - (b["z"] or 0.0)) <= 1e-3
@@ -251,7 +265,8 @@ def run_fault_case(case: FaultCase, vehicles: int, items: int, runs: int, seed: 
             else:
                 failures[v.result] += 1
                 if len(reasons) < MAX_REASONS:
-                    reasons.append(f"run {run}, vehicle {v.vehicle_id}: {v.result}: {v.reason}")
+                    reasons.append(f"run {run}, vehicle {v.vehicle_id}: {v.result}: {v.reason}"
+                                   f"{_vehicle_side(report['vehicles'][k])}")
         accepted += ok_here
         all_ok += ok_here == vehicles
     return FaultRow(case=case, vehicles=vehicles, items=items, runs=runs, accepted=accepted,
@@ -308,8 +323,11 @@ def bench_faults(cases: Sequence[FaultCase], vehicles: int = 10, items: int = 10
             progress(row)
         return row
 
+    # the slow cases (latency, then loss) start first so the side-by-side run ends soonest; rows keep case order
+    order = sorted(range(len(cases)), key=lambda k: (-cases[k].latency_ms, -cases[k].loss))
     with ThreadPoolExecutor(max_workers=max(1, parallel)) as pool:
-        return list(pool.map(one, cases))
+        done = dict(zip(order, pool.map(one, [cases[k] for k in order]), strict=True))
+    return [done[k] for k in range(len(cases))]
 
 
 # ------------------------------------------------------------------ resources
