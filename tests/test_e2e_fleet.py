@@ -164,3 +164,26 @@ def test_fly_cli_default_scenario_from_another_directory(tmp_path: Path, monkeyp
 def test_fly_cli_bad_scenario_is_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["fly", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "x")]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_stub_process_spawned_ahead_starts_with_its_late_configuration() -> None:
+    """fly spawns the stub's process before planning and configures it after: the fleet that comes up is the one
+    configured late; a bad late configuration is a clear LinkError; a spawned child never configured goes away."""
+    from gcs_planner.errors import LinkError
+    from gcs_planner.service.stub_process import StubProcess
+
+    early = StubProcess().spawn()
+    try:
+        early.start(vehicles=3, base_port=0, profile="px4")
+        assert len(early.addresses) == 3 and early.sysids == [1, 2, 3]
+        assert [v["profile"] for v in early.report()["vehicles"]] == ["px4"] * 3
+    finally:
+        early.stop()
+    bad = StubProcess().spawn()
+    with pytest.raises(LinkError, match="vehicles"):
+        bad.start(vehicles=0, base_port=0)
+    idle = StubProcess().spawn()
+    proc = idle._proc
+    t0 = time.monotonic()
+    idle.stop()
+    assert not proc.is_alive() and time.monotonic() - t0 < 11.0

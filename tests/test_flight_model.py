@@ -215,3 +215,20 @@ def test_verify_command_checks_the_flown_missions_too(paper5_plan, tmp_path: Pat
     assert main(["verify", str(tmp_path)]) == 1
     out = capsys.readouterr().out
     assert "FAILED" in out and f"drone {d.id}" in out
+
+
+def test_deviation_with_pruned_segments_is_the_exact_distance(paper5_plan) -> None:  # type: ignore[no-untyped-def]
+    """The figures' track-to-model distance prunes segments by a same-time bound: it must equal the distance to
+    every segment, for tracks that are late, off to the side and noisy (the bound is then loose)."""
+    from gcs_planner.flight.observed import _distance_to_polyline, _same_time_distance
+
+    rng = np.random.default_rng(7)
+    for fl in modelled_flights(paper5_plan):
+        mt, mp = fl.samples(0.1)
+        for late_s, off_m in ((0.0, 0.0), (3.0, 0.0), (-2.0, 1.5), (12.0, 4.0)):
+            tt = np.sort(rng.uniform(-5.0, mt[-1] + 5.0, 900))
+            tp = np.stack([np.interp(tt - late_s, mt, mp[:, k]) for k in range(3)], axis=1)
+            tp = tp + np.array([off_m, 0.0, 0.0]) + rng.normal(0.0, 0.2, tp.shape)
+            exact = _distance_to_polyline(tp, mp)
+            pruned = _distance_to_polyline(tp, mp, _same_time_distance(tt, tp, mt, mp))
+            assert np.array_equal(exact, pruned)

@@ -232,3 +232,17 @@ def test_verify_minima_match_dense_sampling_on_random_plans() -> None:
         assert r.min_separation_m <= dense_sep + 1e-9 and dense_sep - r.min_separation_m < 0.05
         assert any(v.kind == "clearance" for v in r.violations) == (dense_clear < LIMITS.clearance_m - 0.05) or \
             abs(dense_clear - LIMITS.clearance_m) < 0.05
+
+
+def test_memoised_single_drone_verdicts_are_the_same_verdicts() -> None:
+    """flight.fit verifies variants of one plan with a memo of the single-drone rules: for a safe plan, a variant
+    with one drone flown past a block too low and the safe one again, the reports equal the unmemoised ones."""
+    good = plan(out_and_back(0, (-5.0, -5.0), [(25.0, 25.0)], 40.0),
+                out_and_back(1, (25.0, -5.0), [(-5.0, 25.0)], 47.0))
+    hit = replace(good, drones=(out_and_back(0, (-5.0, -5.0), [(13.0, 5.0), (25.0, 25.0)], 25.0), good.drones[1]))
+    memo: dict = {}
+    for p in (good, hit, good, hit):
+        assert verify_plan(p, memo=memo) == verify_plan(p)
+    assert verify_plan(good, memo=memo).ok and not verify_plan(hit, memo=memo).ok
+    assert "clearance" in kinds(verify_plan(hit, memo=memo))
+    assert len(memo) == 3  # drone 1 was checked once, drone 0 once per trajectory

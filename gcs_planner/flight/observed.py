@@ -85,20 +85,44 @@ def _pass_time(times: np.ndarray, pts: np.ndarray, target: np.ndarray, around_s:
     return float(t[k]), float(dist[k])
 
 
-def _distance_to_polyline(pts: np.ndarray, line: np.ndarray) -> np.ndarray:
-    """Distance of each point to the polyline (N and M points)."""
+_CHUNK = 64  # reported samples handled together: consecutive ones are close, so they share candidate segments
+
+
+def _distance_to_polyline(pts: np.ndarray, line: np.ndarray, upper_m: np.ndarray | None = None) -> np.ndarray:
+    """Distance of each point to the polyline (N and M points), exact.
+
+    `upper_m`: an upper bound of each point's distance (e.g. to where the model is at the same time). A segment
+    closer than the bound lies within it of the point, so only segments whose bounding box comes within the
+    bound of a chunk's bounding box are measured: ~1500 x 1500 pairs per vehicle become a few thousand."""
     if len(line) == 1:
         return np.linalg.norm(pts - line[0], axis=1)
     a, b = line[:-1], line[1:]
     d = b - a
     dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-12)
+    seg_lo, seg_hi = np.minimum(a, b), np.maximum(a, b)
     out = np.full(len(pts), np.inf)
-    for chunk in range(0, len(pts), 2048):
-        p = pts[chunk:chunk + 2048]
-        s = np.clip(np.einsum("nij,ij->ni", p[:, None, :] - a[None, :, :], d) / dd, 0.0, 1.0)
-        c = a[None, :, :] + s[..., None] * d[None, :, :]
-        out[chunk:chunk + 2048] = np.linalg.norm(p[:, None, :] - c, axis=2).min(axis=1)
+    step = _CHUNK if upper_m is not None else 2048
+    for chunk in range(0, len(pts), step):
+        p = pts[chunk:chunk + step]
+        aa, dk, ddk = a, d, dd
+        if upper_m is not None:
+            reach = float(np.max(upper_m[chunk:chunk + step])) + 1e-9
+            lo, hi = p.min(axis=0) - reach, p.max(axis=0) + reach
+            near = np.flatnonzero(np.all((seg_hi >= lo) & (seg_lo <= hi), axis=1))
+            if len(near):
+                aa, dk, ddk = a[near], d[near], dd[near]
+        s = np.clip(np.einsum("nij,ij->ni", p[:, None, :] - aa[None, :, :], dk) / ddk, 0.0, 1.0)
+        c = aa[None, :, :] + s[..., None] * dk[None, :, :]
+        out[chunk:chunk + step] = np.linalg.norm(p[:, None, :] - c, axis=2).min(axis=1)
     return out
+
+
+def _same_time_distance(times: np.ndarray, pts: np.ndarray, model_t: np.ndarray,
+                        model_p: np.ndarray) -> np.ndarray:
+    """Distance of each reported sample to where the model is at the same time: an upper bound of its distance
+    to the modelled path."""
+    at = np.stack([np.interp(times, model_t, model_p[:, k]) for k in range(3)], axis=1)
+    return np.linalg.norm(pts - at, axis=1)
 
 
 @dataclass(frozen=True)
@@ -199,7 +223,7 @@ def compare(flights: Mapping[int, DroneFlight], modelled: Mapping[int, tuple[np.
             late.append(None if want is None or got is None else got[0] - want[0])
             miss.append(None if got is None else got[1])
         if len(tr.times_s):
-            dev = _distance_to_polyline(tr.points_m, mp)
+            dev = _distance_to_polyline(tr.points_m, mp, _same_time_distance(tr.times_s, tr.points_m, mt, mp))
             dev_max, dev_p95 = float(dev.max()), float(np.percentile(dev, 95))
             pad = pads[vid]
             landing = float(math.hypot(tr.points_m[-1, 0] - pad[0], tr.points_m[-1, 1] - pad[1]))

@@ -57,6 +57,7 @@ POSITION_HZ = 10.0  # GLOBAL_POSITION_INT asked for, on the vehicle's clock (the
 PROGRESS_HZ = 2.0  # MISSION_CURRENT and EXTENDED_SYS_STATE
 READY_WAIT_S = 60.0  # (s) a vehicle refusing to arm (pre-arm checks still failing after boot) is asked again
 ARM_RETRY_S = 1.0
+DISARM_ASK_S = 0.05  # (s) landed at the end and still armed: a heartbeat is asked for this often
 PREARM_REPORT_WAIT_S = 3.0  # (s) a vehicle that reports no pre-arm verdict in this time is taken as ready
 ARM_SETTLE_S = 3.0  # (s, the vehicle's clock) armed before the start: ArduCopter's take-off spool-up then takes
 # the same time on every vehicle (measured: 1.7 s after a settled arm, up to 4 s right after arming); below its
@@ -453,6 +454,9 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
     def done() -> bool:
         return last_started() and not sess.armed and landed()
 
+    def ask_now() -> bool:  # on the ground at the end, still armed: time to ask for a heartbeat again
+        return last_started() and landed() and sess.armed and sess.clock() - asked >= DISARM_ASK_S
+
     wall_deadline = sess.clock() + timeout_s
     why = ""
     asked = -1e9
@@ -469,7 +473,7 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
         if sess.vehicle_clock is not None and now - sess.vehicle_clock[0] > CONTACT_LOST_S:
             why = f"contact lost: nothing from the vehicle for {now - sess.vehicle_clock[0]:.0f} s"
             break
-        if last_started() and landed() and sess.armed and now - asked >= 0.1:
+        if ask_now():
             asked = now  # on the ground at the end: ask for heartbeats to see the disarm when it happens
             sess.request_heartbeat()
         if not sess.armed and sess.heartbeat is not None and not last_started() and landed() and elapsed > 5.0:
@@ -477,7 +481,9 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
             why = (f"disarmed before its last item (mission item {watch.max_current_seq} of {last_seq}, reached "
                    f"up to seq {max(reached) if reached else 'none'})")
             break
-        sess.wait_for(done, min(0.5, max(0.01, wall_deadline - now)))
+        # wakes at the landing too (not only at the end of the half second): the disarm is seen when it happens,
+        # which at 100x simulated speed is the difference between a flight time of 1.0 and 1.25 x the model
+        sess.wait_for(lambda: done() or ask_now(), min(0.5, max(0.01, wall_deadline - now)))
     reached = tuple(sorted(set(sess.reached)))
     if not why:
         watch.disarm_vehicle_s = sess.vehicle_time()

@@ -112,6 +112,20 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
         check_wait_s("flight_timeout_s", flight_timeout_s, MAX_FLIGHT_S)
     timings: dict[str, float] = {}
     t0 = time.monotonic()
+    # the stub's process starts now and imports while we plan (its homes come from the plan): ~1-2 s saved
+    early = StubProcess().spawn() if sim == SIM_STUB and stub_process else None
+    try:
+        return _fly(scenario_path, out_dir, method, profile, speedup, options, plan, stub, flight_timeout_s,
+                    progress, sim, plot, early, timings, t0)
+    finally:
+        if early is not None:
+            early.stop()
+
+
+def _fly(scenario_path: Path | None, out_dir: Path | None, method: str, profile: str, speedup: float,
+         options: UploadOptions | None, plan: Plan | None, stub: Mapping[str, Any] | None,
+         flight_timeout_s: float | None, progress: ProgressFn | None, sim: str, plot: bool,
+         early: StubProcess | None, timings: dict[str, float], t0: float) -> FlyReport:
     name = plan.scenario if plan is not None else ""
     if plan is None:
         plan, name = plan_for(scenario_path, method, firmware=profile)
@@ -147,8 +161,8 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     kwargs = dict(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
                   homes_file=str(out / FLEET_FILE), **extra)
     stub_fleet: Any
-    if stub_process:
-        stub_fleet = StubProcess(**kwargs).start()
+    if early is not None:
+        stub_fleet = early.start(**kwargs)
     else:
         from sitl_stub import FleetConfig, StubFleet
 

@@ -17,11 +17,21 @@ from gcs_planner.errors import LinkError
 
 _START_TIMEOUT_S = 30.0
 _CALL_TIMEOUT_S = 10.0
+_CONFIG_WAIT_S = 600.0  # a child spawned ahead waits this long for its configuration, then exits
 
 
-def _serve(conn: Any, config_kwargs: dict[str, Any]) -> None:
+def _serve(conn: Any, config_kwargs: dict[str, Any] | None) -> None:
     from sitl_stub import FleetConfig, StubFleet
 
+    if config_kwargs is None:  # spawned ahead (StubProcess.spawn): the configuration follows on the pipe
+        if not conn.poll(_CONFIG_WAIT_S):
+            return  # the parent never sent it (it failed before it could): exit, bounded
+        try:
+            config_kwargs = conn.recv()
+        except (EOFError, OSError):
+            return
+        if not isinstance(config_kwargs, dict):
+            return
     try:
         fleet = StubFleet(FleetConfig(**config_kwargs)).start()
     except Exception as exc:  # reported to the parent as one line
@@ -60,15 +70,40 @@ class StubProcess:
         self.addresses: list[tuple[str, int]] = []
         self.sysids: list[int] = []
         self._last_report: dict[str, Any] = {}
+        self._spawned_ahead = False
 
-    def start(self) -> StubProcess:
-        """Start the fleet (once); LinkError if it does not come up within 30 s or its configuration is refused."""
-        if self._proc is not None:
+    def spawn(self) -> StubProcess:
+        """Start the child process now, its fleet later (`start` sends the configuration): the interpreter's
+        start and the stub's imports (~1-2 s) then overlap the caller's own work, e.g. planning the fleet's
+        homes. A spawned child that never gets its configuration exits after _CONFIG_WAIT_S or with its parent."""
+        if self._proc is None:
+            parent, child = self._ctx.Pipe()
+            self._conn = parent
+            self._proc = self._ctx.Process(target=_serve, args=(child, None), name="sitl-stub", daemon=True)
+            self._proc.start()
+            self._spawned_ahead = True
+        return self
+
+    def start(self, **config_kwargs: Any) -> StubProcess:
+        """Start the fleet (once; `config_kwargs` complete the constructor's FleetConfig fields); LinkError if it
+        does not come up within 30 s or its configuration is refused."""
+        self._kwargs.update(config_kwargs)
+        if self._proc is not None and not self._spawned_ahead:
             return self
-        parent, child = self._ctx.Pipe()
-        self._conn = parent
-        self._proc = self._ctx.Process(target=_serve, args=(child, self._kwargs), name="sitl-stub", daemon=True)
-        self._proc.start()
+        if self._proc is None:
+            parent, child = self._ctx.Pipe()
+            self._conn = parent
+            self._proc = self._ctx.Process(target=_serve, args=(child, self._kwargs), name="sitl-stub",
+                                           daemon=True)
+            self._proc.start()
+        else:
+            self._spawned_ahead = False
+            try:
+                self._conn.send(dict(self._kwargs))
+            except (OSError, ValueError):
+                self.stop()
+                raise LinkError("the simulated fleet process exited before it was configured") from None
+        parent = self._conn
         if not parent.poll(_START_TIMEOUT_S):
             self.stop()
             raise LinkError(f"the simulated fleet did not start within {_START_TIMEOUT_S:g} s")
@@ -108,7 +143,8 @@ class StubProcess:
         if self._proc is None:
             return
         if self._proc.is_alive():
-            self.report()
+            if not self._spawned_ahead:  # a child still waiting for its configuration has no report
+                self.report()
             try:
                 self._conn.send("stop")
             except (OSError, ValueError):
