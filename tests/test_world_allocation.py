@@ -207,3 +207,25 @@ def test_two_drones_trading_shares_keep_their_pads_and_get_the_other_share_swept
     assert back is not None and back.tasks == alloc.tasks  # trading back restores the allocation
     from dataclasses import replace
     assert swap_shares(world, replace(alloc, context=None), 0, 3) is None  # nothing to make presets with
+
+
+def test_small_fleet_assignment_is_the_optimal_one() -> None:
+    """Fleets up to 7 try every drone-to-share assignment (no scipy.optimize import on the CLI's path): the same
+    cost as scipy's linear_sum_assignment, square or with spare shares; larger fleets use scipy."""
+    import math as _math
+
+    import numpy as _np
+    from scipy.optimize import linear_sum_assignment
+
+    from gcs_planner.world.allocation import BRUTE_FORCE_ASSIGNMENTS, _assignment
+
+    rng = _np.random.default_rng(11)
+    for n, m in ((1, 1), (3, 3), (5, 5), (4, 6), (7, 7), (9, 9)):
+        for _ in range(20):
+            cost = rng.uniform(0.0, 100.0, (n, m))
+            got = _assignment(cost)
+            assert len(set(got.tolist())) == n and all(0 <= c < m for c in got)
+            rows, cols = linear_sum_assignment(cost)
+            assert cost[_np.arange(n), got].sum() == _np.float64(cost[rows, cols].sum()) or _math.isclose(
+                cost[_np.arange(n), got].sum(), cost[rows, cols].sum(), rel_tol=1e-12)
+    assert _math.perm(9, 9) > BRUTE_FORCE_ASSIGNMENTS  # the 9-drone case above went to scipy

@@ -47,13 +47,13 @@ Choices (documented in README "Allocation"):
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
 from scipy import ndimage
-from scipy.optimize import linear_sum_assignment
 
 from gcs_planner.errors import PlanningError
 from gcs_planner.planning.trajectories import DroneTrajectory
@@ -632,7 +632,7 @@ def _tasks(world: World, groups: list[np.ndarray], blocked: _Blocked | None,
     cost = np.linalg.norm(pads[:, None, :] - centroids[None, :, :], axis=2)
     if blocked is not None and passable is not None:
         cost = cost + _entry_penalty(blocked, passable, pads, groups, c)
-    _, share_of = linear_sum_assignment(cost)  # drone k -> group share_of[k]
+    share_of = _assignment(cost)  # drone k -> group share_of[k]
     owner = np.full(world.street_mask.shape, -1)
     for k in range(n):
         g = groups[share_of[k]]
@@ -744,3 +744,21 @@ def reference_length_m(task: DroneTask) -> float:
     """Length of `reference_flight`'s polyline (no world needed: the planner measures its flights against it)."""
     wps = _reference_waypoints(task)
     return float(sum(math.dist(a, b) for a, b in zip(wps, wps[1:], strict=False)))
+
+
+BRUTE_FORCE_ASSIGNMENTS = 5040  # up to 7 drones: every assignment is tried (exact, ~1 ms)
+
+
+def _assignment(cost: np.ndarray) -> np.ndarray:
+    """The cheapest one-to-one assignment of rows (drones) to columns (shares): col[k] for row k.
+
+    Small fleets try every assignment, which is exact and spares the CLI importing scipy.optimize (~0.2 s of a
+    plan's start-up) for a 5 x 5 problem; larger ones use scipy's linear_sum_assignment."""
+    n, m = cost.shape
+    if n <= m and math.perm(m, n) <= BRUTE_FORCE_ASSIGNMENTS:
+        perms = np.array(list(itertools.permutations(range(m), n)), dtype=np.intp).reshape(-1, n)
+        totals = cost[np.arange(n)[None, :], perms].sum(axis=1)
+        return perms[int(np.argmin(totals))]
+    from scipy.optimize import linear_sum_assignment
+
+    return linear_sum_assignment(cost)[1]
