@@ -44,6 +44,9 @@ class FleetConfig:
     no_space_s: float = 3.0  # ardupilot: NO_SPACE answers for this long after boot (simulated seconds)
     overrides: dict[int, dict] = field(default_factory=dict)
     report_path: str | None = None
+    # px4: for this long (real seconds) after a mission upload, MISSION_CURRENT still reports the mission state
+    # from before it, as PX4's navigator takes up a new mission a moment after the ACK (longer when loaded)
+    navigator_delay_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,8 @@ def resolve(config: FleetConfig) -> list[VehicleSettings]:
         raise StubConfigError(f"max_items must be >= 1, got {config.max_items!r}")
     if config.no_space_s < 0:
         raise StubConfigError(f"no_space_s must be >= 0, got {config.no_space_s!r}")
+    if not (isinstance(config.navigator_delay_s, int | float) and 0 <= config.navigator_delay_s <= 10):
+        raise StubConfigError(f"navigator_delay_s must be 0..10 s, got {config.navigator_delay_s!r}")
     if config.gcs is not None and (len(config.gcs) != 2 or not 0 < int(config.gcs[1]) <= 65535):
         raise StubConfigError(f"gcs must be (host, port), got {config.gcs!r}")
     _check_profile(config.profile, "fleet")

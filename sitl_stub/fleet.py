@@ -73,7 +73,8 @@ class StubFleet:
                 faults = FaultInjector(spec, cfg.seed * 1000 + s.index) if spec.active else None
                 # NO_SPACE after boot lasts no_space_s of the vehicle's (simulated) time, as in ArduPilot SITL
                 self._vehicles.append(Vehicle(s, cfg.host, self.frame, boot_s, cfg.no_space_s / cfg.speedup, faults,
-                                              cfg.signing_key, cfg.gcs, self._schedule))
+                                              cfg.signing_key, cfg.gcs, self._schedule,
+                                              navigator_delay_s=cfg.navigator_delay_s))
         except OSError:
             for v in self._vehicles:
                 v.close()

@@ -117,8 +117,12 @@ class Vehicle:
 
     def __init__(self, settings: VehicleSettings, host: str, frame: LocalFrame, boot_s: float, no_space_s: float,
                  faults: FaultInjector | None, signing_key: bytes | None, gcs: Addr | None,
-                 schedule: Schedule) -> None:
+                 schedule: Schedule, *, navigator_delay_s: float = 0.0) -> None:
         self.settings = settings
+        self.navigator_delay_s = navigator_delay_s
+        # (until, MISSION_CURRENT fields) of the state before the last mission upload, reported meanwhile (px4)
+        self._stale_current: tuple[float, int, int, bytes] | None = None
+        self._last_current: tuple[int, int, bytes] = (0, MissionState.NO_MISSION, b"")
         self.index = settings.index
         self.sysid = settings.sysid
         self.profile = settings.profile
@@ -391,6 +395,8 @@ class Vehicle:
                             break
                     self.statustext(reason, now_s, severity=2)
         if MissionType.MISSION in changed and not uploading:
+            if self.profile == "px4" and self.navigator_delay_s > 0:
+                self._stale_current = (now_s + self.navigator_delay_s, *self._last_current)
             self._send_mission_current(now_s)
 
     @property
@@ -439,12 +445,18 @@ class Vehicle:
     def _send_mission_current(self, now_s: float, addr: Addr | None = None) -> None:
         total = len(self.server.stores[0]) - (1 if self.profile == "ardupilot" else 0)
         seq = self.flight.current_seq if self.flight.started else (1 if self.profile == "ardupilot" else 0)
-        msg = self.packer.mission_current_encode(seq, max(0, total), self.mission_state(),
-                                                 1 if self.mode == "AUTO" else 0)
+        state = self.mission_state()
         ext = b""
         if self.profile == "px4":
             o = self.server.opaque
             ext = struct.pack("<III", o[0], o[1], o[2])
+        stale = self._stale_current
+        if stale is not None and now_s < stale[0]:
+            total, state, ext = stale[1], stale[2], stale[3]  # the navigator has not taken up the new mission yet
+        else:
+            self._stale_current = None
+            self._last_current = (max(0, total), state, ext)
+        msg = self.packer.mission_current_encode(seq, max(0, total), state, 1 if self.mode == "AUTO" else 0)
         if addr is not None:
             self.send(msg, addr, ext, now_s)
         else:

@@ -75,6 +75,22 @@ def test_vehicle_with_low_ceiling_refuses_others_accept_none_armed(tmp_path: Pat
     assert not rep.ok
 
 
+@pytest.mark.parametrize("navigator_delay_s", [0.4, 1.2])
+def test_px4_reporting_its_old_mission_state_after_the_ack_is_no_refusal(tmp_path: Path,
+                                                                         navigator_delay_s: float) -> None:
+    """PX4's navigator takes a new mission up a moment after the ACK, and its once-a-second MISSION_CURRENT says
+    NO_MISSION meanwhile (seen on PX4 SITL; a loaded machine makes it longer): that is the state before the
+    upload, not a feasibility refusal. A mission PX4 does reject is still refused, with its reason."""
+    plan = strip_plan(3)
+    stub = {**STUB, "navigator_delay_s": navigator_delay_s, "overrides": {2: {"altitude_ceiling_m": 15.0}}}
+    options = replace(FAST, feasibility_wait_s=2.0)
+    rep = fly(plan=plan, out_dir=tmp_path, profile="px4", speedup=100.0, options=options, stub=stub,
+              flight_timeout_s=10.0)
+    by_id = {v.vehicle_id: v for v in rep.fleet.vehicles}
+    assert by_id[0].accepted and by_id[1].accepted, [v.reason for v in rep.fleet.vehicles]
+    assert not by_id[2].accepted and by_id[2].result == "FEASIBILITY" and "ceiling 15.0 m" in by_id[2].reason
+
+
 def test_vehicle_without_fence_support_rejected_unless_mission_only(tmp_path: Path) -> None:
     plan = strip_plan(2)
     stub = {**STUB, "overrides": {0: {"no_fence_support": True}}}

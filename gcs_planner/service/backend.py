@@ -13,9 +13,10 @@ from typing import Any, Protocol
 
 from gcs_planner.errors import LinkError
 from gcs_planner.link.connection import MavLink, parse_connection
-from gcs_planner.link.driver import CAP_MISSION_FENCE, CAP_MISSION_RALLY, MISSION_STATE_NO_MISSION, VehicleSession
+from gcs_planner.link.driver import CAP_MISSION_FENCE, CAP_MISSION_RALLY, VehicleSession
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
 from gcs_planner.mission.items import Firmware, MissionItem, MissionType, describe
+from gcs_planner.protocol.mission_state import dropped_after_upload
 from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
 from gcs_planner.protocol.round_trip import RoundTripTimer
 from gcs_planner.protocol.transfer import (
@@ -161,11 +162,11 @@ class NativeBackend:
         texts_before = len(sess.statustexts)
         watch_px4 = (mtype == MissionType.MISSION and firmware != Firmware.ARDUPILOT
                      and self.options.feasibility_wait_s > 0)
-        seen: list[tuple[float, int, int]] = []  # (time, mission_state, mission_id) of each MISSION_CURRENT
+        seen: list[tuple[float, int, int, int]] = []  # (time, mission_state, mission_id, total) per MISSION_CURRENT
 
         def record(s: VehicleSession, msg: Any) -> None:
             if msg.get_type() == "MISSION_CURRENT":
-                seen.append((s.clock(), int(msg.mission_state), s.mission_current_opaque_id))
+                seen.append((s.clock(), int(msg.mission_state), s.mission_current_opaque_id, int(msg.total)))
 
         if watch_px4:
             sess.observers.append(record)
@@ -225,18 +226,15 @@ class NativeBackend:
                                                   f"{mission_type_name(mtype)}", mtype)
 
     def _feasibility(self, sess: VehicleSession, up: TransferResult, ack_at: float,
-                     seen: list[tuple[float, int, int]], texts_at_ack: int) -> None:
-        """PX4 checks a mission after ACCEPTED and drops it (mission_state NO_MISSION) when infeasible; accepted
-        only if that has not happened within feasibility_wait_s of the ACK."""
+                     seen: list[tuple[float, int, int, int]], texts_at_ack: int) -> None:
+        """PX4 checks a mission after ACCEPTED and may drop it (STATUSTEXT "Mission rejected: ...", mission_state
+        NO_MISSION); accepted only if that has not happened within feasibility_wait_s of the ACK. Which
+        NO_MISSION counts: protocol.mission_state (a report of the state before the upload does not)."""
 
         def dropped() -> bool:
-            for t, state, mission_id in seen:
-                # A MISSION_CURRENT sent before the ACK may still be in flight: trust only those clearly after
-                # it, or those already carrying the new mission's opaque id.
-                after = t - ack_at > 0.1 or (up.opaque_id != 0 and mission_id == up.opaque_id and t >= ack_at)
-                if after and state == MISSION_STATE_NO_MISSION:
-                    return True
-            return any("mission rejected" in x.lower() for x in sess.statustexts[texts_at_ack:])
+            reports = [(state, mid, total) for _t, state, mid, total in seen]
+            said = any("mission rejected" in x.lower() for x in sess.statustexts[texts_at_ack:])
+            return said or dropped_after_upload(reports, up.count, up.opaque_id)
 
         remaining = ack_at + self.options.feasibility_wait_s - sess.clock()
         if remaining > 0:

@@ -36,6 +36,7 @@ from types import TracebackType
 from gcs_planner.errors import LinkError, ProtocolError
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
 from gcs_planner.mission.items import Firmware, MissionItem, MissionType, describe
+from gcs_planner.protocol.mission_state import dropped_after_upload
 from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
 from gcs_planner.service.results import TransferSummary, UploadOptions, VehicleResult, VehicleTarget
 
@@ -355,7 +356,6 @@ def drop_repeated_items(items: Sequence[MissionItem]) -> tuple[MissionItem, ...]
     return tuple(out)
 
 
-MAV_MISSION_STATE_NO_MISSION = 1
 _TYPE_NAME = {MissionType.MISSION: "MISSION", MissionType.FENCE: "FENCE", MissionType.RALLY: "RALLY"}
 
 
@@ -453,7 +453,7 @@ class MavsdkBackend:
                         return failed("READBACK_MISMATCH", mismatch.reason, sysid=info.sysid, firmware=fw,
                                       mission_type=mission_type, seq=seq, item=item)
                 if mission_type == MissionType.MISSION and fw != Firmware.ARDUPILOT:
-                    rejected = self._feasibility_rejection(watch, started, acked)
+                    rejected = self._feasibility_rejection(watch, started, acked, len(items))
                     if rejected is not None:
                         return failed("FEASIBILITY", rejected[0], sysid=info.sysid, firmware=fw,
                                       mission_type=mission_type, statustext=rejected[1])
@@ -482,17 +482,19 @@ class MavsdkBackend:
         time.sleep(0.1)  # the rest of a chunked STATUSTEXT
         return watch.texts_since(t0_s)
 
-    def _feasibility_rejection(self, watch: MessageLog, started_s: float,
-                               acked_s: float) -> tuple[str, tuple[str, ...]] | None:
+    def _feasibility_rejection(self, watch: MessageLog, started_s: float, acked_s: float,
+                               count: int) -> tuple[str, tuple[str, ...]] | None:
         """A PX4-like vehicle drops a mission that fails its feasibility check after the ACK: a STATUSTEXT
-        'Mission rejected: ...' since the upload started (it can beat MAVSDK's return to us), or MISSION_CURRENT
-        mission_state NO_MISSION clearly after the ACK (an earlier one may describe the vehicle before the upload),
-        within options.feasibility_wait_s of the ACK. Returns (reason, statustexts) then."""
+        'Mission rejected: ...' since the upload started (it can beat MAVSDK's return to us), or a MISSION_CURRENT
+        NO_MISSION after the vehicle showed the `count`-item mission (protocol.mission_state: one describing the
+        vehicle before the upload does not count), within options.feasibility_wait_s of the ACK. Returns (reason,
+        statustexts) then."""
         deadline = acked_s + self.options.feasibility_wait_s
         while True:
-            states = [int(f.get("mission_state", 0)) for f in watch.since(acked_s + 0.1, "MISSION_CURRENT")]
+            reports = [(int(f.get("mission_state", 0)), int(f.get("mission_id", 0) or 0), int(f.get("total", -1)))
+                       for f in watch.since(started_s, "MISSION_CURRENT")]
             said_rejected = any("mission rejected" in x.lower() for x in watch.texts_since(started_s))
-            if MAV_MISSION_STATE_NO_MISSION in states or said_rejected:
+            if dropped_after_upload(reports, count) or said_rejected:
                 texts = self._wait_texts(watch, started_s)
                 said = [t for t in texts if "reject" in t.lower()] or list(texts)
                 reason = said[-1] if said else "vehicle dropped the mission after accepting it (NO_MISSION)"
