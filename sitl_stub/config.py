@@ -44,8 +44,8 @@ class FleetConfig:
     no_space_s: float = 3.0  # ardupilot: NO_SPACE answers for this long after boot (simulated seconds)
     overrides: dict[int, dict] = field(default_factory=dict)
     report_path: str | None = None
-    # px4: for this long (real seconds) after a mission upload, MISSION_CURRENT still reports the mission state
-    # from before it, as PX4's navigator takes up a new mission a moment after the ACK (longer when loaded)
+    # px4: for this long (real seconds) after a mission upload, MISSION_CURRENT names the new mission with
+    # mission_state NO_MISSION, as PX4 SITL did until its check passed (~1 s after a fresh boot; longer loaded)
     navigator_delay_s: float = 0.0
 
 

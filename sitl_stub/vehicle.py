@@ -120,9 +120,7 @@ class Vehicle:
                  schedule: Schedule, *, navigator_delay_s: float = 0.0) -> None:
         self.settings = settings
         self.navigator_delay_s = navigator_delay_s
-        # (until, MISSION_CURRENT fields) of the state before the last mission upload, reported meanwhile (px4)
-        self._stale_current: tuple[float, int, int, bytes] | None = None
-        self._last_current: tuple[int, int, bytes] = (0, MissionState.NO_MISSION, b"")
+        self._checking_until_s = 0.0  # px4: the new mission is reported NO_MISSION until its check is done
         self.index = settings.index
         self.sysid = settings.sysid
         self.profile = settings.profile
@@ -395,8 +393,8 @@ class Vehicle:
                             break
                     self.statustext(reason, now_s, severity=2)
         if MissionType.MISSION in changed and not uploading:
-            if self.profile == "px4" and self.navigator_delay_s > 0:
-                self._stale_current = (now_s + self.navigator_delay_s, *self._last_current)
+            if self.profile == "px4":
+                self._checking_until_s = now_s + self.navigator_delay_s
             self._send_mission_current(now_s)
 
     @property
@@ -450,12 +448,8 @@ class Vehicle:
         if self.profile == "px4":
             o = self.server.opaque
             ext = struct.pack("<III", o[0], o[1], o[2])
-        stale = self._stale_current
-        if stale is not None and now_s < stale[0]:
-            total, state, ext = stale[1], stale[2], stale[3]  # the navigator has not taken up the new mission yet
-        else:
-            self._stale_current = None
-            self._last_current = (max(0, total), state, ext)
+        if now_s < self._checking_until_s:
+            state = MissionState.NO_MISSION  # PX4: the new mission (its count, its id), not yet checked valid
         msg = self.packer.mission_current_encode(seq, max(0, total), state, 1 if self.mode == "AUTO" else 0)
         if addr is not None:
             self.send(msg, addr, ext, now_s)

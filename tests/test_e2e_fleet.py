@@ -76,11 +76,10 @@ def test_vehicle_with_low_ceiling_refuses_others_accept_none_armed(tmp_path: Pat
 
 
 @pytest.mark.parametrize("navigator_delay_s", [0.4, 1.2])
-def test_px4_reporting_its_old_mission_state_after_the_ack_is_no_refusal(tmp_path: Path,
-                                                                         navigator_delay_s: float) -> None:
-    """PX4's navigator takes a new mission up a moment after the ACK, and its once-a-second MISSION_CURRENT says
-    NO_MISSION meanwhile (seen on PX4 SITL; a loaded machine makes it longer): that is the state before the
-    upload, not a feasibility refusal. A mission PX4 does reject is still refused, with its reason."""
+def test_px4_checking_the_new_mission_after_the_ack_is_no_refusal(tmp_path: Path, navigator_delay_s: float) -> None:
+    """PX4 SITL reports a freshly uploaded mission NO_MISSION until its check has passed (~1 s after boot; longer on
+    a loaded machine): that is no feasibility refusal as long as it turns valid within the wait. A mission PX4 does
+    reject is still refused, with its reason; one still not valid at the end of the wait is refused too."""
     plan = strip_plan(3)
     stub = {**STUB, "navigator_delay_s": navigator_delay_s, "overrides": {2: {"altitude_ceiling_m": 15.0}}}
     options = replace(FAST, feasibility_wait_s=2.0)
@@ -89,6 +88,14 @@ def test_px4_reporting_its_old_mission_state_after_the_ack_is_no_refusal(tmp_pat
     by_id = {v.vehicle_id: v for v in rep.fleet.vehicles}
     assert by_id[0].accepted and by_id[1].accepted, [v.reason for v in rep.fleet.vehicles]
     assert not by_id[2].accepted and by_id[2].result == "FEASIBILITY" and "ceiling 15.0 m" in by_id[2].reason
+
+
+def test_px4_mission_still_not_valid_at_the_end_of_the_wait_is_refused(tmp_path: Path) -> None:
+    stub = {**STUB, "navigator_delay_s": 3.0}
+    rep = fly(plan=strip_plan(2), out_dir=tmp_path, profile="px4", speedup=100.0,
+              options=replace(FAST, feasibility_wait_s=1.0), stub=stub, flight_timeout_s=10.0)
+    assert [v.result for v in rep.fleet.vehicles] == ["FEASIBILITY", "FEASIBILITY"]
+    assert all("not valid" in v.reason for v in rep.fleet.vehicles) and rep.fleet.flown is False
 
 
 def test_vehicle_without_fence_support_rejected_unless_mission_only(tmp_path: Path) -> None:

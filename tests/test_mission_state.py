@@ -1,28 +1,33 @@
-"""protocol.mission_state: which MISSION_CURRENT NO_MISSION after an upload means the vehicle dropped it."""
+"""protocol.mission_state: what a vehicle's MISSION_CURRENT reports after an upload say about the new mission."""
 
 from __future__ import annotations
 
 from gcs_planner.protocol.mission_state import MISSION_STATE_NO_MISSION as NO
-from gcs_planner.protocol.mission_state import dropped_after_upload
+from gcs_planner.protocol.mission_state import MissionVerdict, mission_verdict
 
 NOT_STARTED = 2
+ID = 0x5532E9F8
 
 
-def test_a_report_of_the_state_before_the_upload_is_no_drop() -> None:
-    # PX4 SITL after the ACK: still NO_MISSION / total 65535 for a report, then the new 89-item mission
-    assert not dropped_after_upload([(NO, 0, 65535), (NO, 0, 65535), (NOT_STARTED, 0, 89)], 89)
-    assert not dropped_after_upload([(NO, 0, 65535)], 89)  # nothing else yet: the read-back has the items
-    assert not dropped_after_upload([(NO, 7, 65535), (NOT_STARTED, 0xBEEF, 89)], 89, opaque_id=0xBEEF)
+def test_px4_sitl_after_a_fresh_boot_names_the_new_mission_not_valid_then_valid() -> None:
+    # measured: 86 items, the first report after the ACK NO_MISSION with the new id, the next NOT_STARTED
+    assert mission_verdict([(NO, ID, 86)], 86, ID) is MissionVerdict.NOT_VALID
+    assert mission_verdict([(NO, ID, 86), (NOT_STARTED, ID, 86)], 86, ID) is MissionVerdict.VALID
 
 
-def test_no_mission_after_the_new_mission_was_shown_or_naming_it_is_a_drop() -> None:
-    assert dropped_after_upload([(NO, 0, 65535), (NOT_STARTED, 0, 89), (NO, 0, 65535)], 89)
-    assert dropped_after_upload([(NOT_STARTED, 0xBEEF, 89), (NO, 0, 0)], 89, opaque_id=0xBEEF)
-    assert dropped_after_upload([(NO, 0xBEEF, 0)], 89, opaque_id=0xBEEF)
+def test_a_report_of_the_state_before_the_upload_says_nothing() -> None:
+    assert mission_verdict([(NO, 0, 65535)], 86, ID) is MissionVerdict.UNKNOWN
+    assert mission_verdict([(NOT_STARTED, 0x1111, 86)], 86, ID) is MissionVerdict.UNKNOWN  # the old, same-size one
+    assert mission_verdict([(NO, 0, 65535), (NOT_STARTED, ID, 86)], 86, ID) is MissionVerdict.VALID
+    assert mission_verdict([], 86, ID) is MissionVerdict.UNKNOWN
 
 
-def test_with_opaque_ids_only_the_new_id_shows_the_new_mission() -> None:
-    # the old mission had the same count: with opaque ids, its reports do not count as showing the new one
-    assert not dropped_after_upload([(NOT_STARTED, 0x1111, 89), (NO, 0, 65535)], 89, opaque_id=0xBEEF)
-    # an old mission of another count, reported before the navigator took up the new one, is no drop either
-    assert not dropped_after_upload([(NOT_STARTED, 0, 12), (NOT_STARTED, 0, 89)], 89)
+def test_no_mission_after_the_new_mission_was_valid_is_a_drop() -> None:
+    assert mission_verdict([(NOT_STARTED, ID, 86), (NO, 0, 0)], 86, ID) is MissionVerdict.DROPPED
+    assert mission_verdict([(NO, 0, 65535), (NOT_STARTED, 0, 89), (NO, 0, 65535)], 89) is MissionVerdict.DROPPED
+
+
+def test_without_opaque_ids_the_item_count_names_the_mission() -> None:
+    assert mission_verdict([(NOT_STARTED, 0, 12)], 89) is MissionVerdict.UNKNOWN
+    assert mission_verdict([(NO, 0, 89)], 89) is MissionVerdict.NOT_VALID
+    assert mission_verdict([(NO, 0, 89), (NOT_STARTED, 0, 89)], 89) is MissionVerdict.VALID

@@ -16,7 +16,7 @@ from gcs_planner.link.connection import MavLink, parse_connection
 from gcs_planner.link.driver import CAP_MISSION_FENCE, CAP_MISSION_RALLY, VehicleSession
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
 from gcs_planner.mission.items import Firmware, MissionItem, MissionType, describe
-from gcs_planner.protocol.mission_state import dropped_after_upload
+from gcs_planner.protocol.mission_state import MissionVerdict, mission_verdict
 from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
 from gcs_planner.protocol.round_trip import RoundTripTimer
 from gcs_planner.protocol.transfer import (
@@ -227,24 +227,35 @@ class NativeBackend:
 
     def _feasibility(self, sess: VehicleSession, up: TransferResult, ack_at: float,
                      seen: list[tuple[float, int, int, int]], texts_at_ack: int) -> None:
-        """PX4 checks a mission after ACCEPTED and may drop it (STATUSTEXT "Mission rejected: ...", mission_state
-        NO_MISSION); accepted only if that has not happened within feasibility_wait_s of the ACK. Which
-        NO_MISSION counts: protocol.mission_state (a report of the state before the upload does not)."""
+        """PX4 checks a mission after ACCEPTED: accepted once a MISSION_CURRENT shows it valid (early), refused
+        when it says "Mission rejected: ..." or reports the mission dropped, or still names it not valid
+        (mission_state NO_MISSION) at the end of feasibility_wait_s after the ACK (protocol.mission_state)."""
 
-        def dropped() -> bool:
-            reports = [(state, mid, total) for _t, state, mid, total in seen]
-            said = any("mission rejected" in x.lower() for x in sess.statustexts[texts_at_ack:])
-            return said or dropped_after_upload(reports, up.count, up.opaque_id)
+        def verdict() -> MissionVerdict:
+            return mission_verdict([(state, mid, total) for _t, state, mid, total in seen], up.count, up.opaque_id)
+
+        def said_rejected() -> bool:
+            return any("mission rejected" in x.lower() for x in sess.statustexts[texts_at_ack:])
+
+        def settled() -> bool:
+            return said_rejected() or verdict() in (MissionVerdict.VALID, MissionVerdict.DROPPED)
 
         remaining = ack_at + self.options.feasibility_wait_s - sess.clock()
         if remaining > 0:
-            sess.wait_for(dropped, remaining)
-        if dropped():
+            sess.wait_for(settled, remaining)
+        final = verdict()
+        if said_rejected() or final is MissionVerdict.DROPPED:
             texts = [x for x in sess.statustexts[texts_at_ack:] if "reject" in x.lower()] or \
                 sess.statustexts[texts_at_ack:]
             why = texts[-1] if texts else "MISSION_CURRENT.mission_state fell to NO_MISSION"
             raise _Rejected("FEASIBILITY", f"vehicle dropped the mission after accepting it: {why}",
                             MissionType.MISSION)
+        if final is MissionVerdict.NOT_VALID:
+            texts = sess.statustexts[texts_at_ack:]
+            raise _Rejected("FEASIBILITY", (
+                f"the vehicle holds the mission but reports it not valid (MISSION_CURRENT mission_state NO_MISSION) "
+                f"{self.options.feasibility_wait_s:g} s after accepting it"
+                + (f"; vehicle says: {texts[-1]}" if texts else "")), MissionType.MISSION)
 
 
 FENCE_TYPE_ALT_MAX_POLYGON = 5.0  # FENCE_TYPE bits: 1 altitude ceiling, 4 polygons (not 2: no home circle)

@@ -36,7 +36,7 @@ from types import TracebackType
 from gcs_planner.errors import LinkError, ProtocolError
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
 from gcs_planner.mission.items import Firmware, MissionItem, MissionType, describe
-from gcs_planner.protocol.mission_state import dropped_after_upload
+from gcs_planner.protocol.mission_state import MissionVerdict, mission_verdict
 from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
 from gcs_planner.service.results import TransferSummary, UploadOptions, VehicleResult, VehicleTarget
 
@@ -485,20 +485,25 @@ class MavsdkBackend:
     def _feasibility_rejection(self, watch: MessageLog, started_s: float, acked_s: float,
                                count: int) -> tuple[str, tuple[str, ...]] | None:
         """A PX4-like vehicle drops a mission that fails its feasibility check after the ACK: a STATUSTEXT
-        'Mission rejected: ...' since the upload started (it can beat MAVSDK's return to us), or a MISSION_CURRENT
-        NO_MISSION after the vehicle showed the `count`-item mission (protocol.mission_state: one describing the
-        vehicle before the upload does not count), within options.feasibility_wait_s of the ACK. Returns (reason,
-        statustexts) then."""
+        'Mission rejected: ...' since the upload started (it can beat MAVSDK's return to us), or MISSION_CURRENT
+        reports (protocol.mission_state) of the `count`-item mission dropped, or still not valid at the end of
+        options.feasibility_wait_s after the ACK; a report showing it valid ends the wait early. Returns (reason,
+        statustexts) when refused."""
         deadline = acked_s + self.options.feasibility_wait_s
         while True:
-            reports = [(int(f.get("mission_state", 0)), int(f.get("mission_id", 0) or 0), int(f.get("total", -1)))
+            reports = [(int(f.get("mission_state", 0)), 0, int(f.get("total", -1)))
                        for f in watch.since(started_s, "MISSION_CURRENT")]
+            verdict = mission_verdict(reports, count)  # by item count: MAVSDK does not give the ACK's opaque id
             said_rejected = any("mission rejected" in x.lower() for x in watch.texts_since(started_s))
-            if dropped_after_upload(reports, count) or said_rejected:
+            over = time.monotonic() >= deadline
+            if said_rejected or verdict is MissionVerdict.DROPPED or (over and verdict is MissionVerdict.NOT_VALID):
                 texts = self._wait_texts(watch, started_s)
                 said = [t for t in texts if "reject" in t.lower()] or list(texts)
-                reason = said[-1] if said else "vehicle dropped the mission after accepting it (NO_MISSION)"
+                reason = said[-1] if said else (
+                    "vehicle dropped the mission after accepting it (NO_MISSION)" if verdict is MissionVerdict.DROPPED
+                    else f"the vehicle reports the mission not valid (NO_MISSION) "
+                         f"{self.options.feasibility_wait_s:g} s after accepting it")
                 return reason, texts
-            if time.monotonic() >= deadline:
+            if over or verdict is MissionVerdict.VALID:
                 return None
             time.sleep(0.05)
