@@ -210,3 +210,23 @@ def test_stub_process_spawned_ahead_starts_with_its_late_configuration() -> None
     t0 = time.monotonic()
     idle.stop()
     assert not proc.is_alive() and time.monotonic() - t0 < 11.0
+
+
+def test_a_fleet_that_flew_closer_than_its_separation_is_not_ok() -> None:
+    """As PX4 SITL flew the paper-5 missions without a model of its motion: all completed, 4.35 m apart for 5 m
+    required. That is no success; the same fleet 5.2 m apart is; a lone vehicle has no separation to keep."""
+    from gcs_planner.service.fly import FlyReport
+    from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleResult
+
+    def vehicle(k: int) -> VehicleResult:
+        return VehicleResult(vehicle_id=k, sysid=k + 1, connection="x", accepted=True, result="ACCEPTED",
+                             flight=FlightOutcome(True, True, True))
+
+    def report(n: int, sep: float | None) -> FlyReport:
+        fleet = FleetResult(vehicles=tuple(vehicle(k) for k in range(n)), flown=True, min_separation_m=sep)
+        assert fleet.all_completed
+        return FlyReport("s", "trsco", "px4", 1.0, "out", fleet, {}, 5.0, sep, 0)
+
+    assert not report(5, 4.35).ok and report(5, 5.2).ok
+    assert not report(5, None).ok  # no positions: nothing shows the fleet kept apart
+    assert report(1, None).ok

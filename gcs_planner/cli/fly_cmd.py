@@ -14,6 +14,8 @@ from pathlib import Path
 from gcs_planner.cli._fleet_render import progress_bar, render_figures, render_table
 
 DEFAULT_SCENARIO = "missions/paper-5.toml"  # the service's default (gcs_planner.service.fly), kept light here
+# PX4 SITL at 1x: five instances at 5x loaded two cores to a load average of 14 (../shared/px4/README.md)
+DEFAULT_SPEEDUP = {"stub": 50.0, "arducopter": 5.0, "px4": 1.0}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,11 +25,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="trsco", help="planning method [trsco]")
     parser.add_argument("--profile", default="ardupilot", choices=["ardupilot", "px4"],
                         help="simulated autopilot profile [ardupilot]")
-    parser.add_argument("--sim", default="stub", choices=["stub", "arducopter"],
-                        help="simulated fleet: the built-in stub, or one real ArduCopter SITL per vehicle "
-                             "(../shared/ardupilot/arducopter or $GCS_ARDUCOPTER) [stub]")
+    parser.add_argument("--sim", default="stub", choices=["stub", "arducopter", "px4"],
+                        help="simulated fleet: the built-in stub, one real ArduCopter SITL per vehicle "
+                             "(../shared/ardupilot/arducopter or $GCS_ARDUCOPTER), or one real PX4 SITL per "
+                             "vehicle (../shared/px4/run.sh or $GCS_PX4_RUN; with --profile px4) [stub]")
+    parser.add_argument("--shared-link", action="store_true",
+                        help="--sim px4: every vehicle on PX4's usual udpin:127.0.0.1:14550, told apart by sysid "
+                             "(default: one port per vehicle)")
     parser.add_argument("--speedup", type=float, default=None,
-                        help="simulated time / real time [stub 50, arducopter 5]")
+                        help="simulated time / real time [stub 50, arducopter 5, px4 1]")
     parser.add_argument("--png", action="store_true", help="also draw plan.png (~0.5 s more, matplotlib)")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 
@@ -36,9 +42,9 @@ def run(args: argparse.Namespace) -> int:
     from gcs_planner.service.fly import REPORT_FILE, fly
 
     with progress_bar(None, "planning, uploading, flying", not args.json) as step:
-        speedup = args.speedup if args.speedup is not None else (5.0 if args.sim == "arducopter" else 50.0)
+        speedup = args.speedup if args.speedup is not None else DEFAULT_SPEEDUP[args.sim]
         report = fly(args.scenario, args.out, method=args.method, profile=args.profile, speedup=speedup,
-                     progress=step, sim=args.sim, plot=args.png)
+                     progress=step, sim=args.sim, plot=args.png, shared_link=args.shared_link)
     if args.json:
         print(json.dumps(report.to_json(), indent=1, default=str))
         return 0 if report.ok else 1
@@ -59,5 +65,10 @@ def run(args: argparse.Namespace) -> int:
               "plan's timeline (see report.json fleet.figures)")
     print(f"wrote {report.out_dir}/: trajectories.json, {'plan.png, ' if args.png else ''}fleet.json, "
           f"vehicle-*.plan, vehicle-*.waypoints, {REPORT_FILE}")
-    print("fly: ok" if report.ok else "fly: NOT all vehicles accepted and completed")
+    if report.ok:
+        print("fly: ok")
+    elif report.fleet.all_completed:
+        print("fly: NOT ok: every vehicle completed, but the fleet flew closer than its separation")
+    else:
+        print("fly: NOT all vehicles accepted and completed")
     return 0 if report.ok else 1

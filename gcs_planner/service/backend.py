@@ -243,6 +243,12 @@ class NativeBackend:
         remaining = ack_at + self.options.feasibility_wait_s - sess.clock()
         if remaining > 0:
             sess.wait_for(settled, remaining)
+        not_ready = sess.prearm_ok is False or any("preflight fail" in x.lower()
+                                                   for x in sess.statustexts[texts_at_ack:])
+        if verdict() is MissionVerdict.NOT_VALID and not_ready:
+            # PX4 validates a mission only once it is ready (home set, estimator up): right after boot it says
+            # "Preflight Fail: ..." and the mission stays NO_MISSION until then. Wait for that, bounded.
+            sess.wait_for(settled, NOT_READY_WAIT_S)
         final = verdict()
         if said_rejected() or final is MissionVerdict.DROPPED:
             texts = [x for x in sess.statustexts[texts_at_ack:] if "reject" in x.lower()] or \
@@ -254,10 +260,11 @@ class NativeBackend:
             texts = sess.statustexts[texts_at_ack:]
             raise _Rejected("FEASIBILITY", (
                 f"the vehicle holds the mission but reports it not valid (MISSION_CURRENT mission_state NO_MISSION) "
-                f"{self.options.feasibility_wait_s:g} s after accepting it"
+                f"{sess.clock() - ack_at:.0f} s after accepting it"
                 + (f"; vehicle says: {texts[-1]}" if texts else "")), MissionType.MISSION)
 
 
+NOT_READY_WAIT_S = 60.0  # (s) a vehicle still initialising gets this long to validate an accepted mission
 FENCE_TYPE_ALT_MAX_POLYGON = 5.0  # FENCE_TYPE bits: 1 altitude ceiling, 4 polygons (not 2: no home circle)
 
 

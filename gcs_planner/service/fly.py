@@ -28,6 +28,7 @@ DEFAULT_SCENARIO = "missions/paper-5.toml"
 REPORT_FILE = "report.json"
 SIM_STUB = "stub"
 SIM_ARDUCOPTER = "arducopter"
+SIM_PX4 = "px4"
 SITL_HEARTBEAT_WAIT_S = 20.0
 SITL_BOOT_ALLOWANCE_S = 120.0  # simulated seconds a SITL fleet may need before it arms (EKF, GPS)
 
@@ -43,7 +44,7 @@ def default_scenario_path() -> Path:
 
 @dataclass(frozen=True)
 class FlyReport:
-    """Everything `fly` found out; `ok` = every vehicle accepted and completed its flight."""
+    """Everything `fly` found out; `ok` = every vehicle accepted and completed its flight, apart as required."""
 
     scenario: str
     method: str
@@ -61,7 +62,9 @@ class FlyReport:
 
     @property
     def ok(self) -> bool:
-        return self.fleet.all_completed
+        """Every vehicle accepted and completed its flight, and the fleet kept its separation as flown (from the
+        vehicles' own positions): a fleet that flew closer than allowed is no success, whatever the plan said."""
+        return self.fleet.all_completed and (self.separation_ok or len(self.fleet.vehicles) < 2)
 
     @property
     def separation_ok(self) -> bool:
@@ -95,7 +98,7 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
         profile: str = Firmware.ARDUPILOT, speedup: float = 200.0, options: UploadOptions | None = None,
         plan: Plan | None = None, stub: Mapping[str, Any] | None = None, flight_timeout_s: float | None = None,
         progress: ProgressFn | None = None, stub_process: bool = True, sim: str = SIM_STUB,
-        plot: bool = False) -> FlyReport:
+        plot: bool = False, shared_link: bool = False) -> FlyReport:
     """Plan (or take `plan`), write DIR (trajectories.json, fleet.json, .plan, .waypoints; plan.png if `plot`), start a
     simulated fleet with each vehicle on its pad (`sim`: "stub", the fast sitl_stub, or "arducopter", one real
     ArduCopter SITL per vehicle from ../shared/ardupilot/), upload, fly, write DIR/report.json.
@@ -116,7 +119,7 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     early = StubProcess().spawn() if sim == SIM_STUB and stub_process else None
     try:
         return _fly(scenario_path, out_dir, method, profile, speedup, options, plan, stub, flight_timeout_s,
-                    progress, sim, plot, early, timings, t0)
+                    progress, sim, plot, early, timings, t0, shared_link)
     finally:
         if early is not None:
             early.stop()
@@ -125,7 +128,7 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
 def _fly(scenario_path: Path | None, out_dir: Path | None, method: str, profile: str, speedup: float,
          options: UploadOptions | None, plan: Plan | None, stub: Mapping[str, Any] | None,
          flight_timeout_s: float | None, progress: ProgressFn | None, sim: str, plot: bool,
-         early: StubProcess | None, timings: dict[str, float], t0: float) -> FlyReport:
+         early: StubProcess | None, timings: dict[str, float], t0: float, shared_link: bool) -> FlyReport:
     name = plan.scenario if plan is not None else ""
     if plan is None:
         plan, name = plan_for(scenario_path, method, firmware=profile)
@@ -155,8 +158,14 @@ def _fly(scenario_path: Path | None, out_dir: Path | None, method: str, profile:
         result, stub_report = _fly_arducopter(prepared, fleet_file, options, speedup, duration, flight_timeout_s,
                                               progress, timings)
         return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
+    if sim == SIM_PX4:
+        if profile != Firmware.PX4:
+            raise ScenarioError("--sim px4 flies the px4 profile (use --profile px4)")
+        result, stub_report = _fly_px4(prepared, fleet_file, options, speedup, duration, flight_timeout_s,
+                                       progress, timings, shared_link)
+        return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
     if sim != SIM_STUB:
-        raise ScenarioError(f"--sim {sim!r} unknown (known: {SIM_STUB}, {SIM_ARDUCOPTER})")
+        raise ScenarioError(f"--sim {sim!r} unknown (known: {SIM_STUB}, {SIM_ARDUCOPTER}, {SIM_PX4})")
     extra = dict(stub or {})
     kwargs = dict(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
                   homes_file=str(out / FLEET_FILE), **extra)
@@ -220,6 +229,31 @@ def _fly_arducopter(prepared: Any, fleet_file: Any, options: UploadOptions, spee
                               progress=progress)
         timings["upload_and_flight_s"] = time.monotonic() - t1
         info = {"sim": SIM_ARDUCOPTER, "binary": str(sitl.binary), "speedup": speedup,
+                "vehicles": [{"sysid": v.sysid, "instance": v.instance, "connection": v.connection}
+                             for v in sitl.vehicles]}
+    return result, info
+
+
+def _fly_px4(prepared: Any, fleet_file: Any, options: UploadOptions, speed_factor: float, duration: float,
+             flight_timeout_s: float | None, progress: ProgressFn | None, timings: dict[str, float],
+             shared_link: bool) -> tuple[FleetResult, dict[str, Any]]:
+    """Start one PX4 SITL per fleet.json vehicle (instance sysid - 1, at its home), upload, fly, stop them."""
+    from gcs_planner.service.px4_sitl import Px4Fleet
+
+    homes = [v.home for v in fleet_file.vehicles]
+    sysids = [v.sysid for v in fleet_file.vehicles]
+    options = replace(options, heartbeat_timeout_s=max(options.heartbeat_timeout_s, SITL_HEARTBEAT_WAIT_S))
+    timeout = (flight_timeout_s if flight_timeout_s is not None
+               else 3.0 * duration / speed_factor + SITL_BOOT_ALLOWANCE_S / speed_factor + 60.0)
+    with Px4Fleet(homes, sysids, speed_factor=speed_factor, shared_link=shared_link) as sitl:
+        targets = [VehicleTarget(v.id, veh.connection, v.sysid, v.home)
+                   for v, veh in zip(fleet_file.vehicles, sitl.vehicles, strict=True)]
+        t1 = time.monotonic()
+        result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=min(timeout, MAX_FLIGHT_S),
+                              progress=progress)
+        timings["upload_and_flight_s"] = time.monotonic() - t1
+        info = {"sim": SIM_PX4, "run_script": str(sitl.run_script), "speedup": speed_factor,
+                "shared_link": shared_link,
                 "vehicles": [{"sysid": v.sysid, "instance": v.instance, "connection": v.connection}
                              for v in sitl.vehicles]}
     return result, info

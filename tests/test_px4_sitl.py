@@ -1,0 +1,67 @@
+"""Against the real autopilot: PX4 SITL (SIH quadcopter) from ../shared/px4/ (or $GCS_PX4_RUN), several instances
+side by side, instance = sysid - 1 (PX4 fixes its ports by instance: the tests skip when those are taken).
+
+* the paper-5 fleet, uploaded right after boot (fence, rally, mission, each read back) on PX4's usual shared link
+  (every vehicle on udpin:127.0.0.1:14550, told apart by sysid) and on one port per vehicle: every vehicle
+  accepts, each result comes from its own vehicle (sysid, opaque ids of its own lists), none is refused for
+  the mission check PX4 runs after its ACK;
+* a mission PX4 keeps is read back equal by its storage rules.
+
+Skipped, with the reason, where PX4 SITL is absent. Every wait is bounded.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gcs_planner.service.px4_sitl import Px4Fleet, busy_ports, find_run_script
+
+RUN = find_run_script()
+pytestmark = [pytest.mark.skipif(RUN is None, reason="PX4 SITL not found: put it at ../shared/px4/run.sh or set "
+                                 "$GCS_PX4_RUN"),
+              pytest.mark.timeout(600)]
+MISSIONS = Path(__file__).parents[1] / "missions"
+
+
+def _prepared(tmp_path: Path, scenario: str):  # type: ignore[no-untyped-def]
+    from gcs_planner.mission.fleet_file import read_fleet
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.service.plan_dir import write_plan_dir
+    from gcs_planner.service.upload import prepare_from
+    from gcs_planner.world.scenario import load_scenario
+
+    plan = plan_scenario(load_scenario(MISSIONS / scenario), "trsco", firmware="px4")
+    write_plan_dir(plan, tmp_path, "px4", plot=False)
+    fleet = read_fleet(tmp_path / "fleet.json")
+    return prepare_from(plan, fleet), fleet
+
+
+@pytest.mark.parametrize("shared_link", [True, False], ids=["shared-14550", "port-per-vehicle"])
+def test_paper5_fleet_right_after_boot_is_accepted_by_every_vehicle(tmp_path: Path, shared_link: bool) -> None:
+    from gcs_planner.service.results import UploadOptions, VehicleTarget
+    from gcs_planner.service.upload import upload_fleet
+
+    prepared, fleet = _prepared(tmp_path, "paper-5.toml")
+    sysids = [v.sysid for v in fleet.vehicles]
+    busy = busy_ports(sysids, shared_link)
+    if busy:
+        pytest.skip(f"PX4 SITL's fixed ports {busy} are in use on this machine")
+    with Px4Fleet([v.home for v in fleet.vehicles], sysids, shared_link=shared_link) as sitl:
+        targets = [VehicleTarget(v.id, s.connection, v.sysid, v.home)
+                   for v, s in zip(fleet.vehicles, sitl.vehicles, strict=True)]
+        if shared_link:
+            assert len({t.connection for t in targets}) == 1
+        res = upload_fleet(prepared, targets, UploadOptions(heartbeat_timeout_s=30.0))
+    assert res.all_accepted, [(v.vehicle_id, v.result, v.reason) for v in res.vehicles]
+    opaque: set[int] = set()
+    for v, t in zip(res.vehicles, targets, strict=True):
+        assert v.sysid == t.sysid and v.firmware == "px4"
+        kinds = [(x.mission_type, x.direction, x.result) for x in v.transfers]
+        assert kinds == [(m, d, "ACCEPTED") for m in ("FENCE", "RALLY", "MISSION") for d in ("upload", "download")]
+        up, down = v.transfers[4], v.transfers[5]
+        assert up.opaque_id != 0 and up.opaque_id == down.opaque_id  # its own mission, read back from it
+        assert up.count == len(prepared.missions[v.vehicle_id].mission)
+        opaque.add(up.opaque_id)
+    assert len(opaque) == len(res.vehicles)  # five different missions, none mixed up with another vehicle's
