@@ -30,7 +30,8 @@ COVERED_ELSEWHERE = {  # command -> the test that runs it
 }
 # benchmark options -> the small values a check run uses (a record of the same table, in seconds)
 SMALL = {"--seeds": "1", "--drones": "5", "--repeat": "1", "--paper-seeds": "1", "--vehicles": "2", "--items": "10",
-         "--fault-runs": "1", "--loss": "0", "--fault-profiles": "px4", "--scenarios": "missions/paper-5.toml"}
+         "--fault-runs": "1", "--loss": "0", "--fault-profiles": "px4", "--scenarios": "missions/paper-5.toml",
+         "--cli-runs": "1"}
 EXTRA_SMALL = {"--faults": ["--fault-vehicles", "2", "--fault-items", "10"],
                "--flight": ["--scenarios", "missions/paper-5.toml"]}
 PAPER_TABLE_SMALL = ["--scenario", "missions/paper-5.toml", "--method", "paper-original"]

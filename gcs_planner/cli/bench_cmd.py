@@ -1,5 +1,5 @@
 """`gcs-planner bench`: planners side by side on the same generated scenarios, or (--upload) the upload benchmark,
-or (--faults / --resources) the reliability benchmark.
+or (--faults / --resources) the reliability benchmark, or (--flight) flights, or (--cli) the CLI's wall times.
 
 Exit 0 when the benchmark ran (whatever the figures), 2 on bad arguments.
 """
@@ -48,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from gcs_planner.service.reliability_bench import add_arguments as add_reliability_arguments
 
     add_reliability_arguments(parser)  # --faults / --resources (light import: no link stack until it runs)
+    from gcs_planner.service.cli_bench import add_arguments as add_cli_arguments
+
+    add_cli_arguments(parser)
     fl = parser.add_argument_group("flight benchmark")
     fl.add_argument("--flight", action="store_true",
                     help="fly scenarios on a simulated fleet and record what the vehicles reported")
@@ -58,6 +61,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "cli", False):
+        from gcs_planner.service.cli_bench import run_cli_bench
+
+        return int(run_cli_bench(args))
     if getattr(args, "flight", False):
         from gcs_planner.service.flight_bench import run_flight_bench
 

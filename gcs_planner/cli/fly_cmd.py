@@ -15,7 +15,7 @@ from gcs_planner.cli._fleet_render import progress_bar, render_figures, render_t
 
 DEFAULT_SCENARIO = "missions/paper-5.toml"  # the service's default (gcs_planner.service.fly), kept light here
 # PX4 SITL at 1x: five instances at 5x loaded two cores to a load average of 14 (../shared/px4/README.md)
-DEFAULT_SPEEDUP = {"stub": 50.0, "arducopter": 5.0, "px4": 1.0}
+DEFAULT_SPEEDUP = {"stub": 100.0, "arducopter": 5.0, "px4": 1.0}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="--sim px4: every vehicle on PX4's usual udpin:127.0.0.1:14550, told apart by sysid "
                              "(default: one port per vehicle)")
     parser.add_argument("--speedup", type=float, default=None,
-                        help="simulated time / real time [stub 50, arducopter 5, px4 1]")
+                        help="simulated time / real time [stub 100, arducopter 5, px4 1]")
     parser.add_argument("--png", action="store_true", help="also draw plan.png (~0.5 s more, matplotlib)")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 
