@@ -65,3 +65,20 @@ def test_paper5_fleet_right_after_boot_is_accepted_by_every_vehicle(tmp_path: Pa
         assert up.count == len(prepared.missions[v.vehicle_id].mission)
         opaque.add(up.opaque_id)
     assert len(opaque) == len(res.vehicles)  # five different missions, none mixed up with another vehicle's
+
+
+def test_fly_sim_px4_flies_paper5_and_judges_it_by_the_separation_it_kept(tmp_path: Path) -> None:
+    """`gcs-planner fly --sim px4 --profile px4` (README): the fleet uploads, arms together, starts, flies and lands
+    on PX4 SITL at 1x, watched from the vehicles' own positions; `ok` is what the positions showed (PX4 does not
+    keep the plan's clock yet, so today it flies closer than required and fly exits 1)."""
+    from gcs_planner.service.fly import fly
+
+    if busy_ports([1, 2, 3, 4, 5], False):
+        pytest.skip("PX4 SITL's fixed ports for sysids 1-5 are in use on this machine")
+    rep = fly(MISSIONS / "paper-5.toml", tmp_path, profile="px4", sim="px4", speedup=1.0)
+    assert rep.fleet.all_accepted and rep.fleet.all_completed, [(v.vehicle_id, v.result, v.reason, v.flight)
+                                                                for v in rep.fleet.vehicles]
+    assert all(v.flight is not None and v.flight.positions >= 100 for v in rep.fleet.vehicles)
+    assert rep.min_separation_m is not None and 0.5 < rep.min_separation_m < 50.0
+    assert rep.ok is (rep.min_separation_m >= rep.separation_required_m)
+    assert rep.stub_report["sim"] == "px4" and len(rep.stub_report["vehicles"]) == 5

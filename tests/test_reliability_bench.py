@@ -46,3 +46,31 @@ def test_bench_cli_faults_json(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert record["faults"][0]["vehicles"] == 1 and record["provenance"]["machine"]["cores"] >= 1
     assert "| 1 x 3 |" in (tmp_path / "bench.md").read_text()
     assert main(["bench", "--faults", "--fault-profiles", "nope", "--loss", "0"]) == 2  # bad input, one line
+
+
+def test_ardupilot_rerequest_floor_follows_the_loss_and_matches_its_expectation() -> None:
+    """The floor ArduPilot's own 1 s re-request sets: nothing without loss; with loss p each of R requests waits
+    p / (1 - p) re-requests on average, so one vehicle's mean wait is R p / (1 - p) s and the slowest of ten waits
+    more; at the benchmark's 111 requests and 10 % loss no run can end within 10 s."""
+    from gcs_planner.service.reliability_bench import rerequest_floor_s
+
+    assert rerequest_floor_s(0.0, 111, 10) == (0.0, 0.0)
+    one, _ = rerequest_floor_s(0.1, 111, 1, trials=20000)
+    assert one == pytest.approx(111 * 0.1 / 0.9, abs=1.0)
+    ten, ten95 = rerequest_floor_s(0.1, 111, 10)
+    assert ten > one + 3 and ten95 > ten and ten > 10.0
+    assert rerequest_floor_s(0.3, 111, 10)[0] > 45.0
+    with pytest.raises(ValueError):
+        rerequest_floor_s(1.0, 111, 10)
+
+
+def test_cli_bench_times_each_command_in_a_fresh_process(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "--cli", "--cli-runs", "1", "--out", str(tmp_path), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    rows = {r["command"]: r for r in data["rows"]}
+    assert set(rows) == {"gcs-planner --help", "gcs-planner plan missions/paper-5.toml --out DIR",
+                         "gcs-planner plan missions/paper-5.toml --out DIR --png", "gcs-planner fly --out DIR"}
+    assert all(r["exit_codes"] == [0] and r["median_s"] > 0 for r in rows.values())
+    assert rows["gcs-planner --help"]["median_s"] < rows["gcs-planner plan missions/paper-5.toml --out DIR"]["median_s"]
+    assert (tmp_path / "bench.md").read_text().count("| `gcs-planner") == 4

@@ -281,6 +281,7 @@ def run_fault_case(case: FaultCase, vehicles: int, items: int, runs: int, seed: 
 GOALS_S = {(0.1, 0.0, "ardupilot"): 10.0, (0.1, 0.0, "px4"): 10.0, (0.3, 0.0, "ardupilot"): 70.0,
            (0.3, 0.0, "px4"): 45.0}
 NEEDLESS_GOAL = 0.10  # at 200 ms latency and 10 % loss
+FLOOR_EXTRA_REQUESTS = 11  # besides the N mission items: ArduPilot's home at seq 0, 8 fence vertices, 2 rally points
 MAX_REASONS = 5
 
 
@@ -292,8 +293,31 @@ def default_cases(profile: str = "ardupilot") -> list[FaultCase]:
             FaultCase(0.1, duplicate=0.1, reorder=0.1, latency_ms=200.0, profile=profile)]
 
 
+ARDUPILOT_REREQUEST_S = 1.0  # ArduPilot re-requests an item after 1 s (MissionItemProtocol, + stream slowdown)
+
+
+def rerequest_floor_s(loss: float, requests: int, vehicles: int, trials: int = 4000,
+                      retry_s: float = ARDUPILOT_REREQUEST_S, seed: int = 1) -> tuple[float, float]:
+    """(median s, 95th percentile s) over `trials` simulated uploads of the slowest vehicle's time spent waiting for
+    its own re-requests, for `vehicles` vehicles each sending `requests` item requests over a link that loses
+    `loss` of the datagrams each way.
+
+    Why a floor: when the vehicle's MISSION_REQUEST is lost, the vehicle holds our last item and waits for its own
+    timer (ArduPilot: 1 s) to ask again; no message of the mission protocol makes it ask sooner. Each request is
+    lost with probability `loss` (again on each re-request), independently of what the ground station does."""
+    import numpy as np
+
+    if not 0 <= loss < 1 or requests < 1 or vehicles < 1:
+        raise ValueError("rerequest_floor_s: need 0 <= loss < 1, requests >= 1, vehicles >= 1")
+    rng = np.random.default_rng(seed)
+    lost = rng.geometric(1.0 - loss, size=(trials, vehicles, requests)) - 1
+    worst = lost.sum(axis=2).max(axis=1) * retry_s
+    return float(np.median(worst)), float(np.percentile(worst, 95))
+
+
 def goal_notes(rows: Sequence[FaultRow]) -> list[str]:
-    """One line per goal of the issue that the rows can judge: met or not, with the figure."""
+    """One line per goal of the issue that the rows can judge: met or not, with the figure (for ArduPilot, with
+    the floor its own re-request timer sets: `rerequest_floor_s`)."""
     notes = []
     for r in rows:
         c = r.case
@@ -302,8 +326,14 @@ def goal_notes(rows: Sequence[FaultRow]) -> list[str]:
         goal = GOALS_S.get((c.loss, c.latency_ms, c.profile))
         if goal is not None:
             ok = r.max_s <= goal and r.success_rate == 1.0 and r.wrong_accepted == 0
+            floor = ""
+            if c.profile == "ardupilot" and c.loss > 0:
+                med, p95 = rerequest_floor_s(c.loss, r.items + FLOOR_EXTRA_REQUESTS, r.vehicles)
+                floor = (f"; ArduPilot's own 1 s re-requests alone make the slowest vehicle wait {med:.0f} s "
+                         f"(median; 95th percentile {p95:.0f} s)")
             notes.append(f"{c.profile} {c.loss:.0%} loss: every run <= {goal:g} s with 100 % accepted: "
-                         f"{'met' if ok else 'NOT met'} (max {r.max_s:.1f} s, {r.success_rate:.1%} over {r.runs} runs)")
+                         f"{'met' if ok else 'NOT met'} (max {r.max_s:.1f} s, {r.success_rate:.1%} over {r.runs} runs"
+                         f"{floor})")
         elif c.latency_ms == 200.0 and c.loss == 0.1:
             ok = r.success_rate == 1.0 and r.needless_share <= NEEDLESS_GOAL
             notes.append(f"{c.profile} 200 ms latency, 10 % loss: 100 % accepted and <= {NEEDLESS_GOAL:.0%} needless "
