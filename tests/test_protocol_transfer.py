@@ -88,7 +88,8 @@ def measured(rtt_s: float) -> RoundTripTimer:
 
 def test_upload_item_timeout_resends_last_item_until_the_stall_bound() -> None:
     """Once the vehicle has answered, re-sends follow the link's measured round trip (doubling on each loss, at
-    most 4x) and the upload ends only after stall_s without progress, naming the item. An upload does not feed
+    most 4x, at least 8 tries per stall window) and the upload ends only after stall_s without progress, naming
+    the item. An upload does not feed
     the timer (the vehicle also asks on its own clock)."""
     up = Upload(items(3), M, TransferConfig(stall_s=5.0, restarts=0), timer=measured(0.1))
     up.start(0.0)
@@ -103,7 +104,8 @@ def test_upload_item_timeout_resends_last_item_until_the_stall_bound() -> None:
         waits.append(round(nxt - t, 6))
         t = nxt
         assert out in ((MissionItemMessage(up.items[0]),), ())
-    assert waits[:4] == [pytest.approx(w) for w in (0.3, 0.6, 1.2, 1.2)]  # doubling, at most 4x
+    # doubling (at most 4x), but capped so that TRIES_PER_WINDOW (8) tries fit in the 5 s stall window
+    assert waits[:4] == [pytest.approx(w) for w in (0.3, 0.6, 0.625, 0.625)]
     assert t == pytest.approx(0.1 + 5.0)  # the stall bound, counted from the last progress
     r = up.result
     assert r is not None and r.result == TIMEOUT and r.seq == 0 and "without progress" in r.reason
@@ -445,3 +447,40 @@ def test_readback_mismatch_is_reported() -> None:
     assert m is not None and m.seq == 1 and "seq 1 NAV_WAYPOINT" in m.reason
     m = compare_readback(sent, sent[:2])
     assert m is not None and m.seq == 2 and "2 items, 3 were sent" in m.reason
+
+
+def test_a_late_copy_of_a_request_for_an_earlier_item_is_not_answered() -> None:
+    """Found by the 20-run benchmark (200 ms latency, duplication): a copy of the vehicle's request for item 6
+    arrived after its request for 7; answering it sent item 6 to an ArduPilot that had completed, whose ERROR
+    then failed the upload. A vehicle only asks again for its current item, or for item 0 when it starts over."""
+    up = Upload(items(8), M, TransferConfig(), timer=measured(0.3))
+    up.start(0.0)
+    t = 0.0
+    for k in range(8):
+        t += 0.3
+        assert up.receive(MissionRequest(k, M), t) == (MissionItemMessage(up.items[k]),)
+    assert up.receive(MissionRequest(6, M), t + 0.05) == ()  # the link's late copy: nothing sent
+    assert up.stale_requests == 1 and not up.done
+    assert up.receive(MissionRequest(7, M), t + 2.0) == (MissionItemMessage(up.items[7]),)  # its re-request: sent
+    assert up.receive(MissionRequest(0, M), t + 2.1) == (MissionItemMessage(up.items[0]),)  # starting over: sent
+    up.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), t + 2.2)
+    assert not up.done
+
+
+def test_a_download_ignores_invalid_sequence_answers_owed_to_the_upload_before() -> None:
+    """ArduPilot answers an out-of-sequence copy of an uploaded item with INVALID_SEQUENCE; delayed by the link
+    past the upload's ACCEPTED it reached the read-back, which failed. Owed ones (budget from the upload) are
+    ignored; beyond the budget INVALID_SEQUENCE is the vehicle's answer again."""
+    down = Download(M, TransferConfig(), timer=measured(0.3), stale_invalid_sequence=1)
+    down.start(0.0)
+    down.receive(MissionCount(2, M), 0.3)
+    down.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), 0.4)
+    assert not down.done and down.stale_acks_ignored == 1
+    down.receive(MissionItemMessage(wp(0)), 0.6)
+    down.receive(MissionItemMessage(wp(1)), 0.9)
+    assert down.done and down.result is not None and down.result.ok and len(down.result.items) == 2
+    strict = Download(M, TransferConfig(), timer=measured(0.3))
+    strict.start(0.0)
+    strict.receive(MissionCount(2, M), 0.3)
+    strict.receive(MissionAck(MissionResult.INVALID_SEQUENCE, M), 0.4)
+    assert strict.done and strict.result is not None and strict.result.result == "INVALID_SEQUENCE"

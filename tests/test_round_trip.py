@@ -94,13 +94,22 @@ def test_on_a_fast_link_a_quick_answer_after_a_resend_is_not_taken_for_a_late_on
 
 
 def test_resend_interval_leaves_room_for_several_tries_in_a_window() -> None:
+    # a 300 ms radio (as the 200 ms-latency benchmark): backed off, the timeout would leave ~6 tries in 10 s,
+    # which failed once in 22 000 items at 10 % loss each way; at least TRIES_PER_WINDOW fit now
     t = RoundTripTimer()
-    t.sample(2.0)
+    for _ in range(20):
+        t.sample(0.35)
     for _ in range(5):
         t.timed_out()
-    assert t.rto_s > 5.0  # backed off
-    assert t.resend_s(10.0) == pytest.approx(10.0 / TRIES_PER_WINDOW)
+    assert t.rto_s > 10.0 / TRIES_PER_WINDOW  # backed off
+    assert t.resend_s(10.0) == pytest.approx(10.0 / TRIES_PER_WINDOW) and TRIES_PER_WINDOW >= 8
     assert t.resend_s(100.0) == pytest.approx(t.rto_s)
+    # but never sooner than the timeout without backoff: a copy before the answer can come is needless
+    slow = RoundTripTimer()
+    slow.sample(2.0)
+    for _ in range(5):
+        slow.timed_out()
+    assert slow.resend_s(10.0) == pytest.approx(slow.base_s) and slow.base_s > 10.0 / TRIES_PER_WINDOW
 
 
 def test_a_stuck_timer_unsticks_after_a_streak_of_ambiguous_answers() -> None:

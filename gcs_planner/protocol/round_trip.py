@@ -37,7 +37,9 @@ CEILING_S = 10.0
 GRANULARITY_S = 0.005
 MAX_BACKOFF = 2  # doublings: the timeout grows at most 4x on consecutive losses
 AMBIGUOUS_LIMIT = 8
-TRIES_PER_WINDOW = 4  # a wait that gives up after W seconds re-sends at least every W / 4
+# a wait that gives up after W seconds re-sends at least every W / 8 (on a 300 ms link with 10 % loss each way,
+# 19 % of exchanges fail: 6 tries in a 10 s window failed once in 22 000 downloaded items, 9 tries make it 1 in 3M)
+TRIES_PER_WINDOW = 8
 # Below this fastest round trip an answer "sooner than half of it" is the scheduling jitter of a fast link, not an
 # answer to an earlier copy: the Eifel exception is used only on links slower than this.
 EIFEL_MIN_RTT_S = 2 * FLOOR_S
@@ -84,8 +86,9 @@ class RoundTripTimer:
 
     def resend_s(self, window_s: float) -> float:
         """How long to wait before re-sending within a wait that gives up after window_s: the timeout, but never
-        so long that fewer than TRIES_PER_WINDOW tries fit in the window (backoff must not spend the patience)."""
-        return max(1e-3, min(self.rto_s, window_s / TRIES_PER_WINDOW))
+        so long that fewer than TRIES_PER_WINDOW tries fit in the window (backoff must not spend the patience),
+        and never less than the timeout without backoff (a copy sooner than the answer can come is needless)."""
+        return max(1e-3, min(self.rto_s, max(window_s / TRIES_PER_WINDOW, self.base_s)))
 
     def sample(self, rtt_s: float) -> None:
         """A round trip measured on an exchange answered without a re-send."""

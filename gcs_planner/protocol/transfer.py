@@ -351,6 +351,7 @@ class Upload(_Transfer):
         self.restarts = 0
         self.ignored_requests = 0
         self.crossed_requests = 0  # re-requests that crossed our copy in flight: not answered again
+        self.stale_requests = 0  # late copies of requests for earlier items: not answered
         self.early_acks = 0  # ACCEPTED before the last item was requested: never taken as success
 
     @property
@@ -420,6 +421,14 @@ class Upload(_Transfer):
                 self.ignored_requests += 1
                 return None
             expected = 0 if self._last_sent is None else self._last_sent + 1
+            if 0 < msg.seq < self._highest_requested:
+                # A request for an item before the one the vehicle asked for last: a late copy the link duplicated
+                # or delayed (a vehicle only ever asks again for its current item, or for item 0 when it starts
+                # over). Answering it would send an item the vehicle no longer wants (ArduPilot: INVALID_SEQUENCE,
+                # or ERROR once the transfer is complete).
+                self.stale_requests += 1
+                self._heard = True
+                return None
             if (msg.seq == self._last_sent and msg.seq <= self._highest_requested and self._sends
                     and self.timer.srtt_s is not None and now_s - self._sends[-1] < self.timer.srtt_s):
                 # The vehicle's own re-request of the item we sent less than a round trip ago: it crossed our
@@ -511,10 +520,12 @@ class Download(_Transfer):
     kind = "download"
 
     def __init__(self, mission_type: int, config: TransferConfig | None = None,
-                 timer: RoundTripTimer | None = None, stale_acks: int = 0) -> None:
+                 timer: RoundTripTimer | None = None, stale_acks: int = 0, stale_invalid_sequence: int = 0) -> None:
         """`stale_acks`: ERROR acks still owed to the upload just before (TransferResult.unanswered_copies), to
-        be ignored rather than taken for the vehicle refusing this download."""
+        be ignored rather than taken for the vehicle refusing this download; `stale_invalid_sequence`: as many
+        INVALID_SEQUENCE acks that upload may still be owed (its re-sent and out-of-sequence items)."""
         super().__init__(mission_type, config, timer)
+        self._stale_invalid_sequence = max(0, int(stale_invalid_sequence))
         self._count_n: int | None = None
         self._received: list[MissionItem] = []
         self._stale_acks = max(0, int(stale_acks))
@@ -570,6 +581,14 @@ class Download(_Transfer):
             if len(self._received) == self._count_n:
                 return self._complete(now_s)
             return self._out((MissionRequest(self._expected(), self.mission_type),), now_s, fresh=True)
+        if (isinstance(msg, MissionAck) and msg.result == MissionResult.INVALID_SEQUENCE
+                and self._stale_invalid_sequence > 0):
+            # ArduPilot's answer to an out-of-sequence copy of an item of the upload just before, delayed by the
+            # link past that upload's ACCEPTED: a download only asks for items 0..count-1, which the vehicle has.
+            self._stale_invalid_sequence -= 1
+            self.stale_acks_ignored += 1
+            self._heard = True
+            return None
         if isinstance(msg, MissionAck) and msg.result == MissionResult.ERROR and (self._stale_acks
                                                                                 or self._count_n is None):
             # (before its MISSION_COUNT: ArduPilot never answers REQUEST_LIST with ERROR; this is its answer to a

@@ -209,7 +209,10 @@ class NativeBackend:
 
     def _readback(self, sess: VehicleSession, mtype: int, items: tuple[MissionItem, ...], firmware: str,
                   up: TransferResult, transfers: list[TransferSummary]) -> None:
-        down = sess.run(Download(mtype, self._config(), timer=sess.timer, stale_acks=up.unanswered_copies))
+        # late answers owed to the upload: ERRORs to copies of its last item, INVALID_SEQUENCEs to any copy of an
+        # item the link delayed or duplicated (at most one per copy we sent, and per item for the link's own)
+        down = sess.run(Download(mtype, self._config(), timer=sess.timer, stale_acks=up.unanswered_copies,
+                                 stale_invalid_sequence=max(up.sent, up.count)))
         transfers.append(_summary(down))
         if not down.ok:
             raise _Rejected(down.result, f"read-back failed: {down.reason}", mtype, down.seq)
