@@ -1,11 +1,11 @@
 """Against the real autopilot: PX4 SITL (SIH quadcopter) from ../shared/px4/ (or $GCS_PX4_RUN), several instances
 side by side, instance = sysid - 1 (PX4 fixes its ports by instance: the tests skip when those are taken).
 
-* the paper-5 fleet, uploaded right after boot (fence, rally, mission, each read back) on PX4's usual shared link
-  (every vehicle on udpin:127.0.0.1:14550, told apart by sysid) and on one port per vehicle: every vehicle
-  accepts, each result comes from its own vehicle (sysid, opaque ids of its own lists), none is refused for
-  the mission check PX4 runs after its ACK;
-* a mission PX4 keeps is read back equal by its storage rules.
+* the paper-5 fleet (and paper-10 on the shared link), uploaded right after boot (fence, rally, mission, each read
+  back) on PX4's usual shared link (every vehicle on udpin:127.0.0.1:14550, told apart by sysid) and on one port
+  per vehicle: every vehicle accepts, each result comes from its own vehicle (its sysid, its own mission's opaque
+  id in ACK and read-back), none is refused for the mission check PX4 runs after its ACK;
+* `fly --sim px4`: the paper-5 fleet flies and lands, judged by the separation its positions showed.
 
 Skipped, with the reason, where PX4 SITL is absent. Every wait is bounded.
 """
@@ -38,12 +38,15 @@ def _prepared(tmp_path: Path, scenario: str):  # type: ignore[no-untyped-def]
     return prepare_from(plan, fleet), fleet
 
 
-@pytest.mark.parametrize("shared_link", [True, False], ids=["shared-14550", "port-per-vehicle"])
-def test_paper5_fleet_right_after_boot_is_accepted_by_every_vehicle(tmp_path: Path, shared_link: bool) -> None:
+@pytest.mark.parametrize(("scenario", "shared_link"), [("paper-5.toml", True), ("paper-5.toml", False),
+                                                       ("paper-10.toml", True)],
+                         ids=["paper5-shared-14550", "paper5-port-per-vehicle", "paper10-shared-14550"])
+def test_fleet_right_after_boot_is_accepted_by_every_vehicle(tmp_path: Path, scenario: str,
+                                                             shared_link: bool) -> None:
     from gcs_planner.service.results import UploadOptions, VehicleTarget
     from gcs_planner.service.upload import upload_fleet
 
-    prepared, fleet = _prepared(tmp_path, "paper-5.toml")
+    prepared, fleet = _prepared(tmp_path, scenario)
     sysids = [v.sysid for v in fleet.vehicles]
     busy = busy_ports(sysids, shared_link)
     if busy:
@@ -64,7 +67,7 @@ def test_paper5_fleet_right_after_boot_is_accepted_by_every_vehicle(tmp_path: Pa
         assert up.opaque_id != 0 and up.opaque_id == down.opaque_id  # its own mission, read back from it
         assert up.count == len(prepared.missions[v.vehicle_id].mission)
         opaque.add(up.opaque_id)
-    assert len(opaque) == len(res.vehicles)  # five different missions, none mixed up with another vehicle's
+    assert len(opaque) == len(res.vehicles)  # different missions, none mixed up with another vehicle's
 
 
 def test_fly_sim_px4_flies_paper5_and_judges_it_by_the_separation_it_kept(tmp_path: Path) -> None:
