@@ -99,9 +99,10 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
         plan: Plan | None = None, stub: Mapping[str, Any] | None = None, flight_timeout_s: float | None = None,
         progress: ProgressFn | None = None, stub_process: bool = True, sim: str = SIM_STUB,
         plot: bool = False, shared_link: bool = False) -> FlyReport:
-    """Plan (or take `plan`), write DIR (trajectories.json, fleet.json, .plan, .waypoints; plan.png if `plot`), start a
-    simulated fleet with each vehicle on its pad (`sim`: "stub", the fast sitl_stub, or "arducopter", one real
-    ArduCopter SITL per vehicle from ../shared/ardupilot/), upload, fly, write DIR/report.json.
+    """Plan (or take `plan`), write DIR (trajectories.json, fleet.json, .plan, .waypoints; plan.png if `plot`),
+    start a simulated fleet with each vehicle on its pad (`sim`: "stub", the fast sitl_stub, started while the plan
+    is made; "arducopter", one real ArduCopter SITL per vehicle from ../shared/ardupilot/; "px4", one real PX4 SITL
+    per vehicle from ../shared/px4/, on `shared_link` or a port each), upload, fly, write DIR/report.json.
 
     `stub` adds FleetConfig fields (e.g. overrides, no_space_s) for tests; the fleet runs in a child process
     (`stub_process`, see service.stub_process for why) or, if false, on a thread of this one. Raises
@@ -118,78 +119,72 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
     # the stub's process starts now and imports while we plan (its homes come from the plan): ~1-2 s saved
     early = StubProcess().spawn() if sim == SIM_STUB and stub_process else None
     try:
-        return _fly(scenario_path, out_dir, method, profile, speedup, options, plan, stub, flight_timeout_s,
-                    progress, sim, plot, early, timings, t0, shared_link)
+        name = plan.scenario if plan is not None else ""
+        if plan is None:
+            plan, name = plan_for(scenario_path, method, firmware=profile)
+        timings["plan_s"] = time.monotonic() - t0
+        out = Path(out_dir) if out_dir is not None else Path("out") / f"fly-{name or 'plan'}"
+        if out.exists() and not out.is_dir():
+            raise ScenarioError(f"--out {out} exists and is not a directory")
+        ensure_dir(out)
+        # in memory first, trajectories.json last, no stale files
+        written = write_plan_dir(plan, out, profile, plot=plot)
+        if plan.metrics is None or plan.metrics.verified is not True:
+            raise PlanningError(f"the plan for {name!r} did not pass the independent verifier; written to {out} but "
+                                f"never uploaded or flown (see gcs-planner verify {out})")
+        if plan.flight is not None and not plan.flight.verified:
+            raise PlanningError(f"the plan for {name!r}, flown as {profile} missions (modelled), breaks the rules: "
+                                f"{'; '.join(plan.flight.violations[:3])}; written to {out} but never uploaded or "
+                                f"flown")
+        if written.export_error:
+            raise EncodingError(f"the plan for {name!r} cannot become missions: {written.export_error}; nothing "
+                                f"was uploaded or flown")
+        fleet_file = read_fleet(out / FLEET_FILE)
+        prepared = prepare_from(plan, fleet_file)
+        timings["write_s"] = time.monotonic() - t0 - timings["plan_s"]
+        options = options or UploadOptions()
+        duration = planned_duration_s(prepared.plan)
+        if sim == SIM_ARDUCOPTER:
+            if profile != Firmware.ARDUPILOT:
+                raise ScenarioError("--sim arducopter flies the ardupilot profile (use --profile ardupilot)")
+            result, stub_report = _fly_arducopter(prepared, fleet_file, options, speedup, duration, flight_timeout_s,
+                                                  progress, timings)
+            return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
+        if sim == SIM_PX4:
+            if profile != Firmware.PX4:
+                raise ScenarioError("--sim px4 flies the px4 profile (use --profile px4)")
+            result, stub_report = _fly_px4(prepared, fleet_file, options, speedup, duration, flight_timeout_s,
+                                           progress, timings, shared_link)
+            return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
+        if sim != SIM_STUB:
+            raise ScenarioError(f"--sim {sim!r} unknown (known: {SIM_STUB}, {SIM_ARDUCOPTER}, {SIM_PX4})")
+        extra = dict(stub or {})
+        kwargs = dict(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
+                      homes_file=str(out / FLEET_FILE), **extra)
+        stub_fleet: Any
+        if early is not None:
+            stub_fleet = early.start(**kwargs)
+        else:
+            from sitl_stub import FleetConfig, StubFleet
+
+            try:
+                stub_fleet = StubFleet(FleetConfig(**kwargs)).start()
+            except (ValueError, OSError) as exc:  # StubConfigError is a ValueError
+                raise LinkError(f"cannot start the simulated fleet: {exc}") from None
+        timeout = flight_timeout_s if flight_timeout_s is not None else 3.0 * duration / speedup + 20.0
+        with stub_fleet as fleet:
+            links = zip(fleet_file.vehicles, fleet.addresses, fleet.sysids, strict=True)
+            targets = [VehicleTarget(v.id, f"udpout:{host}:{port}", sysid, v.home) for v, (host, port), sysid in links]
+            t1 = time.monotonic()
+            result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=timeout, progress=progress)
+            timings["upload_and_flight_s"] = time.monotonic() - t1
+            if result.flown:
+                fleet.wait_until(lambda r: _all_landed(r), 2.0)  # let the stub's last samples land in its report
+            stub_report = fleet.report()
+        return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
     finally:
         if early is not None:
             early.stop()
-
-
-def _fly(scenario_path: Path | None, out_dir: Path | None, method: str, profile: str, speedup: float,
-         options: UploadOptions | None, plan: Plan | None, stub: Mapping[str, Any] | None,
-         flight_timeout_s: float | None, progress: ProgressFn | None, sim: str, plot: bool,
-         early: StubProcess | None, timings: dict[str, float], t0: float, shared_link: bool) -> FlyReport:
-    name = plan.scenario if plan is not None else ""
-    if plan is None:
-        plan, name = plan_for(scenario_path, method, firmware=profile)
-    timings["plan_s"] = time.monotonic() - t0
-    out = Path(out_dir) if out_dir is not None else Path("out") / f"fly-{name or 'plan'}"
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(f"--out {out} exists and is not a directory")
-    ensure_dir(out)
-    written = write_plan_dir(plan, out, profile, plot=plot)  # in memory first, trajectories.json last, no stale files
-    if plan.metrics is None or plan.metrics.verified is not True:
-        raise PlanningError(f"the plan for {name!r} did not pass the independent verifier; written to {out} but "
-                            f"never uploaded or flown (see gcs-planner verify {out})")
-    if plan.flight is not None and not plan.flight.verified:
-        raise PlanningError(f"the plan for {name!r}, flown as {profile} missions (modelled), breaks the rules: "
-                            f"{'; '.join(plan.flight.violations[:3])}; written to {out} but never uploaded or flown")
-    if written.export_error:
-        raise EncodingError(f"the plan for {name!r} cannot become missions: {written.export_error}; nothing "
-                            f"was uploaded or flown")
-    fleet_file = read_fleet(out / FLEET_FILE)
-    prepared = prepare_from(plan, fleet_file)
-    timings["write_s"] = time.monotonic() - t0 - timings["plan_s"]
-    options = options or UploadOptions()
-    duration = planned_duration_s(prepared.plan)
-    if sim == SIM_ARDUCOPTER:
-        if profile != Firmware.ARDUPILOT:
-            raise ScenarioError("--sim arducopter flies the ardupilot profile (use --profile ardupilot)")
-        result, stub_report = _fly_arducopter(prepared, fleet_file, options, speedup, duration, flight_timeout_s,
-                                              progress, timings)
-        return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
-    if sim == SIM_PX4:
-        if profile != Firmware.PX4:
-            raise ScenarioError("--sim px4 flies the px4 profile (use --profile px4)")
-        result, stub_report = _fly_px4(prepared, fleet_file, options, speedup, duration, flight_timeout_s,
-                                       progress, timings, shared_link)
-        return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
-    if sim != SIM_STUB:
-        raise ScenarioError(f"--sim {sim!r} unknown (known: {SIM_STUB}, {SIM_ARDUCOPTER}, {SIM_PX4})")
-    extra = dict(stub or {})
-    kwargs = dict(vehicles=len(fleet_file.vehicles), base_port=0, profile=profile, speedup=speedup,
-                  homes_file=str(out / FLEET_FILE), **extra)
-    stub_fleet: Any
-    if early is not None:
-        stub_fleet = early.start(**kwargs)
-    else:
-        from sitl_stub import FleetConfig, StubFleet
-
-        try:
-            stub_fleet = StubFleet(FleetConfig(**kwargs)).start()
-        except (ValueError, OSError) as exc:  # StubConfigError is a ValueError
-            raise LinkError(f"cannot start the simulated fleet: {exc}") from None
-    timeout = flight_timeout_s if flight_timeout_s is not None else 3.0 * duration / speedup + 20.0
-    with stub_fleet as fleet:
-        targets = [VehicleTarget(v.id, f"udpout:{host}:{port}", sysid, v.home)
-                   for v, (host, port), sysid in zip(fleet_file.vehicles, fleet.addresses, fleet.sysids, strict=True)]
-        t1 = time.monotonic()
-        result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=timeout, progress=progress)
-        timings["upload_and_flight_s"] = time.monotonic() - t1
-        if result.flown:
-            fleet.wait_until(lambda r: _all_landed(r), 2.0)  # let the stub's last samples land in its report
-        stub_report = fleet.report()
-    return _finish(out, name, plan, method, profile, speedup, result, stub_report, timings, t0)
 
 
 def _finish(out: Path, name: str, plan: Plan, method: str, profile: str, speedup: float, result: FleetResult,
