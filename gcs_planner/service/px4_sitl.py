@@ -128,7 +128,10 @@ class Px4Fleet:
         instance = sysid - 1
         wd = self._root / f"instance-{instance}"
         env = dict(os.environ, PX4_HOME_LAT=f"{home[0]:.9f}", PX4_HOME_LON=f"{home[1]:.9f}",
-                   PX4_HOME_ALT=f"{home[2]:.3f}", PX4_SIM_SPEED_FACTOR=f"{self.speed_factor:g}")
+                   PX4_HOME_ALT=f"{home[2]:.3f}")
+        env.pop("PX4_SIM_SPEED_FACTOR", None)
+        if self.speed_factor != 1.0:  # (PX4's rcS scales its link-loss timeouts by it, with `bc`)
+            env["PX4_SIM_SPEED_FACTOR"] = f"{self.speed_factor:g}"
         wd.mkdir(parents=True)
         log = open(wd / "px4.log", "wb")  # noqa: SIM115 - the child owns it for its lifetime
         try:
