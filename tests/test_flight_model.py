@@ -16,7 +16,7 @@ from gcs_planner.flight.observed import Track, compare, min_separation
 from gcs_planner.flight.params import ARDUCOPTER, from_vehicle_params, motion_differences
 from gcs_planner.flight.path import thin_path
 from gcs_planner.flight.scurve import leg_profile
-from gcs_planner.flight.wpnav import MissionPath, ModelledFlight
+from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, thin
 from gcs_planner.planning.trajectories import plan_from_json
 
 DATA = Path(__file__).parent / "data"
@@ -127,6 +127,31 @@ def test_thin_path_keeps_ends_and_forced_points_within_tolerance() -> None:
             assert np.linalg.norm(pts[a] + s * seg - p) <= 0.1 + 1e-9
 
 
+def _lerp_error(t: np.ndarray, pts: np.ndarray, keep: np.ndarray) -> float:
+    """Largest distance of any sample from the interpolation in time between the kept ones."""
+    at = np.stack([np.interp(t, t[keep], pts[keep, k]) for k in range(3)], axis=1)
+    return float(np.linalg.norm(at - pts, axis=1).max())
+
+
+def test_thin_keeps_every_sample_within_tolerance_and_few_of_them() -> None:
+    """A hold, a climb, a wiggle and a long cruise: what is dropped stays within tol_m of the interpolation, and
+    the stretches that are straight in time (the hold, the cruise) keep only their ends."""
+    t = np.linspace(0.0, 60.0, 601)
+    pts = np.zeros((len(t), 3))
+    pts[:, 2] = np.clip(t, 0.0, 10.0) * 2.0  # climb 2 m/s for 10 s, then level
+    wiggle = (t > 20.0) & (t < 30.0)
+    pts[wiggle, 1] = 0.5 * np.sin(t[wiggle] * 3.0)
+    pts[:, 0] = np.where(t > 30.0, (t - 30.0) * 5.0, 0.0)  # cruise 5 m/s from 30 s
+    for tol in (0.005, 0.02, 0.2):
+        keep = thin(t, pts, tol)
+        assert keep[0] == 0 and keep[-1] == len(t) - 1 and np.all(np.diff(keep) > 0)
+        assert _lerp_error(t, pts, keep) <= tol + 1e-12
+        assert not np.any((t[keep] > 10.5) & (t[keep] < 19.5))  # the hold: no sample kept inside it
+        assert not np.any((t[keep] > 30.5) & (t[keep] < 59.5))  # nor inside the cruise
+    assert len(thin(t, pts, 0.2)) < len(thin(t, pts, 0.005)) < len(t) / 3
+    assert list(thin(t[:2], pts[:2], 0.02)) == [0, 1]
+
+
 @pytest.fixture(scope="module")
 def paper5_plan():  # type: ignore[no-untyped-def]
     from gcs_planner.planning.service import plan_scenario
@@ -152,6 +177,19 @@ def test_fitted_paper5_flight_is_verified_and_leaves_the_sync_together(paper5_pl
     # the fleet leaves its sync waypoints within a few whole seconds of one another (extra waits keep it apart)
     assert max(departs) - min(departs) < 12.0
     assert check_flight(paper5_plan).ok
+    # the stored tracks are the ones verified: within 2 cm of the model, and their own separation is the verdict's
+    from gcs_planner.planning.timed import interval_distances
+
+    flights = modelled_flights(paper5_plan)
+    for d, model in zip(fl.drones, flights, strict=True):
+        t, p = np.asarray(d.track_times_s), np.asarray(d.track_m)
+        dense_t, dense_p = model.samples(0.1)
+        at = np.stack([np.interp(dense_t, t, p[:, k]) for k in range(3)], axis=1)
+        assert float(np.linalg.norm(at - dense_p, axis=1).max()) <= 0.02 + 1e-9
+    closest = min(float(interval_distances(np.asarray(a.track_times_s), np.asarray(a.track_m),
+                                           np.asarray(b.track_times_s), np.asarray(b.track_m))[1].min())
+                  for k, a in enumerate(fl.drones) for b in fl.drones[k + 1:])
+    assert closest == pytest.approx(fl.min_separation_m, abs=1e-6)
     # the stored file carries it: read back, the missions model and verify the same
     again = plan_from_json(json.loads(json.dumps(paper5_plan.to_json())))
     assert again.flight == paper5_plan.flight or again.flight.to_json() == paper5_plan.flight.to_json()

@@ -30,7 +30,7 @@ import numpy as np
 from gcs_planner.errors import PlanningError
 from gcs_planner.flight.params import ARDUCOPTER, MotionParams
 from gcs_planner.flight.path import Shape, shape_of, takeoff_geometry, thin_path
-from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, sync_arrival_s, thin
+from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, sync_arrival_s
 from gcs_planner.planning.timed import interval_distances
 from gcs_planner.planning.trajectories import DroneFlight, DroneTrajectory, FlightPlan, Plan
 from gcs_planner.planning.verify import DroneVerdicts, VerifyReport, Violation, verify_plan
@@ -106,7 +106,7 @@ def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str =
     cruise = float(plan.speed_mps)
     report: VerifyReport | None = None
     flights: list[ModelledFlight] = []
-    # a mending round changes one or two drones: the others' modelled flights, samples and single-drone verdicts
+    # a mending round changes one or two drones: the others' modelled flights, tracks and single-drone verdicts
     # are the same as in the round before, so they are kept by their mission path (and trajectory) and reused
     modelled: dict[MissionPath, tuple[ModelledFlight, Track]] = {}
     verdicts: DroneVerdicts = {}
@@ -114,7 +114,7 @@ def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str =
     def flight_of(path: MissionPath) -> tuple[ModelledFlight, Track]:
         if path not in modelled:
             fl = ModelledFlight(path, params)
-            modelled[path] = (fl, fl.samples(TRACK_STEP_S))
+            modelled[path] = (fl, fl.track(TRACK_STEP_S, TRACK_TOL_M))
         return modelled[path]
 
     for _round in range(MAX_ROUNDS):
@@ -134,9 +134,7 @@ def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str =
     assert report is not None
     out = []
     for dr, fl in zip(drones, flights, strict=True):
-        keys, samples = flight_of(fl.path)[1]
-        kept = thin(keys, samples, TRACK_TOL_M)  # = fl.track(TRACK_STEP_S, TRACK_TOL_M), from the kept samples
-        times, pts = keys[kept], samples[kept]
+        times, pts = flight_of(fl.path)[1]  # the track verified is the one stored
         cap = None
         if dr.capture is not None:
             cap = (dr.index.index(dr.capture[0]), dr.index.index(dr.capture[1]))
@@ -293,4 +291,4 @@ def check_flight(plan: Plan) -> VerifyReport:
     """The verifier's verdict on the plan's stored missions as the model flies them (the stored tracks and
     verdict are only claims: both are made again)."""
     flights = modelled_flights(plan)
-    return verify_plan(_flown_plan(plan, [fl.samples(TRACK_STEP_S) for fl in flights]), flown=True)
+    return verify_plan(_flown_plan(plan, [fl.track(TRACK_STEP_S, TRACK_TOL_M) for fl in flights]), flown=True)

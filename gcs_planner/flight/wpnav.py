@@ -255,38 +255,37 @@ class ModelledFlight:
 
 def thin(t: np.ndarray, pts: np.ndarray, tol_m: float) -> np.ndarray:
     """Indices of the samples to keep so that linear interpolation in time between kept samples is within tol_m
-    of every sample (greedy: each run extended as far as it holds, found by doubling then bisection)."""
+    of every sample (greedy: each run extended as far as it holds, bracketed from the last run's length, then
+    bisected; runs are alike from one to the next, so few checks are made)."""
     n = len(t)
     if n <= 2:
         return np.arange(n)
+    tol2 = tol_m * tol_m
 
     def fits(a: int, b: int) -> bool:
         if b - a < 2:
             return True
         w = (t[a + 1:b] - t[a]) / max(t[b] - t[a], _EPS)
-        lerp = pts[a][None, :] + w[:, None] * (pts[b] - pts[a])[None, :]
-        return bool(np.all(np.linalg.norm(pts[a + 1:b] - lerp, axis=1) <= tol_m))
+        off = pts[a + 1:b] - pts[a] - w[:, None] * (pts[b] - pts[a])
+        return bool(np.einsum("ij,ij->i", off, off).max() <= tol2)
 
     keep = [0]
-    a = 0
+    a, run = 0, 2
     while a < n - 1:
-        step = 2
-        good = a + 1
-        while a + step < n and fits(a, a + step):
-            good = a + step
+        step = max(2, run)
+        good, bad = a + 1, min(a + step, n - 1)  # fits(a, good); the run's end lies in [good, bad]
+        while fits(a, bad):
+            good = bad
+            if bad == n - 1:
+                break
             step *= 2
-        hi = min(a + step, n - 1)
-        if hi > good and fits(a, hi):
-            good = hi
-        else:
-            lo = good
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                if fits(a, mid):
-                    lo = mid
-                else:
-                    hi = mid
-            good = lo
+            bad = min(a + step, n - 1)
+        while bad - good > 1:
+            mid = (good + bad) // 2
+            if fits(a, mid):
+                good = mid
+            else:
+                bad = mid
         keep.append(good)
-        a = good
+        run, a = good - a, good
     return np.asarray(keep)

@@ -55,10 +55,11 @@ def plan_geojson(plan: Plan) -> dict[str, Any]:
         feats.append(_feature("trajectory", {"type": "LineString", "coordinates": coords}, drone_id=d.id,
                               times_s=[float(t) for t in d.times_s], heights_m=[float(z) for z in w[:, 2]],
                               start_s=float(d.times_s[0]), end_s=float(d.times_s[-1])))
-        for k, p in enumerate(d.presets_m):
-            if p is not None:
-                feats.append(_feature("preset", {"type": "Point", "coordinates": _positions(
-                    plan, np.asarray([p], float))[0]}, drone_id=d.id, waypoint=k))
+        swept = [(k, p) for k, p in enumerate(d.presets_m) if p is not None]
+        if swept:
+            at = _positions(plan, np.asarray([p for _, p in swept], float))
+            for (k, _), ll in zip(swept, at, strict=True):
+                feats.append(_feature("preset", {"type": "Point", "coordinates": ll}, drone_id=d.id, waypoint=k))
         feats.append(_feature("pad", {"type": "Point", "coordinates": _positions(plan, np.asarray([d.pad_m]))[0]},
                               drone_id=d.id))
     (x0, y0), (x1, y1) = plan.area_m
@@ -70,10 +71,14 @@ def plan_geojson(plan: Plan) -> dict[str, Any]:
             feats.append(_feature("building", _polygon(plan, f.polygon()), height=f.height_m,
                                   min_height=f.min_height_m, source=f.source))
     else:
+        # grid boxes: every ring counter-clockwise and closed (as `_polygon` writes them), converted in one call
         lo, hi = building_boxes(np.asarray(plan.heights_m, float), plan.cell_m)
+        xs = np.stack([lo[:, 0], hi[:, 0], hi[:, 0], lo[:, 0], lo[:, 0]], axis=1)
+        ys = np.stack([lo[:, 1], lo[:, 1], hi[:, 1], hi[:, 1], lo[:, 1]], axis=1)
+        rings = _positions(plan, np.stack([xs.ravel(), ys.ravel()], axis=1))
         for k in range(lo.shape[0]):
-            box = Polygon([(lo[k, 0], lo[k, 1]), (hi[k, 0], lo[k, 1]), (hi[k, 0], hi[k, 1]), (lo[k, 0], hi[k, 1])])
-            feats.append(_feature("building", _polygon(plan, box), height=float(hi[k, 2])))
+            feats.append(_feature("building", {"type": "Polygon", "coordinates": [rings[5 * k:5 * k + 5]]},
+                                  height=float(hi[k, 2])))
     verified = plan.metrics.verified if plan.metrics is not None else None
     return {"type": "FeatureCollection", "name": plan.scenario,
             "gcs_planner": {"scenario": plan.scenario, "method": plan.method, "origin": plan.origin.to_json(),

@@ -37,16 +37,27 @@ def smoothness(plan: Plan) -> float:
     return total
 
 
-def _samples(plan: Plan, step_m: float) -> np.ndarray:
-    """Points along every segment of every path, at most step_m apart horizontally-or-vertically (N x 3)."""
-    out = []
+def _samples(plan: Plan, step_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points along every segment of every path, at most step_m apart (N x 3), each segment's ends included, and
+    the index of the segment each point is on (numbered across the plan: consecutive points on one segment share
+    it)."""
+    pts, seg_ids = [], []
+    first = 0
     for d in plan.drones:
         w = d.as_array()
-        for a, b in zip(w[:-1], w[1:], strict=True):
-            n = max(1, math.ceil(float(np.linalg.norm(b - a)) / step_m))
-            s = np.linspace(0.0, 1.0, n + 1)[:, None]
-            out.append(a + s * (b - a))
-    return np.concatenate(out) if out else np.zeros((0, 3))
+        if len(w) < 2:
+            continue
+        a, step = w[:-1], w[1:] - w[:-1]
+        n = np.maximum(1, np.ceil(np.linalg.norm(step, axis=1) / step_m)).astype(np.int64)
+        rep = np.repeat(np.arange(len(a)), n + 1)
+        start = np.concatenate([[0], np.cumsum(n + 1)[:-1]])
+        s = (np.arange(len(rep)) - start[rep]) / n[rep]
+        pts.append(a[rep] + s[:, None] * step[rep])
+        seg_ids.append(rep + first)
+        first += len(a)
+    if not pts:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+    return np.concatenate(pts), np.concatenate(seg_ids)
 
 
 def _surface_m(plan: Plan, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -66,21 +77,14 @@ def coverage(plan: Plan, fov_deg: float) -> tuple[float, float, float]:
     res = plan.cell_m / RASTER_PER_CELL
     street_cells = h <= 0
     street_area = float(street_cells.sum()) * plan.cell_m ** 2
-    pts = _samples(plan, res / 2.0)
+    pts, seg = _samples(plan, res / 2.0)
     if len(pts) == 0 or street_area <= 0:
         return 0.0, 0.0, 0.0
     radius = np.maximum(pts[:, 2] - _surface_m(plan, pts[:, 0], pts[:, 1]), 0.0) * tan_half
-    # paper figure: integral of 2 r over the horizontal path (trapezoid per consecutive sample of one path)
-    paper = 0.0
-    for d in plan.drones:
-        w = d.as_array()
-        for a, b in zip(w[:-1], w[1:], strict=True):
-            m = max(1, math.ceil(float(np.linalg.norm(b - a)) / (res / 2.0)))
-            s = np.linspace(0.0, 1.0, m + 1)[:, None]
-            p = a + s * (b - a)
-            r = np.maximum(p[:, 2] - _surface_m(plan, p[:, 0], p[:, 1]), 0.0) * tan_half
-            dl = np.hypot(*np.diff(p[:, :2], axis=0).T)
-            paper += float((dl * (r[1:] + r[:-1])).sum())  # 2 r averaged over the step
+    # paper figure: integral of 2 r over the horizontal path (trapezoid per consecutive sample of one segment)
+    same = seg[1:] == seg[:-1]
+    dl = np.hypot(*np.diff(pts[:, :2], axis=0).T)
+    paper = float((dl * (radius[1:] + radius[:-1]))[same].sum())
     # union of discs on the raster: per radius level, a distance transform from the samples of that level
     pad = int(math.ceil(float(radius.max()) / res)) + 1
     size = n * RASTER_PER_CELL + 2 * pad
@@ -93,8 +97,12 @@ def coverage(plan: Plan, fov_deg: float) -> tuple[float, float, float]:
     np.maximum.at(best, (gi, gj), level)
     covered = np.zeros((size, size), dtype=bool)
     for lv in np.unique(best[best >= 0]):
-        dist = ndimage.distance_transform_edt(best != lv)
-        covered |= dist <= lv
+        # only cells within lv of this level's samples can be covered by them: the transform runs on their box
+        ii, jj = np.nonzero(best == lv)
+        i0, j0 = max(int(ii.min()) - lv - 1, 0), max(int(jj.min()) - lv - 1, 0)
+        i1, j1 = int(ii.max()) + lv + 2, int(jj.max()) + lv + 2
+        dist = ndimage.distance_transform_edt(best[i0:i1, j0:j1] != lv)
+        covered[i0:i1, j0:j1] |= dist <= lv
     street = np.repeat(np.repeat(street_cells, RASTER_PER_CELL, axis=0), RASTER_PER_CELL, axis=1)
     inner = covered[pad:pad + n * RASTER_PER_CELL, pad:pad + n * RASTER_PER_CELL] & street
     area = float(inner.sum()) * res * res
