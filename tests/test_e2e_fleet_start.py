@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs_planner.mission.export import export_plan_dir
 from gcs_planner.mission.fleet_file import read_fleet
 from gcs_planner.service.backend import NativeBackend
-from gcs_planner.service.flight import fly_fleet
+from gcs_planner.service.flight import MIN_POSITION_HZ, POSITION_HZ, fly_fleet, stream_rates
 from gcs_planner.service.results import UploadOptions, VehicleTarget
 from gcs_planner.service.upload import prepare_from, upload_fleet
 
@@ -42,14 +42,14 @@ def _drop_commands(be: NativeBackend, vehicle_id: int, commands: set[int]) -> li
     return dropped
 
 
-def _fleet(tmp_path: Path, n: int):  # type: ignore[no-untyped-def]
+def _fleet(tmp_path: Path, n: int, speedup: float = 10.0):  # type: ignore[no-untyped-def]
     from sitl_stub import FleetConfig, StubFleet
 
     plan = strip_plan(n)
     export_plan_dir(plan, tmp_path, "ardupilot")
     fleet_file = read_fleet(tmp_path / "fleet.json")
     prepared = prepare_from(plan, fleet_file)
-    stub = StubFleet(FleetConfig(vehicles=n, homes_file=str(tmp_path / "fleet.json"), speedup=10.0,
+    stub = StubFleet(FleetConfig(vehicles=n, homes_file=str(tmp_path / "fleet.json"), speedup=speedup,
                                  no_space_s=0.3))
     return prepared, fleet_file, stub
 
@@ -161,3 +161,27 @@ def test_lost_start_ack_of_a_started_vehicle_is_made_up_by_its_heartbeat(tmp_pat
             be.close()
     assert lost == [0]
     assert "start aborted" not in res.note and res.all_completed, [v.flight for v in res.vehicles]
+
+
+def test_stream_rates_are_capped_for_fast_simulations_but_keep_their_floor() -> None:
+    assert stream_rates(None) == stream_rates(1.0) == (POSITION_HZ, 2.0)
+    assert stream_rates(5.0) == (POSITION_HZ, 2.0)  # ArduCopter SITL at 5x: as on a real vehicle
+    pos, prog = stream_rates(100.0)
+    assert pos == MIN_POSITION_HZ and prog == 1.0  # the floor, not 500 / 100 messages of ours
+    assert MIN_POSITION_HZ < stream_rates(70.0)[0] < POSITION_HZ
+    assert stream_rates(1e4) == (MIN_POSITION_HZ, 1.0) and stream_rates(0.0) == stream_rates(1.0)
+
+
+def test_a_fast_fleet_is_asked_for_positions_at_the_floor_rate(tmp_path: Path) -> None:
+    """At 100x the vehicles stream MIN_POSITION_HZ on their clock (what they flew is still recorded densely
+    enough for the figures); at 10x the full POSITION_HZ."""
+    rates = {}
+    for speedup in (10.0, 100.0):
+        prepared, fleet_file, stub_fleet = _fleet(tmp_path / str(speedup), 2, speedup)
+        with stub_fleet as stub:
+            res = upload_fleet(prepared, _targets(fleet_file, stub), FAST, fly=True, flight_timeout_s=20.0,
+                               clock_rate=speedup)
+        assert res.flown and res.all_completed, [v.flight for v in res.vehicles]
+        rates[speedup] = [v.flight.positions / v.flight.flight_time_s for v in res.vehicles]
+    assert all(0.8 * POSITION_HZ <= r <= 1.3 * POSITION_HZ for r in rates[10.0]), rates
+    assert all(0.8 * MIN_POSITION_HZ <= r <= 1.3 * MIN_POSITION_HZ for r in rates[100.0]), rates

@@ -126,8 +126,10 @@ class Runner:
 
 
 def _watched(prepared: PreparedUpload, targets: list[VehicleTarget], options: UploadOptions, run: Run,
-             set_: SetFn, *, fly: bool, flight_timeout_s: float | None) -> FleetResult:
-    """upload_fleet with our own backend, whose sessions the watch samples on its own thread."""
+             set_: SetFn, *, fly: bool, flight_timeout_s: float | None,
+             clock_rate: float | None = None) -> FleetResult:
+    """upload_fleet with our own backend, whose sessions the watch samples on its own thread (`clock_rate`: the
+    simulation's speed-up, for the telemetry rates)."""
     watch = FleetWatch(prepared.plan, targets, prepared.missions, prepared.fleet.firmware)
     run.watch = watch
     set_(run, phase="uploading")
@@ -149,7 +151,7 @@ def _watched(prepared: PreparedUpload, targets: list[VehicleTarget], options: Up
 
     try:
         result = upload_fleet(prepared, targets, options, backend=backend, fly=fly,
-                              flight_timeout_s=flight_timeout_s, progress=progress)
+                              flight_timeout_s=flight_timeout_s, progress=progress, clock_rate=clock_rate)
     finally:
         stop.set()
         sampler.join(2.0)
@@ -177,7 +179,8 @@ def fly_on_stub(plan_dir: Path, run: Run, set_: SetFn, options: UploadOptions | 
     with StubProcess(**kwargs) as fleet:
         targets = [VehicleTarget(v.id, f"udpout:{host}:{port}", sysid, v.home)
                    for v, (host, port), sysid in zip(fleet_file.vehicles, fleet.addresses, fleet.sysids, strict=True)]
-        result = _watched(prepared, targets, options, run, set_, fly=True, flight_timeout_s=timeout)
+        result = _watched(prepared, targets, options, run, set_, fly=True, flight_timeout_s=timeout,
+                          clock_rate=speedup)
         if result.flown:
             fleet.wait_until(_all_landed, 2.0)
         stub_report = fleet.report()

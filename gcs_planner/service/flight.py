@@ -1,14 +1,14 @@
 """Arm, start and watch a fleet that has accepted its missions, as a whole.
 
 One thread per vehicle (the same sessions the upload used). Each vehicle is first asked to stream its position
-(GLOBAL_POSITION_INT at POSITION_HZ on its own clock: ArduPilot sends none unless asked), its mission progress and
-its landed state. Every vehicle arms first (ArduPilot in GUIDED: AUTO is not armable; a vehicle still
-initialising is asked again until READY_WAIT_S); only when all are armed does any start (a barrier), because the
-plan's separation guarantee assumes every drone flies its part. If one fails to arm, the armed ones are disarmed
-and nobody starts. MISSION_START goes to all in one burst; a lost one is re-sent at the link's timeout only while
-a start that late keeps the plan's separation (FlightPlan.start_tolerance_s, on the vehicle's clock). A vehicle
-that has not confirmed its start by then is never started late on its own: the whole fleet is stopped (started
-vehicles land where they are, the others are disarmed).
+(GLOBAL_POSITION_INT at POSITION_HZ on its own clock, less from a fast simulation: `stream_rates`; ArduPilot sends
+none unless asked), its mission progress and its landed state. Every vehicle arms first (ArduPilot in GUIDED: AUTO
+is not armable; a vehicle still initialising is asked again until READY_WAIT_S); only when all are armed does any
+start (a barrier), because the plan's separation guarantee assumes every drone flies its part. If one fails to arm,
+the armed ones are disarmed and nobody starts. MISSION_START goes to all in one burst; a lost one is re-sent at the
+link's timeout only while a start that late keeps the plan's separation (FlightPlan.start_tolerance_s, on the
+vehicle's clock). A vehicle that has not confirmed its start by then is never started late on its own: the whole
+fleet is stopped (started vehicles land where they are, the others are disarmed).
 
 A vehicle has completed when it has started its last item (the landing), is on the ground and is disarmed
 (ArduPilot sends no MISSION_ITEM_REACHED for a final NAV_LAND: it disarms on touch-down). Its flight is bounded
@@ -53,8 +53,14 @@ PAD_POSITION_WAIT_S = 3.0  # (s) for a fresh GLOBAL_POSITION_INT before arming
 START_CONFIRM_S = 1.0  # (s) after the burst at least; at a simulated 200x a second late is 200 s of flight
 START_HEARTBEAT_PERIOD_S = 0.05  # (s) the fastest re-send / heartbeat request while a start is unconfirmed
 START_TOLERANCE_WAIT_S = 5.0  # (s) slack for the other threads at the start barrier
-POSITION_HZ = 10.0  # GLOBAL_POSITION_INT asked for, on the vehicle's clock (the issue's floor: 5 Hz)
-PROGRESS_HZ = 2.0  # MISSION_CURRENT and EXTENDED_SYS_STATE
+POSITION_HZ = 10.0  # GLOBAL_POSITION_INT asked for, on the vehicle's clock ...
+MIN_POSITION_HZ = 5.0  # ... but no less than this (the figures' floor) when a fast simulation caps it:
+PROGRESS_HZ = 2.0  # MISSION_CURRENT, EXTENDED_SYS_STATE and SYS_STATUS (at least MIN_PROGRESS_HZ)
+MIN_PROGRESS_HZ = 1.0
+# messages per second of ours, per vehicle, above which a fast simulation's telemetry outruns the ground station
+# (measured, 5 stub vehicles at 100x on 2 cores: 1600 messages/s each made the flight 2.6 s instead of 1.95 s)
+WALL_POSITION_HZ = 500.0
+WALL_PROGRESS_HZ = 100.0
 READY_WAIT_S = 60.0  # (s) a vehicle refusing to arm (pre-arm checks still failing after boot) is asked again
 ARM_RETRY_S = 1.0
 DISARM_ASK_S = 0.05  # (s) landed at the end and still armed: a heartbeat is asked for this often
@@ -111,13 +117,15 @@ class _Watch:
 
 def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded: FleetResult,
               missions: Mapping[int, VehicleMissions], *, timeout_s: float,
-              pad_tolerance_m: float | None = None, plan: Plan | None = None) -> FleetResult:
+              pad_tolerance_m: float | None = None, plan: Plan | None = None,
+              clock_rate: float | None = None) -> FleetResult:
     """Fly every target (all must have accepted); returns `uploaded` with each vehicle's FlightOutcome and what
     the recorded positions show (FleetResult.figures, min_separation_m). `timeout_s` (s, ours) bounds the whole
     flight; the flight is also bounded on each vehicle's clock by the modelled flight time of `plan.flight`
     (or the plan's last time). With `pad_tolerance_m` (m; upload_fleet passes PAD_TOLERANCE_M) nobody arms unless
     every vehicle reports a position that close to its target's home: a swapped connection would otherwise fly
-    drone A's mission from pad B."""
+    drone A's mission from pad B. `clock_rate`: the vehicles' clock rate where the caller knows it (a simulator's
+    speed-up), for the telemetry rates asked for before it is measured (`stream_rates`)."""
     if not targets:
         return uploaded
     h = targets[0].home
@@ -168,7 +176,7 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
 
         sess.observers.append(on_msg)
         try:
-            _ask_streams(sess)
+            _ask_streams(sess, clock_rate)
             out = None
             if pad_tolerance_m is not None:
                 out = _check_pad(sess, t, pads, pad_tolerance_m, ready_wait)
@@ -229,11 +237,22 @@ def start_window(burst_s: float, tolerance_s: float, clock_rate: float | None, r
     return resend_until, max(burst_s + START_CONFIRM_S, resend_until + rto_s)
 
 
-def _ask_streams(sess: VehicleSession) -> None:
-    """Positions, mission progress and landed state, streamed on the vehicle's clock; a vehicle that does not
-    acknowledge is not failed for it (it may stream them anyway, as PX4 does)."""
-    for mid, hz in ((MSG_GLOBAL_POSITION_INT, POSITION_HZ), (MSG_MISSION_CURRENT, PROGRESS_HZ),
-                    (MSG_EXTENDED_SYS_STATE, PROGRESS_HZ), (MSG_SYS_STATUS, PROGRESS_HZ)):
+def stream_rates(clock_rate: float | None) -> tuple[float, float]:
+    """(position Hz, progress Hz) to ask for, on the vehicle's clock, of a vehicle whose clock runs clock_rate
+    times ours (None: as ours): POSITION_HZ and PROGRESS_HZ, lowered for a fast simulation so that it sends at
+    most WALL_POSITION_HZ / WALL_PROGRESS_HZ of our seconds, but never below MIN_POSITION_HZ / MIN_PROGRESS_HZ."""
+    rate = clock_rate if clock_rate is not None and clock_rate > 0 else 1.0
+    return (max(MIN_POSITION_HZ, min(POSITION_HZ, WALL_POSITION_HZ / rate)),
+            max(MIN_PROGRESS_HZ, min(PROGRESS_HZ, WALL_PROGRESS_HZ / rate)))
+
+
+def _ask_streams(sess: VehicleSession, clock_rate: float | None) -> None:
+    """Positions, mission progress and landed state, streamed on the vehicle's clock (`stream_rates` of its
+    measured clock rate, else of the caller's `clock_rate`); a vehicle that does not acknowledge is not failed
+    for it (it may stream them anyway, as PX4 does)."""
+    position_hz, progress_hz = stream_rates(sess.clock_rate or clock_rate)
+    for mid, hz in ((MSG_GLOBAL_POSITION_INT, position_hz), (MSG_MISSION_CURRENT, progress_hz),
+                    (MSG_EXTENDED_SYS_STATE, progress_hz), (MSG_SYS_STATUS, progress_hz)):
         sess.set_message_interval(mid, hz, within_s=min(sess.stall_s, 3.0))
 
 

@@ -176,7 +176,8 @@ def fly(scenario_path: Path | None = None, out_dir: Path | None = None, *, metho
             links = zip(fleet_file.vehicles, fleet.addresses, fleet.sysids, strict=True)
             targets = [VehicleTarget(v.id, f"udpout:{host}:{port}", sysid, v.home) for v, (host, port), sysid in links]
             t1 = time.monotonic()
-            result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=timeout, progress=progress)
+            result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=timeout, progress=progress,
+                                  clock_rate=speedup)
             timings["upload_and_flight_s"] = time.monotonic() - t1
             if result.flown:
                 fleet.wait_until(lambda r: _all_landed(r), 2.0)  # let the stub's last samples land in its report
@@ -221,7 +222,7 @@ def _fly_arducopter(prepared: Any, fleet_file: Any, options: UploadOptions, spee
                    for v, veh in zip(fleet_file.vehicles, sitl.vehicles, strict=True)]
         t1 = time.monotonic()
         result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=min(timeout, MAX_FLIGHT_S),
-                              progress=progress)
+                              progress=progress, clock_rate=speedup)
         timings["upload_and_flight_s"] = time.monotonic() - t1
         info = {"sim": SIM_ARDUCOPTER, "binary": str(sitl.binary), "speedup": speedup,
                 "vehicles": [{"sysid": v.sysid, "instance": v.instance, "connection": v.connection}
@@ -245,7 +246,7 @@ def _fly_px4(prepared: Any, fleet_file: Any, options: UploadOptions, speed_facto
                    for v, veh in zip(fleet_file.vehicles, sitl.vehicles, strict=True)]
         t1 = time.monotonic()
         result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=min(timeout, MAX_FLIGHT_S),
-                              progress=progress)
+                              progress=progress, clock_rate=speed_factor)
         timings["upload_and_flight_s"] = time.monotonic() - t1
         info = {"sim": SIM_PX4, "run_script": str(sitl.run_script), "speedup": speed_factor,
                 "shared_link": shared_link,

@@ -197,8 +197,9 @@ def targets_for(fleet: FleetFile, *, vehicles: Mapping[int, str] | None = None, 
 
 def upload_fleet(prepared: PreparedUpload, targets: Sequence[VehicleTarget], options: UploadOptions | None = None,
                  *, backend: Backend | None = None, fly: bool = False, flight_timeout_s: float | None = None,
-                 progress: ProgressFn | None = None) -> FleetResult:
-    """Upload to every target concurrently; with `fly`, arm and start the fleet only if all accepted.
+                 progress: ProgressFn | None = None, clock_rate: float | None = None) -> FleetResult:
+    """Upload to every target concurrently; with `fly`, arm and start the fleet only if all accepted
+    (`clock_rate`: the vehicles' clock rate if known, a simulator's speed-up: see flight.stream_rates).
 
     Vehicles failing the pre-upload checks are refused before anything is sent to any vehicle of the fleet
     (result CHECK_FAILED). Raises LinkError only for a connection that cannot be opened at all."""
@@ -237,7 +238,7 @@ def upload_fleet(prepared: PreparedUpload, targets: Sequence[VehicleTarget], opt
                 return replace(fleet_result, note=f"not flown: backend {be.name} cannot fly")
             timeout = flight_timeout_s if flight_timeout_s is not None else _flight_timeout(prepared.plan, 1.0)
             fleet_result = fly_fleet(be, targets, fleet_result, prepared.missions, timeout_s=timeout,
-                                     pad_tolerance_m=PAD_TOLERANCE_M, plan=prepared.plan)
+                                     pad_tolerance_m=PAD_TOLERANCE_M, plan=prepared.plan, clock_rate=clock_rate)
             fleet_result = replace(fleet_result, elapsed_s=time.monotonic() - t0)
         return fleet_result
     finally:
