@@ -165,6 +165,39 @@ class LegTable:
         return s, v
 
 
+class ClimbTable:
+    """A take-off climb at `slow_mps` up to `slow_m` above the pad, then at `fast_mps` to `height_m`, with
+    constant accelerations (PX4 climbs at MPC_TKO_SPEED near the ground, then at MPC_Z_V_AUTO_UP)."""
+
+    def __init__(self, height_m: float, slow_mps: float, slow_m: float, fast_mps: float, accel_mps2: float) -> None:
+        self.length_m = max(0.0, height_m)
+        a, h = accel_mps2, self.length_m
+        v1 = min(slow_mps, math.sqrt(a * h)) if h > 0 else 0.0
+        ramp = v1 * v1 / (2.0 * a)
+        slow_end = max(slow_m, ramp)
+        if h <= slow_end + ramp or fast_mps <= v1:
+            spans = [(v1 / a, a), (max(0.0, h - 2.0 * ramp) / v1 if v1 > 0 else 0.0, 0.0), (v1 / a, -a)]
+        else:
+            v2 = min(fast_mps, math.sqrt(a * (h - slow_end) + 0.5 * v1 * v1))
+            up = (v2 * v2 - v1 * v1) / (2.0 * a)
+            spans = [(v1 / a, a), ((slow_end - ramp) / v1, 0.0), ((v2 - v1) / a, a),
+                     (max(0.0, h - slow_end - up - v2 * v2 / (2.0 * a)) / v2, 0.0), (v2 / a, -a)]
+        self._phases: list[tuple[float, float, float, float]] = []  # (start, distance, speed, acceleration)
+        t = d = v = 0.0
+        for span, acc in spans:
+            self._phases.append((t, d, v, acc))
+            d += v * span + 0.5 * acc * span * span
+            v += acc * span
+            t += span
+        self.duration_s = t
+
+    def at_scalar(self, tau: float) -> tuple[float, float]:
+        t = min(max(tau, 0.0), self.duration_s)
+        t0, d0, v0, acc = next(ph for ph in reversed(self._phases) if ph[0] <= t)
+        dt = t - t0
+        return min(self.length_m, d0 + v0 * dt + 0.5 * acc * dt * dt), max(0.0, v0 + acc * dt)
+
+
 class _Active:
     """A leg being flown: its table, direction, origin and start time on the flight's clock."""
 
@@ -175,7 +208,16 @@ class _Active:
 
 
 class CopterFlight(Flight):
-    """Flight of an ArduCopter-like vehicle; `params` are ArduPilot parameter values (see DEFAULT_PARAMS)."""
+    """Flight of an ArduCopter-like vehicle; `params` are ArduPilot parameter values (see DEFAULT_PARAMS). The
+    calibration constants are class attributes so that another autopilot's flight (`Px4Flight`) can set its own."""
+
+    takeoff_delay_s = TAKEOFF_DELAY_S
+    takeoff_settle_s = TAKEOFF_SETTLE_S
+    blend_delay_s = BLEND_DELAY_S
+    stop_extra_s = STOP_EXTRA_S
+    land_extra_s = LAND_EXTRA_S
+    disarm_delay_s = DISARM_DELAY_S
+    time_scale = 1.0  # horizontal-and-vertical legs take this many times their profile's time
 
     def __init__(self, home_enu_m: tuple[float, float, float], params: Mapping[str, float] | None = None) -> None:
         super().__init__(home_enu_m)
@@ -208,7 +250,9 @@ class CopterFlight(Flight):
         h, z = math.hypot(d[0], d[1]), float(d[2])
         speed = _direction_cap(h, z, self.cruise_mps, self._p("WPNAV_SPEED_UP"), self._p("WPNAV_SPEED_DN"))
         accel = _direction_cap(h, z, self._p("WPNAV_ACCEL"), self._p("WPNAV_ACCEL_Z"), self._p("WPNAV_ACCEL_Z"))
-        return LegTable(length, speed, accel, self._p("WPNAV_JERK", 1.0), self._p("ATC_INPUT_TC", 1.0)), unit, speed
+        k = self.time_scale  # a profile stretched in time by k: speed / k, acceleration / k^2, jerk / k^3
+        return (LegTable(length, speed / k, accel / k ** 2, self._p("WPNAV_JERK", 1.0) / k ** 3,
+                         self._p("ATC_INPUT_TC", 1.0) * k), unit, speed / k)
 
     # ------------------------------------------------------------ mission
     def start(self, steps: list[NavStep], first_index: int = 0) -> None:
@@ -295,10 +339,9 @@ class CopterFlight(Flight):
             return
         st = self.steps[self.index]
         if st.kind == "takeoff":
-            self._stage, self._stage_end_s = "lift", self.clock_s + TAKEOFF_DELAY_S
+            self._stage, self._stage_end_s = "lift", self.clock_s + self.takeoff_delay_s
             z = st.target_enu_m[2] if st.target_enu_m is not None else self.home[2] + 5.0
-            self._climb = (LegTable(max(0.0, z - self.pos[2]), self._p("WPNAV_SPEED_UP"), self._p("WPNAV_ACCEL_Z"),
-                                    self._p("PSC_JERK_Z", 1.0), self._p("ATC_INPUT_TC", 1.0)), 0.0)
+            self._climb = (self._climb_table(max(0.0, z - self.pos[2])), 0.0)
         elif st.kind == "waypoint":
             dest = np.array(st.target_enu_m if st.target_enu_m is not None else self._target, dtype=float)
             table, unit, cap = self._table(self._target, dest)
@@ -324,18 +367,22 @@ class CopterFlight(Flight):
         else:
             self._advance(events)
 
+    def _climb_table(self, height_m: float) -> LegTable | ClimbTable:
+        return LegTable(height_m, self._p("WPNAV_SPEED_UP"), self._p("WPNAV_ACCEL_Z"), self._p("PSC_JERK_Z", 1.0),
+                        self._p("ATC_INPUT_TC", 1.0))
+
     def _begin_climb(self) -> None:
         table, _ = self._climb  # type: ignore[misc]
         self._climb = (table, self.clock_s)
         self._stage = "climb"
-        self._stage_end_s = self.clock_s + table.duration_s + TAKEOFF_SETTLE_S
+        self._stage_end_s = self.clock_s + table.duration_s + self.takeoff_settle_s
 
     def _reach_current(self, events: list[tuple[str, int]]) -> None:
         """The current step is done (take-off done, or a waypoint stopped at): settle and hold, then go on."""
         st = self.steps[self.index]
         if st.kind == "waypoint":
             hold = float(math.floor(st.hold_s)) if st.hold_s > 0 else 0.0
-            self._stage, self._stage_end_s = "hold", self.clock_s + STOP_EXTRA_S + hold
+            self._stage, self._stage_end_s = "hold", self.clock_s + self.stop_extra_s + hold
             return
         self._finish_step(events)
 
@@ -424,7 +471,7 @@ class CopterFlight(Flight):
         ntable, nunit, ncap, dest = self._pending_next
         p, v = self._position_at(t_start)
         self._move_to(tuple(p), v, t_start)
-        self._legs.append(_Active(ntable, self._target.copy(), nunit, ncap, t_start + BLEND_DELAY_S, nxt[1].seq))
+        self._legs.append(_Active(ntable, self._target.copy(), nunit, ncap, t_start + self.blend_delay_s, nxt[1].seq))
         self._target = dest
         self._blend_from = cur
         self._blend_next_index = nxt[0]
@@ -455,7 +502,7 @@ class CopterFlight(Flight):
         high = max(0.0, z0 - low_alt)
         self._descent = (self.clock_s, z0, high / fast, fast)
         self._stage = "descend"
-        self._touchdown_s = self.clock_s + high / fast + (z0 - high) / self._p("LAND_SPEED") + LAND_EXTRA_S
+        self._touchdown_s = self.clock_s + high / fast + (z0 - high) / self._p("LAND_SPEED") + self.land_extra_s
         self.rtl_reason = "mission"
 
     def _descend(self, end: float, events: list[tuple[str, int]]) -> None:
@@ -468,7 +515,7 @@ class CopterFlight(Flight):
         self._move_to((self.pos[0], self.pos[1], self.home[2] + z), 0.0, t)
         if t >= self._touchdown_s:
             if self._disarm_at_s is None:
-                self._disarm_at_s = self._touchdown_s + DISARM_DELAY_S
+                self._disarm_at_s = self._touchdown_s + self.disarm_delay_s
             t2 = min(end, self._disarm_at_s)
             self.clock_s = t2
             if t2 >= self._disarm_at_s:

@@ -51,6 +51,7 @@ from sitl_stub.proto import (
     new_codec,
     pack,
 )
+from sitl_stub.px4_motion import Px4Flight
 from sitl_stub.resends import Copy, ResendTracker, message_key
 from sitl_stub.signing import SignatureChecker
 from sitl_stub.validation import Fence, LocalFrame, build_fence, item_enu, px4_feasibility, relative_alt_m
@@ -154,9 +155,10 @@ class Vehicle:
                                     ceiling_m=lambda: self.ceiling_m,
                                     fence_supported=not settings.no_fence_support)
         self.params = ParamTable(self.profile, self.sysid, self.ceiling_m)
-        # ardupilot: ArduCopter's navigator (jerk-limited legs, blended corners); px4: the point-mass model
+        # ardupilot: ArduCopter's navigator (jerk-limited legs, blended corners); px4: the same navigator with
+        # PX4's parameters and the behaviour measured on PX4 SITL (px4_motion)
         self.flight: Flight = (CopterFlight(self.home_enu, self.params.values) if self.profile == "ardupilot"
-                               else Flight(self.home_enu))
+                               else Px4Flight(self.home_enu, self.params.values))
         self.flight.ceiling_m = self.ceiling_m
         self.fence = Fence()
         self._nav: list[NavStep] = []

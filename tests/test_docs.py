@@ -28,7 +28,7 @@ COVERED_ELSEWHERE = {  # command -> the test that runs it
     "gcs-planner fly missions/paper-10.toml --sim arducopter":
         "tests/test_arducopter_sitl.py::test_paper10_fleet_flies_on_the_plans_clock_on_arducopter",
     "gcs-planner fly --sim px4 --profile px4":
-        "tests/test_px4_sitl.py::test_fly_sim_px4_flies_paper5_and_judges_it_by_the_separation_it_kept",
+        "tests/test_px4_sitl.py::test_fly_sim_px4_flies_paper5_and_keeps_its_separation",
 }
 # benchmark options -> the small values a check run uses (a record of the same table, in seconds)
 SMALL = {"--seeds": "1", "--drones": "5", "--repeat": "1", "--paper-seeds": "1", "--vehicles": "2", "--items": "10",

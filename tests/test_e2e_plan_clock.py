@@ -58,7 +58,7 @@ def test_missions_of_the_raw_trajectories_drift_as_arducopter_did(tmp_path: Path
     """The old missions (a NAV_WAYPOINT per trajectory waypoint, DO_CHANGE_SPEED per leg, 1.5 m legs): the
     ArduCopter-like stub flies them far slower than their plan, as ArduCopter SITL did (581 s of legs for 221 s
     planned), so the plan's timeline is not what is flown. The fitted missions of the same plan keep it."""
-    plan, _ = plan_for(MISSIONS / "paper-5.toml", "trsco", firmware="px4")  # trajectories only, no fitted flight
+    plan, _ = plan_for(MISSIONS / "paper-5.toml", "trsco", firmware=None)  # trajectories only, no fitted flight
     assert plan.flight is None
     export_plan_dir(plan, tmp_path, "ardupilot")
     fleet = read_fleet(tmp_path / "fleet.json")

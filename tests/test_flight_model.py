@@ -105,6 +105,54 @@ def test_model_meets_arducopter_sitl_per_waypoint() -> None:
     assert max(errors) < 1.2 and sum(errors) / len(errors) < 0.6, errors
 
 
+def _leaves(times: np.ndarray, pts: np.ndarray, after_s: float, w0: np.ndarray, w1: np.ndarray) -> float:
+    """When a track is first 1 m from the sync waypoint w0 after after_s, on its way to the next one w1."""
+    away = (times > after_s) & (np.linalg.norm(pts - w0, axis=1) > 1.0) & \
+        (np.linalg.norm(pts - w1, axis=1) < np.linalg.norm(w1 - w0))
+    return float(times[np.flatnonzero(away)[0]])
+
+
+def _px4_errors() -> tuple[list[float], list[float]]:
+    """(sync departure errors, later waypoint pass errors) in s, PX4 SITL minus the PX4 model, over every vehicle
+    of every recorded flight (tests/data/px4-paper5-flown.json)."""
+    from gcs_planner.flight.observed import _pass_time
+    from gcs_planner.flight.params import PX4
+
+    data = json.loads((DATA / "px4-paper5-flown.json").read_text())
+    departs, passes = [], []
+    for run in data["runs"]:
+        for v in run["vehicles"]:
+            path = MissionPath(tuple(v["pad_m"]), v["takeoff_alt_m"], tuple(map(tuple, v["waypoints_m"])),
+                               tuple(v["holds_s"]), v["cruise_mps"])
+            fl = ModelledFlight(path, PX4)
+            track = np.asarray(v["track"])
+            t, p = track[:, 0], track[:, 1:]
+            mt, mp = fl.samples(0.05)
+            w0, w1 = np.asarray(path.waypoints_m[0]), np.asarray(path.waypoints_m[1])
+            departs.append(_leaves(t, p, 10.0, w0, w1) - _leaves(mt, mp, fl.reach_s[0], w0, w1))
+            for k in range(1, len(path.waypoints_m)):
+                w = np.asarray(path.waypoints_m[k])
+                want = _pass_time(mt, mp, w, fl.reach_s[k], window_s=5.0)
+                got = _pass_time(t, p, w, fl.reach_s[k], window_s=15.0)
+                assert want is not None and got is not None, (run["run"], v["vehicle"], k)
+                passes.append(got[0] - want[0])
+    return departs, passes
+
+
+def test_px4_model_meets_px4_sitl_per_waypoint() -> None:
+    """The PX4 model (params.PX4: the wpnav navigator with constants fitted on PX4 SITL) against PX4 SITL's own
+    tracks of paper-5's missions (four flights of five vehicles): every vehicle leaves its sync waypoint within
+    1.5 s of the model, and passes every later waypoint within 4.5 s (rms 2 s). Not better: PX4's navigator
+    (corner speeds from the turn's angle, waypoint switching at NAV_ACC_RAD) is not ArduCopter's, and the same
+    mission flown twice differs by up to ~2 s. That is why PX4 schedules are fitted to tolerate 8 s of relative
+    timing error (fit.TIMING_TOLERANCE_S)."""
+    departs, passes = _px4_errors()
+    assert len(departs) == 20 and len(passes) > 250
+    assert max(abs(e) for e in departs) < 1.5, departs
+    assert max(abs(e) for e in passes) < 4.5
+    assert math.sqrt(sum(e * e for e in passes) / len(passes)) < 2.0
+
+
 def test_vehicle_parameters_change_the_model_and_are_compared() -> None:
     slow = from_vehicle_params({"WPNAV_ACCEL": 100.0, "WPNAV_SPEED_UP": 150.0, "WPNAV_ACCEL_C": 0.0})
     assert slow.accel_mps2 == 1.0 and slow.speed_up_mps == 1.5 and slow.corner_accel_mps2 == 2.0
@@ -270,3 +318,59 @@ def test_deviation_with_pruned_segments_is_the_exact_distance(paper5_plan) -> No
             exact = _distance_to_polyline(tp, mp)
             pruned = _distance_to_polyline(tp, mp, _same_time_distance(tt, tp, mt, mp))
             assert np.array_equal(exact, pruned)
+
+
+def test_two_speed_climb_is_slow_near_the_ground_then_fast_and_ends_at_rest() -> None:
+    from gcs_planner.flight.wpnav import TwoSpeedClimb
+
+    for height in (0.5, 5.0, 11.6, 20.1, 37.8):
+        c = TwoSpeedClimb(height, 1.5, 11.6, 2.77, 1.64)
+        t = np.linspace(0.0, c.duration_s, 2001)
+        s, v, _ = c.at(t)
+        assert s[0] == 0.0 and s[-1] == pytest.approx(height, abs=1e-9) and v[-1] == pytest.approx(0.0, abs=1e-9)
+        assert np.all(np.diff(s) >= -1e-12) and np.all(v <= 2.77 + 1e-9)
+        assert np.all(v[s < 11.0] <= 1.5 + 1e-9)  # MPC_TKO_SPEED near the ground
+        assert np.allclose(np.gradient(s, t), v, atol=0.02)
+    assert TwoSpeedClimb(37.8, 1.5, 11.6, 2.77, 1.64).at(15.0)[1] > 2.0  # fast once clear of it
+    # the take-off of a 20 m climb: slower than a 2.77 m/s climb all the way, faster than 1.5 m/s all the way
+    two = TwoSpeedClimb(20.1, 1.5, 11.6, 2.77, 1.64).duration_s
+    fast = TwoSpeedClimb(20.1, 2.77, 0.01, 2.77, 1.64).duration_s  # 2.77 m/s all the way
+    assert fast < two < TwoSpeedClimb(20.1, 1.5, 30.0, 2.77, 1.64).duration_s
+    assert TwoSpeedClimb(20.1, 2.0, 0.01, 3.0, 1.64).at(TwoSpeedClimb(20.1, 2.0, 0.01, 3.0, 1.64).duration_s)[0] \
+        == pytest.approx(20.1)  # a slow part shorter than the speed-up to it
+
+
+def test_timing_shortfall_finds_crossings_a_few_seconds_apart() -> None:
+    """Two drones cross the same point 6 s apart at 2 m/s (8.5 m at the closest): safe on time and if either may
+    run 2 s early or late (5.7 m), unsafe if 4 s (2.8 m), and with 1 m of room for the tracks already at 2 s."""
+    from gcs_planner.flight.fit import _timing_shortfall
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    t = np.linspace(0.0, 40.0, 401)
+    a = np.stack([t * 2.0 - 40.0, np.zeros_like(t), np.full_like(t, 30.0)], axis=1)  # along x through 0 at 20 s
+    b = np.stack([np.zeros_like(t), (t - 6.0) * 2.0 - 40.0, np.full_like(t, 30.0)], axis=1)  # along y at 26 s
+    plan = plan_scenario(load_scenario(Path(__file__).parents[1] / "missions" / "paper-5.toml"), "trsco")
+    assert plan.limits.separation_m == 5.0
+    tracks = [(t, a), (t, b)]
+    assert _timing_shortfall(plan, tracks, 0.0) is None and _timing_shortfall(plan, tracks, 2.0) is None
+    hit = _timing_shortfall(plan, tracks, 4.0)
+    assert hit is not None and hit[:2] == (0, 1) and 15.0 < hit[2] < 30.0
+    assert _timing_shortfall(plan, tracks, 1.0, extra_m=1.0) is None  # 7.1 m >= 5 + 1
+    assert _timing_shortfall(plan, tracks, 2.0, extra_m=1.0) is not None  # 5.7 m < 5 + 1
+
+
+def test_px4_fit_tolerates_its_timing_error() -> None:
+    """A PX4 plan's schedule keeps the separation (and 1 m for the tracks) however much a vehicle runs up to 8 s
+    early or late against another (the fit's TIMING_TOLERANCE_S), and its missions are the fitted ones."""
+    from gcs_planner.flight.fit import TIMING_TOLERANCE_S
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    plan = plan_scenario(load_scenario(Path(__file__).parents[1] / "missions" / "paper-5.toml"), "trsco",
+                         firmware="px4")
+    fl = plan.flight
+    assert fl is not None and fl.firmware == "px4" and fl.model == "px4-wpnav-scurve" and fl.verified
+    assert fl.start_tolerance_s >= TIMING_TOLERANCE_S["px4"] == 8.0
+    assert check_flight(plan).ok
+    assert fl.min_separation_m >= plan.limits.separation_m + 3.0  # PX4's margin

@@ -22,7 +22,7 @@ import pytest
 from interop_helpers import MavsdkVehicle, assert_items_equal, free_udp_port, write_verified_plan_dir
 
 from gcs_planner.cli.main import main
-from gcs_planner.mission.encode import encode_vehicle, mission_for_firmware, pad_home
+from gcs_planner.mission.encode import mission_for_firmware, pad_home
 from gcs_planner.mission.fleet_file import read_fleet
 from gcs_planner.mission.items import MissionType
 
@@ -53,12 +53,19 @@ def test_mavsdk_heartbeat_is_a_generic_vehicle() -> None:
     assert heartbeat.autopilot == mavutil.mavlink.MAV_AUTOPILOT_GENERIC
 
 
+def _sent(plan_dir: Path, vehicle_id: int):  # type: ignore[no-untyped-def]
+    """What `gcs-planner upload plan_dir` sends vehicle_id: a PX4 fleet gets the plan fitted to PX4's motion."""
+    from gcs_planner.service.upload import prepare_upload
+
+    return prepare_upload(plan_dir).missions[vehicle_id]
+
+
 def test_our_upload_reaches_a_mavsdk_vehicle_unchanged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     plan = write_verified_plan_dir(tmp_path, drones=2, firmware="px4")
     drone = plan.drones[1]
     fleet = read_fleet(tmp_path / "fleet.json")
     entry = fleet.vehicles[1]
-    sent = mission_for_firmware(encode_vehicle(plan, drone), "px4", pad_home(plan, drone))
+    sent = mission_for_firmware(_sent(tmp_path, drone.id), "px4", pad_home(plan, drone))
     port = free_udp_port()
     with MavsdkVehicle(port, sysid=entry.sysid) as vehicle:
         code = main(["upload", str(tmp_path), "--vehicle", f"{entry.id}=udpout:127.0.0.1:{port}", "--mission-only",
@@ -86,7 +93,7 @@ def test_full_upload_fence_rally_mission_reach_a_mavsdk_vehicle(tmp_path: Path,
     plan = write_verified_plan_dir(tmp_path, drones=1, firmware="px4", no_fly_zones=NO_FLY)
     drone = plan.drones[0]
     entry = read_fleet(tmp_path / "fleet.json").vehicles[0]
-    missions = encode_vehicle(plan, drone)
+    missions = _sent(tmp_path, drone.id)
     sent = mission_for_firmware(missions, "px4", pad_home(plan, drone))
     port = free_udp_port()
     with MavsdkVehicle(port, sysid=entry.sysid) as vehicle:
@@ -110,7 +117,7 @@ def test_three_mavsdk_vehicles_on_one_listening_link_are_told_apart_by_sysid(
     the client finds each by the sysid in fleet.json and each vehicle receives its own mission only."""
     plan = write_verified_plan_dir(tmp_path, drones=3, firmware="px4")
     fleet = read_fleet(tmp_path / "fleet.json")
-    sent = {d.id: mission_for_firmware(encode_vehicle(plan, d), "px4", pad_home(plan, d)) for d in plan.drones}
+    sent = {d.id: mission_for_firmware(_sent(tmp_path, d.id), "px4", pad_home(plan, d)) for d in plan.drones}
     port = free_udp_port()
     vehicles = [MavsdkVehicle(0, sysid=e.sysid, url=f"udpout://127.0.0.1:{port}") for e in fleet.vehicles]
     try:

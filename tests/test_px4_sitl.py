@@ -70,10 +70,11 @@ def test_fleet_right_after_boot_is_accepted_by_every_vehicle(tmp_path: Path, sce
     assert len(opaque) == len(res.vehicles)  # different missions, none mixed up with another vehicle's
 
 
-def test_fly_sim_px4_flies_paper5_and_judges_it_by_the_separation_it_kept(tmp_path: Path) -> None:
-    """`gcs-planner fly --sim px4 --profile px4` (README): the fleet uploads, arms together, starts, flies and lands
-    on PX4 SITL at 1x, watched from the vehicles' own positions; `ok` is what the positions showed (PX4 does not
-    keep the plan's clock yet, so today it flies closer than required and fly exits 1)."""
+def test_fly_sim_px4_flies_paper5_and_keeps_its_separation(tmp_path: Path) -> None:
+    """`gcs-planner fly --sim px4 --profile px4` (README): the fleet uploads its PX4-fitted missions, arms
+    together, starts, flies and lands on PX4 SITL at 1x, watched from the vehicles' own positions. The schedule
+    tolerates 8 s of relative timing error and PX4 kept it within that: the closest approach meets the separation
+    (measured 11.5-12.8 m for 5 m required) and fly exits ok."""
     from gcs_planner.service.fly import fly
 
     if busy_ports([1, 2, 3, 4, 5], False):
@@ -82,6 +83,9 @@ def test_fly_sim_px4_flies_paper5_and_judges_it_by_the_separation_it_kept(tmp_pa
     assert rep.fleet.all_accepted and rep.fleet.all_completed, [(v.vehicle_id, v.result, v.reason, v.flight)
                                                                 for v in rep.fleet.vehicles]
     assert all(v.flight is not None and v.flight.positions >= 100 for v in rep.fleet.vehicles)
-    assert rep.min_separation_m is not None and 0.5 < rep.min_separation_m < 50.0
-    assert rep.ok is (rep.min_separation_m >= rep.separation_required_m)
+    assert rep.planned_separation_m is not None and rep.planned_separation_m >= 8.0  # fitted for PX4, with room
+    assert rep.min_separation_m is not None and rep.min_separation_m >= rep.separation_required_m
+    assert rep.ok
+    figures = rep.fleet.figures
+    assert figures is not None and figures["max_spread_s"] is not None and figures["max_spread_s"] < 8.0
     assert rep.stub_report["sim"] == "px4" and len(rep.stub_report["vehicles"]) == 5

@@ -15,6 +15,7 @@ from _stub_gcs import Gcs
 from sitl_stub import FleetConfig, StubFleet
 from sitl_stub.copter import CopterFlight
 from sitl_stub.flight import NavStep
+from sitl_stub.px4_motion import Px4Flight
 
 LEGS_CSV = Path(__file__).parent / "data" / "arducopter-paper5-legs-flown.csv"  # ../shared/ardupilot's table
 CLASSES = ((0.0, 1.0), (1.0, 2.0), (2.0, 5.0), (5.0, 10.0), (10.0, math.inf))
@@ -83,20 +84,17 @@ def paper5_plan():  # type: ignore[no-untyped-def]
                          firmware="ardupilot")
 
 
-def test_stub_and_planner_model_agree_on_the_fitted_missions(paper5_plan) -> None:  # type: ignore[no-untyped-def]
-    """Two independent imitations of ArduCopter's navigator (the stub's tabulated, numerically integrated
-    profiles stepped in time; the planner's closed-form ones) reach every waypoint of the fitted paper-5
-    missions within 0.25 s of one another and land within 0.3 s."""
+def _agree(plan, flight_class: type[CopterFlight], reach_tol_s: float, land_tol_s: float) -> None:  # type: ignore[no-untyped-def]
     from gcs_planner.flight.fit import modelled_flights
 
-    for drone, model in zip(paper5_plan.drones, modelled_flights(paper5_plan), strict=True):
-        f = paper5_plan.flight.of(drone.id)
+    for drone, model in zip(plan.drones, modelled_flights(plan), strict=True):
+        f = plan.flight.of(drone.id)
         pad = (drone.pad_m[0], drone.pad_m[1])
         steps = [NavStep(0, "takeoff", (pad[0], pad[1], f.takeoff_alt_m)), NavStep(1, "speed", speed_mps=f.cruise_mps)]
         for w, hold in zip(f.waypoints_m, f.holds_s, strict=True):
             steps.append(NavStep(len(steps), "waypoint", tuple(w), hold_s=hold))
         steps.append(NavStep(len(steps), "land", (pad[0], pad[1], 0.0)))
-        ctl = CopterFlight((pad[0], pad[1], 0.0))
+        ctl = flight_class((pad[0], pad[1], 0.0))
         ctl.armed = True
         ctl.start(steps)
         t, reached, landed = 0.0, {}, None
@@ -110,8 +108,28 @@ def test_stub_and_planner_model_agree_on_the_fitted_missions(paper5_plan) -> Non
         for k in range(len(f.waypoints_m)):
             stub_s = reached[2 + k]
             model_s = model.depart_s[k]  # a hold's waypoint is reported when the hold ends, as ArduPilot does
-            assert stub_s == pytest.approx(model_s, abs=0.25), (drone.id, k)
-        assert landed == pytest.approx(model.disarm_s, abs=0.3)
+            assert stub_s == pytest.approx(model_s, abs=reach_tol_s), (drone.id, k)
+        assert landed == pytest.approx(model.disarm_s, abs=land_tol_s)
+
+
+def test_stub_and_planner_model_agree_on_the_fitted_missions(paper5_plan) -> None:  # type: ignore[no-untyped-def]
+    """Two independent imitations of ArduCopter's navigator (the stub's tabulated, numerically integrated
+    profiles stepped in time; the planner's closed-form ones) reach every waypoint of the fitted paper-5
+    missions within 0.25 s of one another and land within 0.3 s."""
+    _agree(paper5_plan, CopterFlight, 0.25, 0.3)
+
+
+def test_stub_px4_profile_and_planner_px4_model_agree() -> None:
+    """The px4 profile flies as PX4 SITL was measured to (sitl_stub.px4_motion), and so does the planner's PX4
+    model (gcs_planner.flight.params.PX4): on paper-5's PX4 missions the two reach every waypoint within 0.35 s
+    of one another and land within 0.4 s (the two-speed take-off and the stretched legs included)."""
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    plan = plan_scenario(load_scenario(Path(__file__).parents[1] / "missions" / "paper-5.toml"), "trsco",
+                         firmware="px4")
+    assert plan.flight is not None and plan.flight.firmware == "px4" and plan.flight.verified
+    _agree(plan, Px4Flight, 0.35, 0.4)
 
 
 def test_ardupilot_streams_positions_only_when_asked_px4_unasked() -> None:

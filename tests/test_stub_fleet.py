@@ -19,6 +19,7 @@ import pytest
 from _stub_gcs import Gcs, e7, simple_mission, square_fence, wp
 
 from sitl_stub import FleetConfig, StubConfigError, StubFleet
+from sitl_stub.px4_motion import PX4_MOTION_PARAMS
 
 pytestmark = pytest.mark.timeout(90)
 HOME_ITEM = (0, 16, 0.0, 0.0, 0.0, 0.0, e7(-35.0), e7(149.0), 0.0)
@@ -380,4 +381,5 @@ def test_start_between_ticks_is_simulated_from_its_own_real_time() -> None:
         with fleet.lock:
             a, b = fleet.vehicle(0).flight.path_m, fleet.vehicle(1).flight.path_m
         offset_sim_s = (starts[1] - starts[0]) * speedup
-        assert a - b == pytest.approx(offset_sim_s * 2.5, abs=0.3)  # both climbing at 2.5 m/s by now
+        climb = PX4_MOTION_PARAMS["MPC_TKO_SPEED"]
+        assert a - b == pytest.approx(offset_sim_s * climb, abs=0.3)  # both climbing at MPC_TKO_SPEED by now

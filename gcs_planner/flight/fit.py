@@ -13,7 +13,7 @@ planned) and the drones drifted apart by 75-91 s. So the plan's schedule is made
    area, no-fly zones, range, separation in continuous time), and what fails is mended and modelled again:
    a turn that cuts too close becomes a stop, a leg that strays too far is split back towards the trajectory,
    and two drones that meet leave at different times (the later one holds longer at its sync waypoint).
-   Separation is mended up to `SEPARATION_MARGIN_M` beyond separation_m (the room the vehicles' own tracking and
+   Separation is mended up to `FIRMWARE_MARGIN_M` beyond separation_m (the room the vehicles' own tracking and
    timing errors need), but the verdict is on separation_m itself.
 
 The result, `FlightPlan`, says per drone what to command and when each waypoint will be reached; its `verified`
@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from gcs_planner.errors import PlanningError
-from gcs_planner.flight.params import ARDUCOPTER, MotionParams
+from gcs_planner.flight.params import MOTION, MotionParams
 from gcs_planner.flight.path import Shape, shape_of, takeoff_geometry, thin_path
 from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, sync_arrival_s
 from gcs_planner.planning.timed import interval_distances
@@ -36,9 +36,21 @@ from gcs_planner.planning.trajectories import DroneFlight, DroneTrajectory, Flig
 from gcs_planner.planning.verify import DroneVerdicts, VerifyReport, Violation, verify_plan
 
 MODEL = "arducopter-wpnav-scurve"
+# the model (wpnav: S-curve legs, blended corners) with each firmware's parameters (flight.params.MOTION)
+MODELS = {"ardupilot": MODEL, "px4": "px4-wpnav-scurve"}
 MERGE_TOL_M = 0.25  # a dropped waypoint lies this close (3-D) to its leg
 SYNC_MIN_HOLD_S = 1.0  # every drone holds at least this long at its sync waypoint
-SEPARATION_MARGIN_M = 1.0  # mended separation target beyond separation_m (tracking and timing errors)
+SEPARATION_MARGIN_M = 1.0  # mended separation target beyond separation_m (tracking and timing errors) ...
+# ... per firmware: ArduCopter SITL keeps the model's schedule within ~1.3 s, PX4 SITL only within ~4 s (rms 1.5 s,
+# fitted on two paper-5 flights), which at the fleet's speeds is metres: PX4's missions are kept further apart
+FIRMWARE_MARGIN_M = {"ardupilot": SEPARATION_MARGIN_M, "px4": 3.0}
+# ... and their schedules are made robust to that error: separation must hold however much one vehicle runs up to
+# this early or late against another (s; 0: not required). Measured on PX4 SITL: every waypoint pass within 4.0 s
+# of the model (20 vehicle flights), so two vehicles may be 8 s apart; a fleet whose modelled separation was 9 m
+# flew within 4.1 m, one vehicle 3.0 s late and the other 1.9 s early where they crossed.
+TIMING_TOLERANCE_S = {"ardupilot": 0.0, "px4": 8.0}
+TIMING_TRACK_M = 1.0  # ... with this much room beyond separation_m for the vehicles' tracks (PX4: within ~1.7 m)
+TIMING_STEP_S = 0.2
 STOP_HOLD_S = 1.0  # a turn made a stop: the shortest hold ArduPilot stores
 MAX_ROUNDS = 80
 MAX_EXTRA_WAIT_S = 180.0  # per drone, added to its sync hold to keep it apart from the others
@@ -94,11 +106,16 @@ START_TOLERANCE_MAX_S = 2.0  # (s) no vehicle is started later than this after t
 START_TOLERANCE_STEP_S = 0.1
 
 
-def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str = "ardupilot",
-               tol_m: float = MERGE_TOL_M, margin_m: float = SEPARATION_MARGIN_M) -> FlightPlan:
-    """The fleet's missions and their modelled, verified flight (see the module docstring). Raises
-    EncodingError for a trajectory that cannot be flown as a mission; an unsafe modelled flight is returned
-    with verified False and the verifier's findings in `violations`."""
+def fit_flight(plan: Plan, params: MotionParams | None = None, *, firmware: str = "ardupilot",
+               tol_m: float = MERGE_TOL_M, margin_m: float | None = None) -> FlightPlan:
+    """The fleet's missions and their modelled, verified flight (see the module docstring), for `firmware`'s
+    motion (`params`, default MOTION[firmware]). Raises EncodingError for a trajectory that cannot be flown as a
+    mission; an unsafe modelled flight is returned with verified False and the verifier's findings in
+    `violations`."""
+    if firmware not in MODELS:
+        raise PlanningError(f"no motion model for firmware {firmware!r} (known: {', '.join(MODELS)})")
+    params = params if params is not None else MOTION[firmware]
+    margin_m = margin_m if margin_m is not None else FIRMWARE_MARGIN_M[firmware]
     if plan.metrics is not None and plan.metrics.verified is not True:
         raise PlanningError("only a verified plan is fitted to a vehicle's motion (the trajectories failed the "
                             "verifier)")
@@ -127,6 +144,8 @@ def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str =
         tracks = [tr for _, tr in pairs]
         report = verify_plan(_flown_plan(plan, tracks), flown=True, memo=verdicts)
         need = _separation_shortfall(plan, tracks, margin_m)
+        if need is None and report.ok:
+            need = _timing_shortfall(plan, tracks, TIMING_TOLERANCE_S.get(firmware, 0.0), TIMING_TRACK_M)
         if report.ok and need is None:
             break
         if not _mend(drones, flights, tracks, report, need):
@@ -143,9 +162,11 @@ def fit_flight(plan: Plan, params: MotionParams = ARDUCOPTER, *, firmware: str =
             cruise_mps=cruise, capture=cap, reach_s=tuple(float(r) for r in fl.reach_s),
             land_start_s=float(fl.land_start_s), touchdown_s=float(fl.touchdown_s), disarm_s=float(fl.disarm_s),
             track_times_s=tuple(float(t) for t in times), track_m=tuple(tuple(map(float, p)) for p in pts)))
-    tolerance = start_tolerance_s([flight_of(fl.path)[1] for fl in flights], plan.limits.separation_m)
-    return FlightPlan(firmware=firmware, model=MODEL, motion=params.to_json(), drones=tuple(out), verified=report.ok,
-                      min_separation_m=report.min_separation_m, min_clearance_m=report.min_clearance_m,
+    tolerance = start_tolerance_s([flight_of(fl.path)[1] for fl in flights], plan.limits.separation_m,
+                                  max_s=max(START_TOLERANCE_MAX_S, TIMING_TOLERANCE_S.get(firmware, 0.0)))
+    return FlightPlan(firmware=firmware, model=MODELS[firmware], motion=params.to_json(), drones=tuple(out),
+                      verified=report.ok, min_separation_m=report.min_separation_m,
+                      min_clearance_m=report.min_clearance_m,
                       violations=tuple(f"drone {v.drone_id} {v.kind}: {v.detail}" for v in report.violations[:10]),
                       start_tolerance_s=tolerance)
 
@@ -201,6 +222,31 @@ def _separation_shortfall(plan: Plan, tracks: list[Track], margin_m: float) -> t
             k = int(np.argmin(dist))
             if dist[k] < target and (worst is None or dist[k] < worst[0]):
                 worst = (float(dist[k]), i, j, float(t[k]))
+    return None if worst is None else (worst[1], worst[2], worst[3])
+
+
+def _timing_shortfall(plan: Plan, tracks: list[Track], tolerance_s: float, extra_m: float = 0.0,
+                      step_s: float = TIMING_STEP_S) -> tuple[int, int, float] | None:
+    """(i, j, time) of the closest pair that would come within separation_m + extra_m if one of them ran up to
+    tolerance_s (s) ahead of or behind the other at any moment (every offset in steps of step_s), else None.
+    Before its start a vehicle stands on its pad, after its flight on its landing point."""
+    if tolerance_s <= 0 or len(tracks) < 2:
+        return None
+    end = max(float(t[-1]) for t, _ in tracks) + tolerance_s
+    grid = np.arange(-tolerance_s, end + step_s, step_s)
+    pos = [np.stack([np.interp(grid, t, p[:, k]) for k in range(3)], axis=1) for t, p in tracks]
+    shifts = int(round(tolerance_s / step_s))
+    n = len(grid)
+    worst: tuple[float, int, int, float] | None = None
+    for i in range(len(pos)):
+        for j in range(i + 1, len(pos)):
+            a, b = pos[i], pos[j]
+            for k in range(-shifts, shifts + 1):  # b k steps behind a (k < 0: ahead)
+                d = a[max(0, -k):n - max(0, k)] - b[max(0, k):n - max(0, -k)]
+                dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+                m = int(np.argmin(dist))
+                if dist[m] < plan.limits.separation_m + extra_m and (worst is None or dist[m] < worst[0]):
+                    worst = (float(dist[m]), i, j, float(grid[m + max(0, -k)]))
     return None if worst is None else (worst[1], worst[2], worst[3])
 
 
@@ -263,19 +309,20 @@ def _mend_drone(dr: _Drone, fl: ModelledFlight, times: np.ndarray, v: Violation,
 
 def motion_of(flight: FlightPlan) -> MotionParams:
     """The motion parameters a stored flight was fitted with (PlanningError for a model this code lacks)."""
-    if flight.model != MODEL:
-        raise PlanningError(f"flight model {flight.model!r} is not known here (known: {MODEL}); re-plan")
+    if flight.model not in MODELS.values():
+        raise PlanningError(f"flight model {flight.model!r} is not known here (known: {', '.join(MODELS.values())}); "
+                            "re-plan")
     try:
         return MotionParams(**flight.motion)
     except TypeError as exc:
-        raise PlanningError(f"flight.motion does not fit model {MODEL}: {exc}; re-plan") from None
+        raise PlanningError(f"flight.motion does not fit model {flight.model}: {exc}; re-plan") from None
 
 
 def modelled_flights(plan: Plan) -> list[ModelledFlight]:
     """The modelled flight of every drone, rebuilt from the stored missions (not from the stored tracks), in
     plan.drones order; PlanningError when the plan has no flight."""
     if plan.flight is None:
-        raise PlanningError("the plan has no fitted flight (plan it with --firmware ardupilot)")
+        raise PlanningError("the plan has no fitted flight (plan it with --firmware ardupilot or px4)")
     params = motion_of(plan.flight)
     out = []
     for d in plan.drones:

@@ -33,6 +33,9 @@ class MotionParams:
     land_speed_high_mps: float = 0.0  # LAND_SPEED_HIGH (0: WPNAV_SPEED_DN)
     land_alt_low_m: float = 10.0  # LAND_ALT_LOW
     max_speed_mps: float = 20.0  # the navigator's own cap on a commanded speed
+    takeoff_speed_mps: float = 0.0  # the take-off climb's speed (0: speed_up_mps, as ArduCopter; PX4 MPC_TKO_SPEED)
+    takeoff_slow_alt_m: float = 0.0  # ... up to this height, then speed_up_mps (0: all the way; PX4 climbs faster
+    # once clear of the ground)
     # calibration: what the vehicle adds to its navigator's target motion (fitted, see the module docstring)
     time_scale: float = 1.0  # horizontal legs take this many times their profile's time
     takeoff_delay_s: float = 1.7  # MISSION_START (armed >= 3 s) to lift-off: spool-up
@@ -45,11 +48,17 @@ class MotionParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            zero_ok = f.name in ("land_speed_high_mps", "takeoff_settle_s", "takeoff_delay_s", "land_extra_s",
-                                 "disarm_delay_s", "blend_delay_s", "stop_extra_s")
+            zero_ok = f.name in ("land_speed_high_mps", "takeoff_speed_mps", "takeoff_slow_alt_m", "takeoff_settle_s",
+                                 "takeoff_delay_s",
+                                 "land_extra_s", "disarm_delay_s", "blend_delay_s", "stop_extra_s")
             if not (isinstance(value, int | float) and math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
                 raise EncodingError(f"motion parameter {f.name} must be a finite number "
                                     f"{'>= 0' if zero_ok else '> 0'}, got {value!r}")
+
+    @property
+    def climb_mps(self) -> float:
+        """The take-off climb's speed."""
+        return self.takeoff_speed_mps if self.takeoff_speed_mps > 0 else self.speed_up_mps
 
     @property
     def descent_mps(self) -> float:
@@ -61,6 +70,21 @@ class MotionParams:
 
 
 ARDUCOPTER = MotionParams()
+
+# PX4 main (2026-05) multicopter, read from the SITL build in ../shared/px4/ with PARAM_REQUEST_READ: MPC_XY_CRUISE 5,
+# MPC_XY_VEL_MAX 12, MPC_ACC_HOR 3, MPC_JERK_AUTO 4, NAV_ACC_RAD 2, MPC_Z_V_AUTO_UP 3, MPC_Z_V_AUTO_DN 1.5,
+# MPC_TKO_SPEED 1.5, MPC_LAND_SPEED 0.7, MPC_LAND_ALT1 10, COM_DISARM_LAND 2. PX4's navigator is not ArduCopter's
+# (it slows to a corner speed from the turn's angle and NAV_ACC_RAD, and switches waypoints on entering NAV_ACC_RAD),
+# so the wpnav model's constants are fitted on PX4 SITL flights of paper-5's PX4 missions, per waypoint pass
+# (`docs/real-autopilot.md`): lift-off ~4.4 s after the start, MPC_TKO_SPEED to ~11.6 m, then ~2.8 m/s (of
+# MPC_Z_V_AUTO_UP 3); legs ~1.13 x a jerk-limited profile's time; corners slower than ArduCopter's.
+PX4 = MotionParams(speed_up_mps=2.77, speed_down_mps=1.5, accel_mps2=2.63, accel_z_mps2=1.64, jerk_mps3=9.9,
+                   jerk_z_mps3=4.0, rise_s=0.15, radius_m=2.0, corner_accel_mps2=1.74, land_speed_mps=0.7,
+                   land_speed_high_mps=1.5, land_alt_low_m=8.8, max_speed_mps=12.0, takeoff_speed_mps=1.5,
+                   takeoff_slow_alt_m=11.6, time_scale=1.132, takeoff_delay_s=4.38, takeoff_settle_s=0.37,
+                   blend_delay_s=0.01, stop_extra_s=0.05, land_extra_s=0.95, disarm_delay_s=2.0)
+
+MOTION = {"ardupilot": ARDUCOPTER, "px4": PX4}  # each firmware profile's motion, for the fit
 
 # ArduPilot parameter name -> (field, scale to SI). WPNAV_* are in cm, cm/s, cm/s/s; LAND_ALT_LOW in cm.
 ARDUPILOT_PARAM_FIELDS: dict[str, tuple[str, float]] = {

@@ -132,9 +132,55 @@ def _blend_start(leg: _Leg, nxt: _Leg, earliest_tau_s: float, p: MotionParams) -
     return float(tau[hit[0]]) if hit.size else None
 
 
-def _climb(path: MissionPath, p: MotionParams) -> tuple[LegProfile, float]:
+class TwoSpeedClimb:
+    """A climb that runs at `slow_mps` up to `slow_m`, then speeds up to `fast_mps` and stops at `height_m`, with
+    constant accelerations of `accel_mps2` (PX4: MPC_TKO_SPEED near the ground, then MPC_Z_V_AUTO_UP). Same
+    interface as a LegProfile where the flight uses it (`duration_s`, `at`)."""
+
+    def __init__(self, height_m: float, slow_mps: float, slow_m: float, fast_mps: float, accel_mps2: float) -> None:
+        a = accel_mps2
+        phases: list[tuple[float, float]] = []  # (duration s, acceleration)
+        v1 = min(slow_mps, math.sqrt(a * height_m))  # a short climb never gets to its slow speed
+        up_m = v1 * v1 / (2 * a)
+        phases.append((v1 / a, a))
+        slow_end_m = max(slow_m, up_m)  # where the speed-up to fast_mps may begin
+        if height_m <= slow_end_m + up_m or fast_mps <= v1:  # done at the slow speed: cruise, then stop
+            phases += [(max(0.0, height_m - 2 * up_m) / v1, 0.0), (v1 / a, -a)]
+        else:
+            rest = height_m - slow_end_m
+            v2 = min(fast_mps, math.sqrt(a * rest + 0.5 * v1 * v1))
+            speed_up_m = (v2 * v2 - v1 * v1) / (2 * a)
+            phases += [((slow_end_m - up_m) / v1, 0.0), ((v2 - v1) / a, a),
+                       (max(0.0, rest - speed_up_m - v2 * v2 / (2 * a)) / v2, 0.0), (v2 / a, -a)]
+        rows = []  # (start s, distance, speed, acceleration) of each phase
+        t = dist = v = 0.0
+        for span, acc in phases:
+            rows.append((t, dist, v, acc))
+            dist += v * span + 0.5 * acc * span * span
+            v += acc * span
+            t += span
+        self._rows = np.array(rows)
+        self.length_m = height_m
+        self.duration_s = t
+
+    def at(self, t_s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.clip(np.asarray(t_s, dtype=float), 0.0, self.duration_s)
+        k = np.clip(np.searchsorted(self._rows[:, 0], t, side="right") - 1, 0, len(self._rows) - 1)
+        p = self._rows[k]
+        dt = t - p[..., 0]
+        s = np.minimum(p[..., 1] + p[..., 2] * dt + 0.5 * p[..., 3] * dt * dt, self.length_m)
+        v = np.maximum(p[..., 2] + p[..., 3] * dt, 0.0)
+        return s, v, np.where(t < self.duration_s, p[..., 3], 0.0)
+
+
+def _climb(path: MissionPath, p: MotionParams) -> tuple[LegProfile | TwoSpeedClimb, float]:
     """The take-off climb's profile and when the take-off counts as done (s from the start)."""
-    climb = leg_profile(path.takeoff_alt_m, p.speed_up_mps, p.accel_z_mps2, p.jerk_z_mps3, p.rise_s)
+    climb: LegProfile | TwoSpeedClimb
+    if p.takeoff_speed_mps > 0 and p.takeoff_slow_alt_m > 0:
+        climb = TwoSpeedClimb(path.takeoff_alt_m, p.takeoff_speed_mps, p.takeoff_slow_alt_m, p.speed_up_mps,
+                              p.accel_z_mps2)
+    else:
+        climb = leg_profile(path.takeoff_alt_m, p.climb_mps, p.accel_z_mps2, p.jerk_z_mps3, p.rise_s)
     return climb, p.takeoff_delay_s + climb.duration_s + p.takeoff_settle_s
 
 
@@ -158,7 +204,7 @@ class ModelledFlight:
         pad = np.array([path.pad_m[0], path.pad_m[1], 0.0])
         top = np.array([path.pad_m[0], path.pad_m[1], path.takeoff_alt_m])
         climb, self.takeoff_done_s = _climb(path, p)
-        self._climb = _Leg(pad, np.array([0.0, 0.0, 1.0]), path.takeoff_alt_m, climb, 1.0, p.speed_up_mps,
+        self._climb = _Leg(pad, np.array([0.0, 0.0, 1.0]), path.takeoff_alt_m, climb, 1.0, p.climb_mps,
                            p.takeoff_delay_s)
         legs: list[_Leg] = []
         reach: list[float] = []

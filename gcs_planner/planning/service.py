@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass
 
 from gcs_planner.errors import PlanningError
+from gcs_planner.flight.params import MOTION
 from gcs_planner.planning.method import MethodResult, Progress
 from gcs_planner.planning.methods import run_method
 from gcs_planner.planning.metrics import compute_metrics
@@ -18,6 +19,8 @@ from gcs_planner.planning.verify import VerifyReport, verify_plan
 from gcs_planner.world.allocation import Allocation, allocate
 from gcs_planner.world.scenario import Scenario
 from gcs_planner.world.world import World, build_world
+
+FITTED_FIRMWARE = tuple(MOTION)  # firmware whose motion is modelled
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,9 +39,9 @@ def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Prog
                        firmware: str | None = None) -> PlanOutcome:
     """Plan, verify and measure; PlanningError if the method returns no trajectories (with its reason).
 
-    firmware "ardupilot": a verified plan is also fitted to ArduCopter's motion (gcs_planner.flight.fit: the
-    missions it is flown as and its modelled flight, verified on its own; `plan.flight`, time in
-    metrics.extra["flight_fit_s"]). Other firmware: no fitted flight (the missions follow the trajectories)."""
+    firmware "ardupilot" or "px4": a verified plan is also fitted to that autopilot's motion (gcs_planner.flight.fit:
+    the missions it is flown as and its modelled flight, verified on its own; `plan.flight`, time in
+    metrics.extra["flight_fit_s"]). None: no fitted flight (the missions follow the trajectories)."""
     t0 = time.perf_counter()
     world = build_world(scenario)
     allocation = allocate(world)
@@ -81,13 +84,13 @@ def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Prog
     metrics = compute_metrics(plan, report, fov_deg=scenario.fov_deg, solve_time_s=t_end - t0,
                               iterations=result.iterations, extra=extra)
     plan = plan.with_metrics(metrics)
-    if firmware == "ardupilot" and report.ok:
+    if firmware in FITTED_FIRMWARE and report.ok:
         from dataclasses import replace
 
         from gcs_planner.flight.fit import fit_flight
 
         fitted = time.perf_counter()
-        flight = fit_flight(plan)
+        flight = fit_flight(plan, firmware=firmware)
         extra["flight_fit_s"] = time.perf_counter() - fitted
         extra["flight_verified"] = flight.verified
         plan = replace(plan, flight=flight)
@@ -97,5 +100,5 @@ def plan_scenario_full(scenario: Scenario, method: str = "trsco", progress: Prog
 def plan_scenario(scenario: Scenario, method: str = "trsco", progress: Progress | None = None,
                   firmware: str | None = None) -> Plan:
     """The plan with metrics; ``plan.metrics.verified`` is the independent verifier's verdict on the
-    trajectories, ``plan.flight.verified`` (firmware "ardupilot") its verdict on the modelled flight."""
+    trajectories, ``plan.flight.verified`` (firmware "ardupilot" or "px4") its verdict on the modelled flight."""
     return plan_scenario_full(scenario, method, progress, firmware).plan

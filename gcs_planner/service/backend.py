@@ -246,11 +246,13 @@ class NativeBackend:
         remaining = ack_at + self.options.feasibility_wait_s - sess.clock()
         if remaining > 0:
             sess.wait_for(settled, remaining)
-        not_ready = sess.prearm_ok is False or any("preflight fail" in x.lower()
-                                                   for x in sess.statustexts[texts_at_ack:])
+        uptime = sess.vehicle_time()  # from its positions: PX4 streams them unasked once it has an estimate
+        not_ready = (sess.prearm_ok is False or uptime is None or uptime < JUST_BOOTED_S
+                     or any("preflight fail" in x.lower() for x in sess.statustexts[texts_at_ack:]))
         if verdict() is MissionVerdict.NOT_VALID and not_ready:
             # PX4 validates a mission only once it is ready (home set, estimator up): right after boot it says
-            # "Preflight Fail: ..." and the mission stays NO_MISSION until then. Wait for that, bounded.
+            # "Preflight Fail: ..." (not always before our verdict: no position yet, or a young clock, tell too)
+            # and the mission stays NO_MISSION until then. Wait for that, bounded.
             sess.wait_for(settled, NOT_READY_WAIT_S)
         final = verdict()
         if said_rejected() or final is MissionVerdict.DROPPED:
@@ -268,6 +270,8 @@ class NativeBackend:
 
 
 NOT_READY_WAIT_S = 60.0  # (s) a vehicle still initialising gets this long to validate an accepted mission
+JUST_BOOTED_S = 30.0  # (s, its clock) a PX4 up for less, or with no position yet, is taken as still initialising
+# (measured: 3/5 per-port uploads 3 s after boot were NO_MISSION for 2 s, before any "Preflight Fail" arrived)
 FENCE_TYPE_ALT_MAX_POLYGON = 5.0  # FENCE_TYPE bits: 1 altitude ceiling, 4 polygons (not 2: no home circle)
 
 

@@ -147,11 +147,13 @@ def _fitted(plan: Plan, firmware: str) -> Plan:
 
 
 def prepare_from(plan: Plan, fleet: FleetFile) -> PreparedUpload:
-    """Encode and check `plan` for the vehicles of `fleet` (a verified plan; see prepare_upload). An ArduPilot
-    fleet gets the missions of the plan's fitted flight (fitted here if the plan has none); a drone whose
-    modelled flight breaks a rule has that as a check problem."""
+    """Encode and check `plan` for the vehicles of `fleet` (a verified plan; see prepare_upload). An ArduPilot or
+    PX4 fleet gets the missions of the plan's flight fitted to its firmware (fitted here if the plan has none);
+    a drone whose modelled flight breaks a rule has that as a check problem."""
+    from gcs_planner.flight.params import MOTION
+
     flight_problems: dict[int, list[str]] = {}
-    if fleet.firmware == Firmware.ARDUPILOT:
+    if fleet.firmware in MOTION:
         plan = _fitted(plan, fleet.firmware)
         if plan.flight is not None and not plan.flight.verified:
             from gcs_planner.flight.fit import check_flight
