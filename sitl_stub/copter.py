@@ -218,6 +218,7 @@ class CopterFlight(Flight):
     land_extra_s = LAND_EXTRA_S
     disarm_delay_s = DISARM_DELAY_S
     time_scale = 1.0  # horizontal-and-vertical legs take this many times their profile's time
+    accept_radius_m = 0.0  # > 0: a waypoint this close to the one flown to before it is reached at once (PX4)
 
     def __init__(self, home_enu_m: tuple[float, float, float], params: Mapping[str, float] | None = None) -> None:
         super().__init__(home_enu_m)
@@ -342,6 +343,10 @@ class CopterFlight(Flight):
             self._stage, self._stage_end_s = "lift", self.clock_s + self.takeoff_delay_s
             z = st.target_enu_m[2] if st.target_enu_m is not None else self.home[2] + 5.0
             self._climb = (self._climb_table(max(0.0, z - self.pos[2])), 0.0)
+        elif st.kind == "waypoint" and self._accepted_at_once(self.index):
+            self.reached.append(st.seq)
+            events.append(("reached", st.seq))
+            self._advance(events)
         elif st.kind == "waypoint":
             dest = np.array(st.target_enu_m if st.target_enu_m is not None else self._target, dtype=float)
             table, unit, cap = self._table(self._target, dest)
@@ -394,11 +399,35 @@ class CopterFlight(Flight):
         self._advance(events)
 
     def _next_waypoint(self) -> tuple[int, NavStep] | None:
-        """The next NAV step after the current one, skipping DO items (what the navigator looks ahead to)."""
+        """The next NAV step after the current one, skipping DO items (what the navigator looks ahead to) and the
+        waypoints it will reach at once (`_accepted_at_once`)."""
         for k in range(self.index + 1, len(self.steps)):
-            if self.steps[k].kind not in ("speed", "other"):
+            if self.steps[k].kind not in ("speed", "other") and not self._accepted_at_once(k):
                 return k, self.steps[k]
         return None
+
+    def _accepted_at_once(self, k: int) -> bool:
+        """Step k is a waypoint without a hold within accept_radius_m of the waypoint flown to before it (the
+        current target), neither the first after the take-off nor the last: PX4 is inside its acceptance radius
+        already and heads for the next one."""
+        st = self.steps[k]
+        if self.accept_radius_m <= 0 or st.kind != "waypoint" or st.hold_s > 0 or st.target_enu_m is None:
+            return False
+        if not self._after_first(k):  # the first waypoint after the take-off is flown to
+            return False
+        after = next((s for s in self.steps[k + 1:] if s.kind not in ("speed", "other")), None)
+        if after is None or after.kind != "waypoint":  # so is the last before the landing
+            return False
+        return float(np.linalg.norm(np.asarray(st.target_enu_m, dtype=float) - self._target)) < self.accept_radius_m
+
+    def _after_first(self, k: int) -> bool:
+        """A waypoint step comes before step k since the take-off (k is not the first waypoint)."""
+        for s in reversed(self.steps[:k]):
+            if s.kind == "waypoint":
+                return True
+            if s.kind == "takeoff":
+                return False
+        return False
 
     def _position_at(self, t: float) -> tuple[np.ndarray, float]:
         pos = self._legs[0].origin.copy()
@@ -486,6 +515,9 @@ class CopterFlight(Flight):
             s = self.steps[self.index]
             if s.kind in ("speed", "other"):
                 events.append(("do", s.seq))
+            elif s.kind == "waypoint" and self.index < self._blend_next_index:  # reached at once on the way
+                self.reached.append(s.seq)
+                events.append(("reached", s.seq))
             if s.kind == "speed" and s.speed_mps > 0:
                 self.cruise_mps = s.speed_mps
         self._legs = [leg for leg in self._legs[:-1] if leg.start_s + leg.table.duration_s > self.clock_s] + \

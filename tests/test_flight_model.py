@@ -106,19 +106,20 @@ def test_model_meets_arducopter_sitl_per_waypoint() -> None:
 
 
 def _leaves(times: np.ndarray, pts: np.ndarray, after_s: float, w0: np.ndarray, w1: np.ndarray) -> float:
-    """When a track is first 1 m from the sync waypoint w0 after after_s, on its way to the next one w1."""
+    """When a track is first 1 m from the sync waypoint w0 after after_s and 1 m closer to the next one w1 (a
+    vehicle wandering 1.6 m while it holds, as PX4 SITL's did, has not left)."""
     away = (times > after_s) & (np.linalg.norm(pts - w0, axis=1) > 1.0) & \
-        (np.linalg.norm(pts - w1, axis=1) < np.linalg.norm(w1 - w0))
+        (np.linalg.norm(pts - w1, axis=1) < np.linalg.norm(w1 - w0) - 1.0)
     return float(times[np.flatnonzero(away)[0]])
 
 
 def _px4_errors() -> tuple[list[float], list[float]]:
     """(sync departure errors, later waypoint pass errors) in s, PX4 SITL minus the PX4 model, over every vehicle
-    of every recorded flight (tests/data/px4-paper5-flown.json)."""
+    of every recorded flight (tests/data/px4-sitl-flown.json)."""
     from gcs_planner.flight.observed import _pass_time
     from gcs_planner.flight.params import PX4
 
-    data = json.loads((DATA / "px4-paper5-flown.json").read_text())
+    data = json.loads((DATA / "px4-sitl-flown.json").read_text())
     departs, passes = [], []
     for run in data["runs"]:
         for v in run["vehicles"]:
@@ -141,16 +142,16 @@ def _px4_errors() -> tuple[list[float], list[float]]:
 
 def test_px4_model_meets_px4_sitl_per_waypoint() -> None:
     """The PX4 model (params.PX4: the wpnav navigator with constants fitted on PX4 SITL) against PX4 SITL's own
-    tracks of paper-5's missions (four flights of five vehicles): every vehicle leaves its sync waypoint within
-    1.5 s of the model, and passes every later waypoint within 4.5 s (rms 2 s). Not better: PX4's navigator
-    (corner speeds from the turn's angle, waypoint switching at NAV_ACC_RAD) is not ArduCopter's, and the same
-    mission flown twice differs by up to ~2 s. That is why PX4 schedules are fitted to tolerate 8 s of relative
-    timing error (fit.TIMING_TOLERANCE_S)."""
+    tracks (tests/data/px4-sitl-flown.json: seven flights of paper-5's five vehicles, one port each or the shared
+    link, and one of paper-10's ten): every vehicle leaves its sync waypoint within 2.1 s of the model, and passes
+    every later waypoint within 6.2 s (rms 1.5 s). Not better: PX4's navigator (corner speeds from the turn's
+    angle) is fitted, not modelled, and the same mission flown twice differs by up to ~2 s. That is why PX4
+    schedules are fitted to tolerate 8 s of relative timing error (fit.TIMING_TOLERANCE_S)."""
     departs, passes = _px4_errors()
-    assert len(departs) == 20 and len(passes) > 250
-    assert max(abs(e) for e in departs) < 1.5, departs
-    assert max(abs(e) for e in passes) < 4.5
-    assert math.sqrt(sum(e * e for e in passes) / len(passes)) < 2.0
+    assert len(departs) == 45 and len(passes) > 500
+    assert max(abs(e) for e in departs) < 2.5, departs
+    assert max(abs(e) for e in passes) < 6.5
+    assert math.sqrt(sum(e * e for e in passes) / len(passes)) < 1.6
 
 
 def test_vehicle_parameters_change_the_model_and_are_compared() -> None:

@@ -36,6 +36,10 @@ class MotionParams:
     takeoff_speed_mps: float = 0.0  # the take-off climb's speed (0: speed_up_mps, as ArduCopter; PX4 MPC_TKO_SPEED)
     takeoff_slow_alt_m: float = 0.0  # ... up to this height, then speed_up_mps (0: all the way; PX4 climbs faster
     # once clear of the ground)
+    accept_radius_m: float = 0.0  # a waypoint without a hold this close to the one flown to before it is reached at
+    # once (PX4 switches waypoints on entering NAV_ACC_RAD); 0: every leg is flown (ArduCopter)
+    takeoff_fast_mps: float = 0.0  # that two-speed take-off's speed above it (0: speed_up_mps)
+    takeoff_accel_mps2: float = 0.0  # and its acceleration (0: accel_z_mps2)
     # calibration: what the vehicle adds to its navigator's target motion (fitted, see the module docstring)
     time_scale: float = 1.0  # horizontal legs take this many times their profile's time
     takeoff_delay_s: float = 1.7  # MISSION_START (armed >= 3 s) to lift-off: spool-up
@@ -48,7 +52,9 @@ class MotionParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            zero_ok = f.name in ("land_speed_high_mps", "takeoff_speed_mps", "takeoff_slow_alt_m", "takeoff_settle_s",
+            zero_ok = f.name in ("land_speed_high_mps", "takeoff_speed_mps", "takeoff_slow_alt_m", "takeoff_accel_mps2",
+                                 "takeoff_fast_mps", "accept_radius_m",
+                                 "takeoff_settle_s",
                                  "takeoff_delay_s",
                                  "land_extra_s", "disarm_delay_s", "blend_delay_s", "stop_extra_s")
             if not (isinstance(value, int | float) and math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
@@ -76,13 +82,15 @@ ARDUCOPTER = MotionParams()
 # MPC_TKO_SPEED 1.5, MPC_LAND_SPEED 0.7, MPC_LAND_ALT1 10, COM_DISARM_LAND 2. PX4's navigator is not ArduCopter's
 # (it slows to a corner speed from the turn's angle and NAV_ACC_RAD, and switches waypoints on entering NAV_ACC_RAD),
 # so the wpnav model's constants are fitted on PX4 SITL flights of paper-5's PX4 missions, per waypoint pass
-# (`docs/real-autopilot.md`): lift-off ~4.4 s after the start, MPC_TKO_SPEED to ~11.6 m, then ~2.8 m/s (of
-# MPC_Z_V_AUTO_UP 3); legs ~1.13 x a jerk-limited profile's time; corners slower than ArduCopter's.
-PX4 = MotionParams(speed_up_mps=2.77, speed_down_mps=1.5, accel_mps2=2.63, accel_z_mps2=1.64, jerk_mps3=9.9,
-                   jerk_z_mps3=4.0, rise_s=0.15, radius_m=2.0, corner_accel_mps2=1.74, land_speed_mps=0.7,
+# (`docs/real-autopilot.md`): lift-off ~4.3 s after the start, MPC_TKO_SPEED to ~11.6 m, then ~2.6 m/s (of
+# MPC_Z_V_AUTO_UP 3); legs ~1.14 x a jerk-limited profile's time; corners slower than ArduCopter's; a waypoint
+# within NAV_ACC_RAD of the one before it reached at once.
+PX4 = MotionParams(speed_up_mps=2.69, speed_down_mps=1.5, accel_mps2=2.54, accel_z_mps2=1.45, jerk_mps3=9.95,
+                   jerk_z_mps3=4.0, rise_s=0.15, radius_m=2.0, corner_accel_mps2=1.66, land_speed_mps=0.7,
                    land_speed_high_mps=1.5, land_alt_low_m=8.8, max_speed_mps=12.0, takeoff_speed_mps=1.5,
-                   takeoff_slow_alt_m=11.6, time_scale=1.132, takeoff_delay_s=4.38, takeoff_settle_s=0.37,
-                   blend_delay_s=0.01, stop_extra_s=0.05, land_extra_s=0.95, disarm_delay_s=2.0)
+                   takeoff_slow_alt_m=11.6, takeoff_fast_mps=2.59, takeoff_accel_mps2=1.95, time_scale=1.137,
+                   takeoff_delay_s=4.32, takeoff_settle_s=0.98, blend_delay_s=0.01, stop_extra_s=0.0,
+                   land_extra_s=0.95, disarm_delay_s=2.0, accept_radius_m=2.0)
 
 MOTION = {"ardupilot": ARDUCOPTER, "px4": PX4}  # each firmware profile's motion, for the fit
 

@@ -15,6 +15,9 @@ What is modelled (each from a measured ArduCopter SITL behaviour, `../shared/ard
   turn never qualifies, the vehicle stops at the waypoint and the next leg starts from rest;
 * a hold (NAV_WAYPOINT param1) stops the vehicle at the waypoint for that many whole seconds; so does the last
   waypoint before the landing;
+* with `accept_radius_m` (PX4's NAV_ACC_RAD: it switches to the next waypoint on entering that radius) a waypoint
+  without a hold that close to the one flown to before it is reached at once (`flown_waypoints`);
+* PX4's take-off climbs at two speeds (`TwoSpeedClimb`: MPC_TKO_SPEED near the ground, faster above);
 * the landing descends at WPNAV_SPEED_DN (or LAND_SPEED_HIGH) down to LAND_ALT_LOW, then at LAND_SPEED, plus
   `land_extra_s`; the vehicle disarms `disarm_delay_s` after touching down.
 
@@ -177,8 +180,8 @@ def _climb(path: MissionPath, p: MotionParams) -> tuple[LegProfile | TwoSpeedCli
     """The take-off climb's profile and when the take-off counts as done (s from the start)."""
     climb: LegProfile | TwoSpeedClimb
     if p.takeoff_speed_mps > 0 and p.takeoff_slow_alt_m > 0:
-        climb = TwoSpeedClimb(path.takeoff_alt_m, p.takeoff_speed_mps, p.takeoff_slow_alt_m, p.speed_up_mps,
-                              p.accel_z_mps2)
+        climb = TwoSpeedClimb(path.takeoff_alt_m, p.takeoff_speed_mps, p.takeoff_slow_alt_m,
+                              p.takeoff_fast_mps or p.speed_up_mps, p.takeoff_accel_mps2 or p.accel_z_mps2)
     else:
         climb = leg_profile(path.takeoff_alt_m, p.climb_mps, p.accel_z_mps2, p.jerk_z_mps3, p.rise_s)
     return climb, p.takeoff_delay_s + climb.duration_s + p.takeoff_settle_s
@@ -192,6 +195,19 @@ def sync_arrival_s(path: MissionPath, params: MotionParams) -> float:
     leg = _make_leg(top, np.asarray(path.waypoints_m[0], dtype=float), path.cruise_mps, params, done,
                     params.time_scale)
     return done + leg.duration_s + params.stop_extra_s
+
+
+def flown_waypoints(path: MissionPath, accept_radius_m: float) -> list[int]:
+    """Indices of the waypoints a leg is flown to: all of them, except (accept_radius_m > 0) one without a hold,
+    neither the first nor the last, within accept_radius_m of the waypoint flown to before it: the vehicle is
+    inside its acceptance radius already, so it is reached at once and the vehicle heads for the next one."""
+    keep = [0]
+    n = len(path.waypoints_m)
+    for k in range(1, n):
+        close = math.dist(path.waypoints_m[k], path.waypoints_m[keep[-1]]) < accept_radius_m
+        if k == n - 1 or path.holds_s[k] > 0 or not close:
+            keep.append(k)
+    return keep
 
 
 class ModelledFlight:
@@ -212,12 +228,14 @@ class ModelledFlight:
         origin = top
         start = self.takeoff_done_s
         earliest = 0.0  # local time in the current leg at which it became the current one
-        wps = [np.asarray(w, dtype=float) for w in path.waypoints_m]
+        flown = flown_waypoints(path, p.accept_radius_m)  # the waypoints a leg is flown to
+        wps = [np.asarray(path.waypoints_m[k], dtype=float) for k in flown]
+        holds = [float(path.holds_s[k]) for k in flown]
         leg = _make_leg(origin, wps[0], path.cruise_mps, p, start, p.time_scale)
         for i in range(len(wps)):
             legs.append(leg)
             last = i == len(wps) - 1
-            hold = float(path.holds_s[i])
+            hold = holds[i]
             nxt = None if last else _make_leg(wps[i], wps[i + 1], path.cruise_mps, p, 0.0, p.time_scale)
             tau = None if (last or hold > 0 or nxt is None) else _blend_start(leg, nxt, earliest, p)
             if tau is None:  # stop at the waypoint (and hold there)
@@ -237,8 +255,20 @@ class ModelledFlight:
                 leg = _Leg(nxt.origin, nxt.unit, nxt.length_m, nxt.profile, nxt.scale, nxt.speed_cap_mps, nstart)
                 earliest = finished - nstart
         self._legs = legs
-        self.reach_s = tuple(reach)
-        self.depart_s = tuple(depart)
+        # a waypoint reached at once counts as reached when the one before it was left (or its turn finished)
+        full_reach: list[float] = []
+        full_depart: list[float] = []
+        at = 0
+        for k in range(len(path.waypoints_m)):
+            if at < len(flown) and flown[at] == k:
+                full_reach.append(reach[at])
+                full_depart.append(depart[at])
+                at += 1
+            else:
+                full_reach.append(full_depart[-1])
+                full_depart.append(full_depart[-1])
+        self.reach_s = tuple(full_reach)
+        self.depart_s = tuple(full_depart)
         self.land_start_s = depart[-1]
         last_z = float(wps[-1][2])
         high = max(0.0, last_z - p.land_alt_low_m)
