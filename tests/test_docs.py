@@ -76,8 +76,9 @@ def _quoted_bench_commands() -> set[str]:
         text = doc.read_text(encoding="utf-8")
         for m in re.finditer(r"`((?:gcs-planner bench|python -m gcs_planner\.planning\.paper\.table"
                              r"|python -m gcs_planner\.server\.loadtest)[^`]*)`", text):
-            if "--out docs/bench/" in m.group(1):
-                found.add(" ".join(m.group(1).split()))
+            command = " ".join(m.group(1).split())
+            if "--out docs/bench/" in command:
+                found.add(command)
     return found
 
 

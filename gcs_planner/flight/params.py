@@ -4,7 +4,8 @@ The values are ArduCopter 4.7's defaults (`copter.parm` plus the firmware defaul
 `../shared/ardupilot/` with PARAM_REQUEST_LIST), in SI units; `from_vehicle_params` reads the same names from a
 vehicle's parameter list so a plan can be fitted to a vehicle whose tuning differs. The calibration constants
 (`*_s`, `time_scale`) are what the physics of a real vehicle adds to its navigator's target motion; they were
-fitted on ArduCopter SITL flights (`python -m gcs_planner.flight.calibrate`, results in `docs/bench/`).
+fitted on ArduCopter SITL flights (checked against tests/data/arducopter-mission-reached.json) and, for `PX4`, on
+PX4 SITL flights (tests/data/px4-sitl-flown.json; docs/flight.md says how).
 """
 
 from __future__ import annotations
