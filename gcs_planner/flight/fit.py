@@ -181,7 +181,7 @@ def start_tolerance_s(tracks: list[Track], separation_m: float, *, max_s: float 
         return max_s
     end = max(float(t[-1]) for t, _ in tracks) + max_s
     grid = np.arange(0.0, end + step_s, step_s)
-    pos = [np.stack([np.interp(grid, t, p[:, k]) for k in range(3)], axis=1) for t, p in tracks]
+    pos = _on_grid(tracks, grid)
     shifts = int(round(max_s / step_s))
     ok_up_to = shifts
     for i in range(len(pos)):
@@ -201,6 +201,12 @@ def start_tolerance_s(tracks: list[Track], separation_m: float, *, max_s: float 
 
 
 Track = tuple[np.ndarray, np.ndarray]
+
+
+def _on_grid(tracks: list[Track], grid: np.ndarray) -> list[np.ndarray]:
+    """Each track's positions at the grid's times (before its first sample where it starts, after its last where
+    it ends)."""
+    return [np.stack([np.interp(grid, t, p[:, k]) for k in range(3)], axis=1) for t, p in tracks]
 
 
 def _flown_plan(plan: Plan, tracks: list[Track]) -> Plan:
@@ -234,7 +240,7 @@ def _timing_shortfall(plan: Plan, tracks: list[Track], tolerance_s: float, extra
         return None
     end = max(float(t[-1]) for t, _ in tracks) + tolerance_s
     grid = np.arange(-tolerance_s, end + step_s, step_s)
-    pos = [np.stack([np.interp(grid, t, p[:, k]) for k in range(3)], axis=1) for t, p in tracks]
+    pos = _on_grid(tracks, grid)
     shifts = int(round(tolerance_s / step_s))
     n = len(grid)
     worst: tuple[float, int, int, float] | None = None

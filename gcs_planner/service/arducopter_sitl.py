@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import random
 import shutil
-import signal
 import socket
 import subprocess
 import tempfile
@@ -24,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gcs_planner.errors import LinkError
+from gcs_planner.service.sitl_processes import find_executable, port_free, stop_processes
 
 BINARY_ENV = "GCS_ARDUCOPTER"
 _REPO = Path(__file__).resolve().parents[2]
@@ -35,11 +35,7 @@ _STOP_WAIT_S = 5.0
 
 def find_binary() -> Path | None:
     """The ArduCopter SITL binary: $GCS_ARDUCOPTER, else ../shared/ardupilot/arducopter beside the repository."""
-    env = os.environ.get(BINARY_ENV)
-    for cand in ([Path(env)] if env else []) + [DEFAULT_BINARY]:
-        if cand.is_file() and os.access(cand, os.X_OK):
-            return cand
-    return None
+    return find_executable(BINARY_ENV, DEFAULT_BINARY)
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -55,13 +51,7 @@ def _ports_free(instance: int) -> bool:
     base = 10 * instance
     checks = [(socket.SOCK_STREAM, 5760 + base + k) for k in range(4)]
     checks += [(socket.SOCK_DGRAM, p + base) for p in (5501, 9002, 9003, 9005)]
-    for kind, port in checks:
-        with socket.socket(socket.AF_INET, kind) as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                return False
-    return True
+    return all(port_free(port, kind) for kind, port in checks)
 
 
 @dataclass(frozen=True)
@@ -157,19 +147,7 @@ class ArduCopterFleet:
 
     def stop(self) -> None:
         """SIGTERM every vehicle, SIGKILL what is still running after 5 s; remove the working directories."""
-        for v in self.vehicles:
-            if v.process.poll() is None:
-                try:
-                    v.process.send_signal(signal.SIGTERM)
-                except OSError:
-                    pass
-        deadline = time.monotonic() + _STOP_WAIT_S
-        for v in self.vehicles:
-            try:
-                v.process.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                v.process.kill()
-                v.process.wait(timeout=_STOP_WAIT_S)
+        stop_processes([v.process for v in self.vehicles], _STOP_WAIT_S, group=False)
         self.vehicles = []
         if self._own_root is not None and not self.keep_dirs:
             shutil.rmtree(self._own_root, ignore_errors=True)

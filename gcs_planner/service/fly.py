@@ -211,22 +211,12 @@ def _fly_arducopter(prepared: Any, fleet_file: Any, options: UploadOptions, spee
     """Start one ArduCopter SITL per fleet.json vehicle (its sysid, at its home), upload, fly, stop them."""
     from gcs_planner.service.arducopter_sitl import ArduCopterFleet
 
-    homes = [v.home for v in fleet_file.vehicles]
-    sysids = [v.sysid for v in fleet_file.vehicles]
-    # a SITL takes ~1 s to come up and ~47 s of its own time before its pre-arm checks pass
-    options = replace(options, heartbeat_timeout_s=max(options.heartbeat_timeout_s, SITL_HEARTBEAT_WAIT_S))
-    timeout = (flight_timeout_s if flight_timeout_s is not None
-               else 3.0 * duration / speedup + SITL_BOOT_ALLOWANCE_S / speedup + 60.0)
-    with ArduCopterFleet(homes, sysids, speedup=speedup) as sitl:
-        targets = [VehicleTarget(v.id, veh.connection, v.sysid, v.home)
-                   for v, veh in zip(fleet_file.vehicles, sitl.vehicles, strict=True)]
-        t1 = time.monotonic()
-        result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=min(timeout, MAX_FLIGHT_S),
-                              progress=progress, clock_rate=speedup)
-        timings["upload_and_flight_s"] = time.monotonic() - t1
+    with ArduCopterFleet([v.home for v in fleet_file.vehicles], [v.sysid for v in fleet_file.vehicles],
+                         speedup=speedup) as sitl:
+        result = _upload_and_fly_sitl(sitl.vehicles, prepared, fleet_file, options, speedup, duration,
+                                      flight_timeout_s, progress, timings)
         info = {"sim": SIM_ARDUCOPTER, "binary": str(sitl.binary), "speedup": speedup,
-                "vehicles": [{"sysid": v.sysid, "instance": v.instance, "connection": v.connection}
-                             for v in sitl.vehicles]}
+                "vehicles": _sitl_vehicles(sitl.vehicles)}
     return result, info
 
 
@@ -236,23 +226,34 @@ def _fly_px4(prepared: Any, fleet_file: Any, options: UploadOptions, speed_facto
     """Start one PX4 SITL per fleet.json vehicle (instance sysid - 1, at its home), upload, fly, stop them."""
     from gcs_planner.service.px4_sitl import Px4Fleet
 
-    homes = [v.home for v in fleet_file.vehicles]
-    sysids = [v.sysid for v in fleet_file.vehicles]
+    with Px4Fleet([v.home for v in fleet_file.vehicles], [v.sysid for v in fleet_file.vehicles],
+                  speed_factor=speed_factor, shared_link=shared_link) as sitl:
+        result = _upload_and_fly_sitl(sitl.vehicles, prepared, fleet_file, options, speed_factor, duration,
+                                      flight_timeout_s, progress, timings)
+        info = {"sim": SIM_PX4, "run_script": str(sitl.run_script), "speedup": speed_factor,
+                "shared_link": shared_link, "vehicles": _sitl_vehicles(sitl.vehicles)}
+    return result, info
+
+
+def _upload_and_fly_sitl(vehicles: Any, prepared: Any, fleet_file: Any, options: UploadOptions, speedup: float,
+                         duration: float, flight_timeout_s: float | None, progress: ProgressFn | None,
+                         timings: dict[str, float]) -> FleetResult:
+    """Upload to and fly the SITL vehicles started for fleet.json's (one each, in its order), which take ~1 s to
+    come up and, ArduCopter, ~47 s of their own time before their pre-arm checks pass."""
     options = replace(options, heartbeat_timeout_s=max(options.heartbeat_timeout_s, SITL_HEARTBEAT_WAIT_S))
     timeout = (flight_timeout_s if flight_timeout_s is not None
-               else 3.0 * duration / speed_factor + SITL_BOOT_ALLOWANCE_S / speed_factor + 60.0)
-    with Px4Fleet(homes, sysids, speed_factor=speed_factor, shared_link=shared_link) as sitl:
-        targets = [VehicleTarget(v.id, veh.connection, v.sysid, v.home)
-                   for v, veh in zip(fleet_file.vehicles, sitl.vehicles, strict=True)]
-        t1 = time.monotonic()
-        result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=min(timeout, MAX_FLIGHT_S),
-                              progress=progress, clock_rate=speed_factor)
-        timings["upload_and_flight_s"] = time.monotonic() - t1
-        info = {"sim": SIM_PX4, "run_script": str(sitl.run_script), "speedup": speed_factor,
-                "shared_link": shared_link,
-                "vehicles": [{"sysid": v.sysid, "instance": v.instance, "connection": v.connection}
-                             for v in sitl.vehicles]}
-    return result, info
+               else 3.0 * duration / speedup + SITL_BOOT_ALLOWANCE_S / speedup + 60.0)
+    targets = [VehicleTarget(v.id, veh.connection, v.sysid, v.home)
+               for v, veh in zip(fleet_file.vehicles, vehicles, strict=True)]
+    t1 = time.monotonic()
+    result = upload_fleet(prepared, targets, options, fly=True, flight_timeout_s=min(timeout, MAX_FLIGHT_S),
+                          progress=progress, clock_rate=speedup)
+    timings["upload_and_flight_s"] = time.monotonic() - t1
+    return result
+
+
+def _sitl_vehicles(vehicles: Any) -> list[dict[str, Any]]:
+    return [{"sysid": v.sysid, "instance": v.instance, "connection": v.connection} for v in vehicles]
 
 
 def _all_landed(report: dict[str, Any]) -> bool:

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
-import socket
 import subprocess
 import tempfile
 import time
@@ -28,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gcs_planner.errors import LinkError
+from gcs_planner.service.sitl_processes import find_executable, port_free, stop_processes
 
 RUN_ENV = "GCS_PX4_RUN"
 _REPO = Path(__file__).resolve().parents[2]
@@ -42,20 +41,7 @@ _START_CHECK_S = 0.5
 
 def find_run_script() -> Path | None:
     """PX4 SITL's start script: $GCS_PX4_RUN, else ../shared/px4/run.sh beside the repository."""
-    env = os.environ.get(RUN_ENV)
-    for cand in ([Path(env)] if env else []) + [DEFAULT_RUN]:
-        if cand.is_file() and os.access(cand, os.X_OK):
-            return cand
-    return None
-
-
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
+    return find_executable(RUN_ENV, DEFAULT_RUN)
 
 
 def busy_ports(sysids: Sequence[int], shared_link: bool) -> list[int]:
@@ -63,7 +49,7 @@ def busy_ports(sysids: Sequence[int], shared_link: bool) -> list[int]:
     ports = [base + s - 1 for s in sysids for base in (GCS_PORT_BASE, *_OTHER_PORT_BASES)]
     if shared_link:
         ports.append(SHARED_PORT)
-    return [p for p in ports if not _udp_free(p)]
+    return [p for p in ports if not port_free(p)]
 
 
 @dataclass(frozen=True)
@@ -147,23 +133,9 @@ class Px4Fleet:
         return Px4Vehicle(sysid, instance, conn, wd, proc)
 
     def stop(self) -> None:
-        """SIGTERM every vehicle, SIGKILL what still runs after 5 s; remove the working directories."""
-        for v in self.vehicles:
-            if v.process.poll() is None:
-                try:
-                    os.killpg(v.process.pid, signal.SIGTERM)
-                except OSError:
-                    pass
-        deadline = time.monotonic() + _STOP_WAIT_S
-        for v in self.vehicles:
-            try:
-                v.process.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                try:
-                    os.killpg(v.process.pid, signal.SIGKILL)
-                except OSError:
-                    pass
-                v.process.wait(timeout=_STOP_WAIT_S)
+        """SIGTERM every vehicle (its process group: run.sh execs px4), SIGKILL what still runs after 5 s; remove
+        the working directories."""
+        stop_processes([v.process for v in self.vehicles], _STOP_WAIT_S, group=True)
         self.vehicles = []
         if self._root is not None and not self.keep_dirs:
             shutil.rmtree(self._root, ignore_errors=True)
