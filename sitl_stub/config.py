@@ -13,7 +13,8 @@ PROFILES = ("ardupilot", "px4")
 # Default home of vehicle 0 (ArduPilot SITL's CMAC field); the others stand on a line to the east.
 DEFAULT_HOME = (-35.363262, 149.165237, 584.0)
 DEFAULT_SPACING_M = 10.0
-_OVERRIDE_KEYS = frozenset({"profile", "altitude_ceiling_m", "max_items", "silent", "no_fence_support"})
+_OVERRIDE_KEYS = frozenset({"profile", "altitude_ceiling_m", "max_items", "silent", "no_fence_support",
+                            "forgets_first_mission"})
 
 
 class StubConfigError(ValueError):
@@ -64,6 +65,7 @@ class VehicleSettings:
     max_items: int
     silent: bool
     no_fence_support: bool
+    forgets_first_mission: bool = False  # px4: the first mission it accepts is gone at its read-back (boot race)
 
 
 def _check_fraction(name: str, value: float) -> None:
@@ -197,5 +199,6 @@ def resolve(config: FleetConfig) -> list[VehicleSettings]:
             profile=_check_profile(ov.get("profile", config.profile), f"vehicle {i}"),
             home_lat_deg=lat, home_lon_deg=lon, home_alt_amsl_m=alt,
             altitude_ceiling_m=None if ceiling is None else float(ceiling), max_items=max_items,
-            silent=bool(ov.get("silent", False)), no_fence_support=bool(ov.get("no_fence_support", False))))
+            silent=bool(ov.get("silent", False)), no_fence_support=bool(ov.get("no_fence_support", False)),
+            forgets_first_mission=bool(ov.get("forgets_first_mission", False))))
     return out

@@ -122,6 +122,7 @@ class Vehicle:
         self.settings = settings
         self.navigator_delay_s = navigator_delay_s
         self._checking_until_s = 0.0  # px4: the new mission is reported NO_MISSION until its check is done
+        self._forgets_mission = settings.forgets_first_mission and settings.profile == "px4"
         self.index = settings.index
         self.sysid = settings.sysid
         self.profile = settings.profile
@@ -175,6 +176,7 @@ class Vehicle:
             "gcs_heartbeats": 0, "commands": 0, "absurd_values": 0}
         self._next_hb_s = boot_s + (self.index % 50) * 0.02
         self._next_pos_s = self._next_hb_s
+        self._next_mc_s = self._next_hb_s
         # streams asked for, in simulated seconds (ArduPilot streams nothing but HEARTBEAT until asked)
         self.intervals: dict[int, float] = {}
         self._next_due: dict[int, float] = {}
@@ -339,6 +341,9 @@ class Vehicle:
 
     def _dispatch(self, msg: mavlink2.MAVLink_message, mid: int, addr: Addr, now_s: float) -> None:
         if mid in _MISSION_MSGS:
+            if (mid == _M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST and int(msg.mission_type) == MissionType.MISSION
+                    and self._forgets_mission and self.server.stores[MissionType.MISSION]):
+                self._navigator_starts(now_s)
             self._send_outs(self.server.handle(msg, addr, now_s), now_s)
             self._after_mission_change(now_s)
         elif mid == _M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -368,6 +373,15 @@ class Vehicle:
             self.counters["unhandled"] += 1
 
     # ------------------------------------------------------------------ mission side effects
+    def _navigator_starts(self, now_s: float) -> None:
+        """PX4 SITL a few seconds after boot: its navigator started after a mission was accepted and published
+        the (empty) stored one over it, so the read-back right after the ACK had 0 items. Once per vehicle."""
+        self._forgets_mission = False
+        self.server.stores[MissionType.MISSION] = []
+        self.server.opaque[MissionType.MISSION] = 0
+        self.server.changed.add(MissionType.MISSION)
+        self._after_mission_change(now_s)
+
     def _after_mission_change(self, now_s: float) -> None:
         for text in self.server.statustexts:
             self.statustext(text, now_s)
@@ -762,11 +776,19 @@ class Vehicle:
             if self._targets(now_s):
                 self.broadcast(self._heartbeat(), now_s)
                 self.broadcast(self._sys_status(), now_s)
+        if self._checking_until_s and now_s >= self._checking_until_s:
+            self._checking_until_s = 0.0  # the check is done: PX4 reports the mission's new state at once
+            if self._targets(now_s):
+                self._send_mission_current(now_s)
         if self.profile == "px4" and now_s >= self._next_pos_s:  # PX4 streams these unasked; ArduPilot does not
-            self._next_pos_s = now_s + (0.2 if self.flight.flying else 1.0)
+            # PX4 SITL, measured on the ground: GLOBAL_POSITION_INT from ~3 s after boot (50 Hz), MISSION_CURRENT
+            # 1 Hz; the stub sends positions at 5 Hz, and MISSION_CURRENT with each while flying
+            self._next_pos_s = now_s + 0.2
             if self._targets(now_s):
                 self.broadcast(self._position(sim_time_s), now_s)
-                self._send_mission_current(now_s)
+                if self.flight.flying or now_s >= self._next_mc_s:
+                    self._next_mc_s = now_s + 1.0
+                    self._send_mission_current(now_s)
         if not self.flight.flying:
             self._stream(sim_time_s, now_s)
 

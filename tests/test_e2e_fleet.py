@@ -134,6 +134,39 @@ def test_silent_vehicle_times_out_within_bound_others_succeed(tmp_path: Path) ->
     assert took < FAST.heartbeat_timeout_s + 3.0
 
 
+@pytest.mark.parametrize("speedup,wait_s", [(1.0, 0.0), (100.0, 0.6)])
+def test_px4_forgetting_a_mission_just_after_boot_is_uploaded_again(tmp_path: Path, speedup: float,
+                                                                     wait_s: float) -> None:
+    """PX4 SITL a few seconds after boot read a just-accepted mission back as 0 items (its navigator started
+    over it): from a vehicle that young that is no mismatch, the mission is uploaded again and read back whole.
+    A vehicle up for long (here 60 s of its clock at 100x) that does the same is a READBACK_MISMATCH."""
+    from sitl_stub import FleetConfig, StubFleet
+
+    plan = strip_plan(2)
+    export_plan_dir(plan, tmp_path, "px4")
+    fleet_file = read_fleet(tmp_path / "fleet.json")
+    prepared = prepare_from(plan, fleet_file)
+    cfg = FleetConfig(vehicles=2, profile="px4", homes_file=str(tmp_path / "fleet.json"), speedup=speedup,
+                      overrides={1: {"forgets_first_mission": True}}, **STUB)
+    with StubFleet(cfg) as stub:
+        time.sleep(wait_s)
+        targets = [VehicleTarget(v.id, f"udpout:{h}:{p}", s, v.home)
+                   for v, (h, p), s in zip(fleet_file.vehicles, stub.addresses, stub.sysids, strict=True)]
+        res = upload_fleet(prepared, targets, FAST)
+        held = len(stub.report()["vehicles"][1]["mission"])
+    v0, v1 = res.vehicles
+    assert v0.accepted and len(v0.transfers) == 6
+    missions = [(t.direction, t.count) for t in v1.transfers if t.mission_type == "MISSION"]
+    sent = missions[0][1]
+    if speedup == 1.0:
+        assert v1.accepted, v1.reason
+        assert missions == [("upload", sent), ("download", 0), ("upload", sent), ("download", sent)]
+        assert held == sent
+    else:
+        assert not v1.accepted and v1.result == "READBACK_MISMATCH" and "0 items" in v1.reason, v1.transfers
+        assert missions == [("upload", sent), ("download", 0)] and held == 0
+
+
 def _plan_dir(tmp_path: Path, verified: bool = True) -> Path:
     plan = strip_plan(2)
     if not verified:

@@ -49,6 +49,14 @@ class _Rejected(Exception):
                  item: str = "") -> None:
         super().__init__(reason)
         self.result, self.reason, self.mission_type, self.seq, self.item = result, reason, mission_type, seq, item
+        self.forgotten = False  # the vehicle lost what it had accepted (empty read-back, mission dropped)
+
+
+def _just_booted(sess: VehicleSession) -> bool:
+    """Still initialising: prearm checks failing, no position yet (PX4 streams them unasked once it has an
+    estimate), or up for less than JUST_BOOTED_S on its own clock."""
+    uptime = sess.vehicle_time()
+    return sess.prearm_ok is False or uptime is None or uptime < JUST_BOOTED_S
 
 
 class NativeBackend:
@@ -158,6 +166,24 @@ class NativeBackend:
 
     def _upload_one(self, sess: VehicleSession, mtype: int, items: tuple[MissionItem, ...], firmware: str,
                     transfers: list[TransferSummary]) -> int:
+        """`_upload_once`, made again when a PX4 that has just booted forgets what it accepted.
+
+        Measured on PX4 SITL a few seconds after boot: a mission ACCEPTED, then read back as 0 items. Its
+        navigator starts after the link and publishes the (empty) stored mission over ours; an empty read-back or
+        a dropped mission from such a vehicle is no refusal: upload again, bounded by NOT_READY_WAIT_S."""
+        t0 = sess.clock()
+        for attempt in range(1, FORGOTTEN_RETRIES + 2):
+            try:
+                return self._upload_once(sess, mtype, items, firmware, transfers)
+            except _Rejected as exc:
+                if not (exc.forgotten and firmware != Firmware.ARDUPILOT and attempt <= FORGOTTEN_RETRIES
+                        and _just_booted(sess) and sess.clock() - t0 < NOT_READY_WAIT_S):
+                    raise
+                sess.wait_for(lambda: False, FORGOTTEN_PAUSE_S)
+        raise AssertionError("unreachable")
+
+    def _upload_once(self, sess: VehicleSession, mtype: int, items: tuple[MissionItem, ...], firmware: str,
+                     transfers: list[TransferSummary]) -> int:
         """Upload, read back, compare, (px4 mission) feasibility window. Raises _Rejected."""
         texts_before = len(sess.statustexts)
         watch_px4 = (mtype == MissionType.MISSION and firmware != Firmware.ARDUPILOT
@@ -222,7 +248,9 @@ class NativeBackend:
             seq = mismatch.seq
             if seq is not None and firmware == Firmware.ARDUPILOT and mtype == MissionType.MISSION:
                 seq += 1  # back to wire numbering
-            raise _Rejected("READBACK_MISMATCH", mismatch.reason, mtype, seq)
+            rej = _Rejected("READBACK_MISMATCH", mismatch.reason, mtype, seq)
+            rej.forgotten = not down.items and bool(items)
+            raise rej
         if up.opaque_id and down.opaque_id and up.opaque_id != down.opaque_id:
             raise _Rejected("OPAQUE_ID_MISMATCH", f"ACK opaque_id {up.opaque_id:#x} differs from the download's "
                                                   f"{down.opaque_id:#x}: the vehicle holds another "
@@ -246,8 +274,7 @@ class NativeBackend:
         remaining = ack_at + self.options.feasibility_wait_s - sess.clock()
         if remaining > 0:
             sess.wait_for(settled, remaining)
-        uptime = sess.vehicle_time()  # from its positions: PX4 streams them unasked once it has an estimate
-        not_ready = (sess.prearm_ok is False or uptime is None or uptime < JUST_BOOTED_S
+        not_ready = (_just_booted(sess)
                      or any("preflight fail" in x.lower() for x in sess.statustexts[texts_at_ack:]))
         if verdict() is MissionVerdict.NOT_VALID and not_ready:
             # PX4 validates a mission only once it is ready (home set, estimator up): right after boot it says
@@ -259,8 +286,10 @@ class NativeBackend:
             texts = [x for x in sess.statustexts[texts_at_ack:] if "reject" in x.lower()] or \
                 sess.statustexts[texts_at_ack:]
             why = texts[-1] if texts else "MISSION_CURRENT.mission_state fell to NO_MISSION"
-            raise _Rejected("FEASIBILITY", f"vehicle dropped the mission after accepting it: {why}",
+            rej = _Rejected("FEASIBILITY", f"vehicle dropped the mission after accepting it: {why}",
                             MissionType.MISSION)
+            rej.forgotten = not said_rejected()
+            raise rej
         if final is MissionVerdict.NOT_VALID:
             texts = sess.statustexts[texts_at_ack:]
             raise _Rejected("FEASIBILITY", (
@@ -270,6 +299,8 @@ class NativeBackend:
 
 
 NOT_READY_WAIT_S = 60.0  # (s) a vehicle still initialising gets this long to validate an accepted mission
+FORGOTTEN_RETRIES = 3  # uploads made again to a just-booted PX4 that forgot an accepted list
+FORGOTTEN_PAUSE_S = 1.0  # (s) before each: its navigator is starting
 JUST_BOOTED_S = 30.0  # (s, its clock) a PX4 up for less, or with no position yet, is taken as still initialising
 # (measured: 3/5 per-port uploads 3 s after boot were NO_MISSION for 2 s, before any "Preflight Fail" arrived)
 FENCE_TYPE_ALT_MAX_POLYGON = 5.0  # FENCE_TYPE bits: 1 altitude ceiling, 4 polygons (not 2: no home circle)
