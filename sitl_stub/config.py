@@ -14,7 +14,7 @@ PROFILES = ("ardupilot", "px4")
 DEFAULT_HOME = (-35.363262, 149.165237, 584.0)
 DEFAULT_SPACING_M = 10.0
 _OVERRIDE_KEYS = frozenset({"profile", "altitude_ceiling_m", "max_items", "silent", "no_fence_support",
-                            "forgets_first_mission"})
+                            "forgets_first_mission", "speed_factor", "late_takeoff_s"})
 
 
 class StubConfigError(ValueError):
@@ -66,6 +66,20 @@ class VehicleSettings:
     silent: bool
     no_fence_support: bool
     forgets_first_mission: bool = False  # px4: the first mission it accepts is gone at its read-back (boot race)
+    speed_factor: float = 1.0  # it flies this many times the commanded cruise speed (a slow or fast vehicle)
+    late_takeoff_s: float = 0.0  # it lifts off this much later than the others (a slow spool-up)
+
+
+def _speed_factor(value: object, vehicle: int) -> float:
+    if not (isinstance(value, int | float) and math.isfinite(value) and 0.2 <= value <= 5.0):
+        raise StubConfigError(f"vehicle {vehicle}: speed_factor must be 0.2..5, got {value!r}")
+    return float(value)
+
+
+def _late_takeoff(value: object, vehicle: int) -> float:
+    if not (isinstance(value, int | float) and math.isfinite(value) and 0.0 <= value <= 60.0):
+        raise StubConfigError(f"vehicle {vehicle}: late_takeoff_s must be 0..60, got {value!r}")
+    return float(value)
 
 
 def _check_fraction(name: str, value: float) -> None:
@@ -200,5 +214,7 @@ def resolve(config: FleetConfig) -> list[VehicleSettings]:
             home_lat_deg=lat, home_lon_deg=lon, home_alt_amsl_m=alt,
             altitude_ceiling_m=None if ceiling is None else float(ceiling), max_items=max_items,
             silent=bool(ov.get("silent", False)), no_fence_support=bool(ov.get("no_fence_support", False)),
-            forgets_first_mission=bool(ov.get("forgets_first_mission", False))))
+            forgets_first_mission=bool(ov.get("forgets_first_mission", False)),
+            speed_factor=_speed_factor(ov.get("speed_factor", 1.0), i),
+            late_takeoff_s=_late_takeoff(ov.get("late_takeoff_s", 0.0), i)))
     return out

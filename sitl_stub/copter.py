@@ -218,6 +218,9 @@ class CopterFlight(Flight):
     land_extra_s = LAND_EXTRA_S
     disarm_delay_s = DISARM_DELAY_S
     time_scale = 1.0  # horizontal-and-vertical legs take this many times their profile's time
+    speed_factor = 1.0  # flies this many times the commanded cruise speed (a test's slow or fast vehicle)
+    cruise_scale = 1.0  # calibration: a leg cruises at this many times the commanded speed
+    vertical_time_scale = 0.0  # calibration: a vertical leg's time_scale (0: the same)
     accept_radius_m = 0.0  # > 0: a waypoint this close to the one flown to before it is reached at once (PX4)
 
     def __init__(self, home_enu_m: tuple[float, float, float], params: Mapping[str, float] | None = None) -> None:
@@ -249,9 +252,12 @@ class CopterFlight(Flight):
         length = float(np.linalg.norm(d))
         unit = d / length if length > 1e-9 else np.zeros(3)
         h, z = math.hypot(d[0], d[1]), float(d[2])
-        speed = _direction_cap(h, z, self.cruise_mps, self._p("WPNAV_SPEED_UP"), self._p("WPNAV_SPEED_DN"))
+        speed = _direction_cap(h, z, self.cruise_mps * self.cruise_scale * self.speed_factor,
+                               self._p("WPNAV_SPEED_UP"), self._p("WPNAV_SPEED_DN"))
         accel = _direction_cap(h, z, self._p("WPNAV_ACCEL"), self._p("WPNAV_ACCEL_Z"), self._p("WPNAV_ACCEL_Z"))
         k = self.time_scale  # a profile stretched in time by k: speed / k, acceleration / k^2, jerk / k^3
+        if self.vertical_time_scale > 0 and length > 1e-9:  # a vertical leg's own stretch, blended by slant
+            k = self.vertical_time_scale + (k - self.vertical_time_scale) * h / length
         return (LegTable(length, speed / k, accel / k ** 2, self._p("WPNAV_JERK", 1.0) / k ** 3,
                          self._p("ATC_INPUT_TC", 1.0) * k), unit, speed / k)
 
@@ -381,6 +387,14 @@ class CopterFlight(Flight):
         self._climb = (table, self.clock_s)
         self._stage = "climb"
         self._stage_end_s = self.clock_s + table.duration_s + self.takeoff_settle_s
+
+    def end_hold(self) -> bool:
+        """A hold at the current waypoint ends now (DO_SET_MISSION_CURRENT to the item after it, during the hold:
+        the autopilots go on at once); False when the vehicle is not holding."""
+        if self._stage != "hold":
+            return False
+        self._stage_end_s = self.clock_s
+        return True
 
     def _reach_current(self, events: list[tuple[str, int]]) -> None:
         """The current step is done (take-off done, or a waypoint stopped at): settle and hold, then go on."""

@@ -43,7 +43,9 @@ class Px4Flight(CopterFlight):
     stop_extra_s = 0.0
     land_extra_s = 0.95
     disarm_delay_s = 2.0  # COM_DISARM_LAND
-    time_scale = 1.137
+    time_scale = 1.133
+    vertical_time_scale = 1.082
+    cruise_scale = 0.83  # PX4 SITL flew a commanded 5 m/s at ~4.1 m/s
 
     def __init__(self, home_enu_m: tuple[float, float, float], params: Mapping[str, float] | None = None) -> None:
         px4 = dict(PX4_MOTION_PARAMS)

@@ -68,7 +68,8 @@ _PX4_MODE_NAMES = {v: k for k, v in _PX4_MODES.items()}
 _FORCE_DISARM = 21196
 # how many leading params (param1..3) each handled command reads: NaN/inf/huge there is refused as absurd
 _COMMAND_PARAMS = {Cmd.COMPONENT_ARM_DISARM: 2, Cmd.DO_SET_MODE: 3, Cmd.DO_SET_MISSION_CURRENT: 1,
-                   Cmd.REQUEST_MESSAGE: 1, Cmd.MISSION_START: 0, Cmd.SET_MESSAGE_INTERVAL: 2, Cmd.DO_FENCE_ENABLE: 1}
+                   Cmd.REQUEST_MESSAGE: 1, Cmd.MISSION_START: 0, Cmd.SET_MESSAGE_INTERVAL: 2, Cmd.DO_FENCE_ENABLE: 1,
+                   Cmd.DO_CHANGE_SPEED: 2}
 # messages a ground station may ask to be streamed (SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM)
 _STREAMABLE = frozenset({_M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, _M.MAVLINK_MSG_ID_MISSION_CURRENT,
                          _M.MAVLINK_MSG_ID_SYS_STATUS, _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE})
@@ -109,6 +110,7 @@ def _num(value: object, default: float = 0.0) -> float:
     return f if math.isfinite(f) else default
 
 
+MAX_COMMANDED_SPEED_MPS = 20.0  # a DO_CHANGE_SPEED above this flies at this (the navigators cap it too)
 _GEOFENCE_BIT = 1 << 20  # MAV_SYS_STATUS_GEOFENCE
 _PREARM_BIT = 1 << 28  # MAV_SYS_STATUS_PREARM_CHECK: the stub's pre-arm checks always pass
 
@@ -161,6 +163,9 @@ class Vehicle:
         self.flight: Flight = (CopterFlight(self.home_enu, self.params.values) if self.profile == "ardupilot"
                                else Px4Flight(self.home_enu, self.params.values))
         self.flight.ceiling_m = self.ceiling_m
+        if isinstance(self.flight, CopterFlight):
+            self.flight.speed_factor = settings.speed_factor
+            self.flight.takeoff_delay_s = type(self.flight).takeoff_delay_s + settings.late_takeoff_s
         self.fence = Fence()
         self._nav: list[NavStep] = []
         self._nav_dirty = False
@@ -473,6 +478,10 @@ class Vehicle:
             self.broadcast(msg, now_s, ext)
 
     def _set_current(self, seq: int) -> bool:
+        f = self.flight
+        if isinstance(f, CopterFlight) and f.started and f.index + 1 < len(self.nav) \
+                and self.nav[f.index + 1].seq == seq and f.end_hold():
+            return True  # holding at the item before it: the hold ends, the mission goes on from there
         for k, st in enumerate(self.nav):
             if st.seq == seq:
                 self.flight.index = k
@@ -544,6 +553,16 @@ class Vehicle:
                           msg, now_s)
             else:
                 self.params.set("FENCE_ENABLE", float(int(p1)))
+                self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)
+        elif cmd == Cmd.DO_CHANGE_SPEED:
+            # ArduPilot and PX4 take a new cruise speed in a mission (param2 m/s; -1 or 0: unchanged); the stub
+            # flies it from the next leg on (the autopilots change the current one too)
+            if not self.flight.started:
+                self._ack(cmd, CmdResult.DENIED, addr, msg, now_s)
+            else:
+                if p2 > 0:
+                    self.flight.cruise_mps = min(p2, MAX_COMMANDED_SPEED_MPS)
+                self.counters["speed_changes"] = self.counters.get("speed_changes", 0) + 1
                 self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)
         elif cmd == Cmd.NAV_RETURN_TO_LAUNCH:
             self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)

@@ -143,15 +143,15 @@ def _px4_errors() -> tuple[list[float], list[float]]:
 def test_px4_model_meets_px4_sitl_per_waypoint() -> None:
     """The PX4 model (params.PX4: the wpnav navigator with constants fitted on PX4 SITL) against PX4 SITL's own
     tracks (tests/data/px4-sitl-flown.json: seven flights of paper-5's five vehicles, one port each or the shared
-    link, and one of paper-10's ten): every vehicle leaves its sync waypoint within 2.1 s of the model, and passes
-    every later waypoint within 6.2 s (rms 1.5 s). Not better: PX4's navigator (corner speeds from the turn's
+    link, and one of paper-10's ten): every vehicle leaves its sync waypoint within 1.9 s of the model, and passes
+    every later waypoint within 5.3 s (rms 1.43 s). Not better: PX4's navigator (corner speeds from the turn's
     angle) is fitted, not modelled, and the same mission flown twice differs by up to ~2 s. That is why PX4
-    schedules are fitted to tolerate 8 s of relative timing error (fit.TIMING_TOLERANCE_S)."""
+    schedules are fitted to tolerate 8 s of relative timing error (fit.TIMING_TOLERANCE_S) and flights paced."""
     departs, passes = _px4_errors()
     assert len(departs) == 45 and len(passes) > 500
-    assert max(abs(e) for e in departs) < 2.5, departs
-    assert max(abs(e) for e in passes) < 6.5
-    assert math.sqrt(sum(e * e for e in passes) / len(passes)) < 1.6
+    assert max(abs(e) for e in departs) < 2.0, departs
+    assert max(abs(e) for e in passes) < 5.5
+    assert math.sqrt(sum(e * e for e in passes) / len(passes)) < 1.5
 
 
 def test_vehicle_parameters_change_the_model_and_are_compared() -> None:

@@ -16,10 +16,11 @@ import pytest
 from _e2e_plans import strip_plan
 
 from gcs_planner.flight.fit import fit_flight
+from gcs_planner.flight.schedule import Schedule, place_on_schedule, schedules
 from gcs_planner.geo import enu_to_geodetic
 from gcs_planner.mission.encode import pad_home
 from gcs_planner.planning.trajectories import Plan
-from gcs_planner.server.live import FleetWatch, Schedule, fence_problem, place_on_schedule, schedules
+from gcs_planner.server.live import FleetWatch, fence_problem
 from gcs_planner.service.results import VehicleTarget
 
 

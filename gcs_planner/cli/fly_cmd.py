@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 from gcs_planner.cli._fleet_render import progress_bar, render_figures, render_table
+from gcs_planner.cli._pace import add_pace_argument, pace_option
 
 DEFAULT_SCENARIO = "missions/paper-5.toml"  # the service's default (gcs_planner.service.fly), kept light here
 # PX4 SITL at 1x: five instances at 5x loaded two cores to a load average of 14 (../shared/px4/README.md)
@@ -35,16 +36,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speedup", type=float, default=None,
                         help="simulated time / real time [stub 100, arducopter 5, px4 1]")
     parser.add_argument("--png", action="store_true", help="also draw plan.png (~0.5 s more, matplotlib)")
+    add_pace_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
     from gcs_planner.service.fly import REPORT_FILE, fly
+    from gcs_planner.service.results import UploadOptions
 
     with progress_bar(None, "planning, uploading, flying", not args.json) as step:
         speedup = args.speedup if args.speedup is not None else DEFAULT_SPEEDUP[args.sim]
         report = fly(args.scenario, args.out, method=args.method, profile=args.profile, speedup=speedup,
-                     progress=step, sim=args.sim, plot=args.png, shared_link=args.shared_link)
+                     progress=step, sim=args.sim, plot=args.png, shared_link=args.shared_link,
+                     options=UploadOptions(pace=pace_option(args.pace)))
     if args.json:
         print(json.dumps(report.to_json(), indent=1, default=str))
         return 0 if report.ok else 1

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gcs_planner.cli._fleet_render import progress_bar, render_figures, render_table
+from gcs_planner.cli._pace import add_pace_argument, pace_option
 from gcs_planner.errors import FileFormatError
 from gcs_planner.protocol.identity import DEFAULT_GCS_COMPID, DEFAULT_GCS_SYSID
 from gcs_planner.service.results import UploadOptions, VehicleTarget
@@ -74,6 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fly", action="store_true", help="then arm and start the whole fleet and watch it")
     parser.add_argument("--flight-timeout-s", type=float, default=None,
                         help="bound on the flight, s [twice the plan's duration + 30]")
+    add_pace_argument(parser)
     parser.add_argument("--backend", default="native", choices=sorted(BACKENDS), help="upload backend [native]")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
 
@@ -129,7 +131,8 @@ def options_from_args(args: argparse.Namespace) -> UploadOptions:
                          feasibility_wait_s=args.feasibility_wait_ms / 1000.0,
                          # a lossy link loses heartbeats and capability answers too: as patient as a transfer
                          heartbeat_timeout_s=max(5.0, 3 * timeout_s, 0.5 * timeout_s * (args.retries + 1)),
-                         capability_timeout_s=max(args.stall_s, 2 * timeout_s, timeout_s * (args.retries + 1)))
+                         capability_timeout_s=max(args.stall_s, 2 * timeout_s, timeout_s * (args.retries + 1)),
+                         pace=pace_option(args.pace))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -43,6 +43,9 @@ class MotionParams:
     takeoff_accel_mps2: float = 0.0  # and its acceleration (0: accel_z_mps2)
     # calibration: what the vehicle adds to its navigator's target motion (fitted, see the module docstring)
     time_scale: float = 1.0  # horizontal legs take this many times their profile's time
+    vertical_time_scale: float = 0.0  # a vertical leg's time_scale (0: time_scale; a slanted leg blends the two by
+    # its horizontal share: PX4's climbs and descents keep their profile, its horizontal legs do not)
+    cruise_scale: float = 1.0  # a leg's cruise is this many times the commanded speed (PX4 SITL: 5 m/s flies ~4.1)
     takeoff_delay_s: float = 1.7  # MISSION_START (armed >= 3 s) to lift-off: spool-up
     takeoff_settle_s: float = 0.65  # added to the climb profile before the take-off counts as done
     blend_delay_s: float = 0.15  # each blended corner starts its next leg this much later (the vehicle lags)
@@ -54,7 +57,7 @@ class MotionParams:
         for f in fields(self):
             value = getattr(self, f.name)
             zero_ok = f.name in ("land_speed_high_mps", "takeoff_speed_mps", "takeoff_slow_alt_m", "takeoff_accel_mps2",
-                                 "takeoff_fast_mps", "accept_radius_m",
+                                 "takeoff_fast_mps", "accept_radius_m", "vertical_time_scale",
                                  "takeoff_settle_s",
                                  "takeoff_delay_s",
                                  "land_extra_s", "disarm_delay_s", "blend_delay_s", "stop_extra_s")
@@ -89,7 +92,8 @@ ARDUCOPTER = MotionParams()
 PX4 = MotionParams(speed_up_mps=2.69, speed_down_mps=1.5, accel_mps2=2.54, accel_z_mps2=1.45, jerk_mps3=9.95,
                    jerk_z_mps3=4.0, rise_s=0.15, radius_m=2.0, corner_accel_mps2=1.66, land_speed_mps=0.7,
                    land_speed_high_mps=1.5, land_alt_low_m=8.8, max_speed_mps=12.0, takeoff_speed_mps=1.5,
-                   takeoff_slow_alt_m=11.6, takeoff_fast_mps=2.59, takeoff_accel_mps2=1.95, time_scale=1.137,
+                   takeoff_slow_alt_m=11.6, takeoff_fast_mps=2.59, takeoff_accel_mps2=1.95, time_scale=1.133,
+                   vertical_time_scale=1.082, cruise_scale=0.83,
                    takeoff_delay_s=4.32, takeoff_settle_s=0.98, blend_delay_s=0.01, stop_extra_s=0.0,
                    land_extra_s=0.95, disarm_delay_s=2.0, accept_radius_m=2.0)
 
@@ -122,8 +126,8 @@ def from_vehicle_params(values: Mapping[str, float], base: MotionParams = ARDUCO
 
 def motion_differences(a: MotionParams, b: MotionParams, rel_tol: float = 1e-3) -> list[str]:
     """Names (field: a vs b) of the navigation parameters that differ; calibration constants are not compared."""
-    skip = {"time_scale", "takeoff_delay_s", "takeoff_settle_s", "land_extra_s", "disarm_delay_s", "blend_delay_s",
-            "stop_extra_s"}
+    skip = {"time_scale", "vertical_time_scale", "cruise_scale", "takeoff_delay_s", "takeoff_settle_s",
+            "land_extra_s", "disarm_delay_s", "blend_delay_s", "stop_extra_s"}
     out = []
     for f in fields(MotionParams):
         if f.name in skip:

@@ -106,9 +106,12 @@ def _make_leg(origin: np.ndarray, dest: np.ndarray, cruise_mps: float, p: Motion
     length = float(np.linalg.norm(delta))
     unit = delta / length if length > _EPS else np.zeros(3)
     h, z = math.hypot(delta[0], delta[1]), float(delta[2])
-    speed = kinematic_limit(h, z, min(cruise_mps, p.max_speed_mps), p.speed_up_mps, p.speed_down_mps)
+    speed = kinematic_limit(h, z, min(cruise_mps * p.cruise_scale, p.max_speed_mps), p.speed_up_mps, p.speed_down_mps)
     accel = kinematic_limit(h, z, p.accel_mps2, p.accel_z_mps2, p.accel_z_mps2)
     prof = leg_profile(length, speed, accel, p.jerk_mps3, p.rise_s)
+    if p.vertical_time_scale > 0 and length > _EPS:
+        share = h / length
+        scale = p.vertical_time_scale + (scale - p.vertical_time_scale) * share
     return _Leg(origin, unit, length, prof, scale, speed, start_s)
 
 

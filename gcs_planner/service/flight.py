@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
+
+import numpy as np
 
 from gcs_planner.geo import Origin, geodetic_to_enu
 from gcs_planner.link.driver import (
@@ -43,7 +45,7 @@ from gcs_planner.link.driver import (
     mode_auto_params,
 )
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
-from gcs_planner.mission.items import Firmware
+from gcs_planner.mission.items import Command, Firmware
 from gcs_planner.planning.trajectories import Plan
 from gcs_planner.service.backend import NativeBackend
 from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleTarget
@@ -72,6 +74,7 @@ FLIGHT_LIMIT_FACTOR = 1.5  # a flight may take this many times its modelled time
 FLIGHT_LIMIT_MARGIN_S = 60.0  # ... plus this
 UNMODELLED_LIMIT_FACTOR = 4.0  # a plan without a modelled flight (px4, a trajectory flown as it is): looser
 CONTACT_LOST_S = 30.0  # (s, ours) without any message from a flying vehicle: it is lost
+PACE_PERIOD_S = 0.25  # (s, the vehicle's clock) between two pacing steps of a vehicle (and release checks)
 LANDED_ALT_M = 0.3  # relative altitude below which a vehicle without EXTENDED_SYS_STATE counts as on the ground
 
 
@@ -115,6 +118,92 @@ class _Watch:
         return self.after_position_s
 
 
+PACE_MAX_CLOCK_RATE = 10.0  # vehicles whose clock runs faster than ours by more are not paced (a fast simulation:
+# a correction would come tens of its seconds late)
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_MISSION_CURRENT = 224
+SPEED_TYPE_GROUND = 1.0
+RELEASE_NEAR_M = 1.5  # (m) a vehicle this close to its sync waypoint, with it as current item, is holding there
+RELEASE_TRIES = 5  # DO_SET_MISSION_CURRENT sent at most this often (every PACE_PERIOD_S) until it has left
+
+
+@dataclass
+class _Release:
+    """A paced vehicle's sync waypoint: it holds there until its hold ends, or until the ground station releases
+    it at the schedule's departure (DO_SET_MISSION_CURRENT to the item after it), whichever comes first. The
+    hold starts when the vehicle arrives, so on its own a vehicle that took off late leaves late; released, the
+    fleet leaves together (measured on PX4 SITL: sync departures up to 2.4 s apart on their own)."""
+
+    sync_seq: int
+    point_m: tuple[float, float, float]
+    depart_s: float  # modelled departure, s from the mission start
+    tries: int = 0
+    released_at_s: float | None = None  # elapsed (its clock) of the first release sent
+
+
+def _release_for(plan: Plan, vehicle_id: int, items: Sequence[Any], depart_s: float) -> _Release | None:
+    flight = plan.flight.of(vehicle_id) if plan.flight is not None else None
+    seq = next((it.seq for it in items if it.command == Command.NAV_WAYPOINT), None)
+    if flight is None or seq is None or flight.holds_s[0] <= 0:
+        return None
+    w = flight.waypoints_m[0]
+    return _Release(int(seq), (float(w[0]), float(w[1]), float(w[2])), depart_s)
+
+
+def _pacer(plan: Plan | None, targets: Sequence[VehicleTarget], pace: bool | None) -> tuple[Any, dict[int, Any]]:
+    """(Pacer, schedules by vehicle) when the fleet is paced, else (None, {}). Default (pace None): a fleet of two
+    or more flying a plan fitted for PX4, whose navigator keeps the model's schedule least well."""
+    if plan is None or plan.flight is None or len(targets) < 2:
+        return None, {}
+    if pace is False or (pace is None and plan.flight.firmware != Firmware.PX4):
+        return None, {}
+    from gcs_planner.flight.pacing import PacedLeg, Pacer
+    from gcs_planner.flight.schedule import schedules
+
+    scheds = schedules(plan)
+    legs = {}
+    for t in targets:
+        s = scheds.get(t.vehicle_id)
+        if s is None or s.depart_s is None or s.land_start_s is None or s.cruise_mps is None:
+            return None, {}
+        legs[t.vehicle_id] = PacedLeg(s.depart_s, s.land_start_s, s.cruise_mps)
+    return Pacer(legs), scheds
+
+
+def _pace_step(sess: VehicleSession, vehicle_id: int, pacer: Any, sched: Any, watch: _Watch, origin: Origin,
+               home_alt_m: float, release: _Release | None = None) -> None:
+    """Release the vehicle from its sync waypoint on time (`_Release`); measure its lateness at its latest position
+    and send the speed the pacer asks for (no wait for an ACK: an unchanged command is sent again later, and a lost
+    one is re-sent by the pacer)."""
+    from gcs_planner.flight.schedule import place_on_schedule
+
+    pos = sess.position
+    rate = sess.clock_rate
+    if pos is None or watch.start_vehicle_s is None or (rate is not None and rate > PACE_MAX_CLOCK_RATE):
+        return
+    elapsed = int(pos.time_boot_ms) / 1000.0 - watch.start_vehicle_s
+    x, y, _ = geodetic_to_enu(origin, pos.lat / 1e7, pos.lon / 1e7, origin.alt_amsl_m)
+    point = np.array([x, y, pos.relative_alt / 1000.0 + home_alt_m - origin.alt_amsl_m])
+    if release is not None and release.tries < RELEASE_TRIES and elapsed >= release.depart_s:
+        mc = sess.mission_current
+        holding = (mc is not None and int(mc.seq) == release.sync_seq
+                   and math.dist(point, release.point_m) <= RELEASE_NEAR_M)
+        if holding:
+            release.tries += 1
+            if release.released_at_s is None:
+                release.released_at_s = elapsed
+            sess.channel.command_long(MAV_CMD_DO_SET_MISSION_CURRENT, float(release.sync_seq + 1))
+        elif mc is not None and int(mc.seq) > release.sync_seq:
+            release.tries = RELEASE_TRIES  # it has left: nothing more to release
+    late, _off = place_on_schedule(sched, elapsed, point)
+    now = sess.clock()
+    if late is not None:
+        pacer.observe(vehicle_id, elapsed, late, now)
+    speed = pacer.command(vehicle_id, elapsed, now)
+    if speed is not None:
+        sess.channel.command_long(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE_GROUND, float(speed), -1.0)
+
+
 def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded: FleetResult,
               missions: Mapping[int, VehicleMissions], *, timeout_s: float,
               pad_tolerance_m: float | None = None, plan: Plan | None = None,
@@ -155,6 +244,9 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
     lock = threading.Lock()
     limits = _vehicle_limits(plan, [t.vehicle_id for t in targets])
     tolerance = plan.flight.start_tolerance_s if plan is not None and plan.flight is not None else 0.0
+    pacer, scheds = _pacer(plan, targets, backend.options.pace)
+    releases: dict[int, _Release | None] = {}
+    frame = plan.origin if plan is not None else origin
 
     def work(t: VehicleTarget) -> None:
         sess = backend.sessions[t.vehicle_id]
@@ -182,9 +274,17 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
                 out = _check_pad(sess, t, pads, pad_tolerance_m, ready_wait)
             if out is None:
                 out = _wait_ready(sess, ready, ready_wait)
+            pace = None
+            if pacer is not None and plan is not None:
+                items = mission_for_firmware(missions[t.vehicle_id], sess.firmware, t.home)
+                release = _release_for(plan, t.vehicle_id, items, scheds[t.vehicle_id].depart_s)
+                releases[t.vehicle_id] = release
+
+                def pace() -> None:
+                    _pace_step(sess, t.vehicle_id, pacer, scheds[t.vehicle_id], watch, frame, t.home[2], release)
             if out is None:
                 out = _fly_one(sess, t.vehicle_id, barrier, verdict, last_seq, timeout_s, ready_wait, watch,
-                               burst_at, limits.get(t.vehicle_id), tolerance)
+                               burst_at, limits.get(t.vehicle_id), tolerance, pace)
             else:
                 barrier.abort()
         except Exception as exc:  # keep the other vehicles' outcomes
@@ -214,6 +314,10 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
             f"not flown: vehicle(s) {', '.join(map(str, off_pad))} not shown on their pads (fleet.json home within "
             f"{pad_tolerance_m:g} m); nobody was armed"))
     figures = _figures(plan, targets, sessions, watches, origin)
+    if figures is not None and pacer is not None:
+        figures["pacing"] = {str(vid): {**v, "released_at_s": None if releases.get(vid) is None
+                                        else releases[vid].released_at_s}  # type: ignore[union-attr]
+                             for vid, v in pacer.summary().items()}
     outcomes = {vid: replace(o, positions=len(backend.sessions[vid].track),
                              flight_time_s=_flight_time(watches.get(vid)),
                              start_resends=watches[vid].start_resends if vid in watches else 0)
@@ -386,7 +490,8 @@ def _arm(sess: VehicleSession, ready_wait_s: float) -> int | None:
 
 def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, verdict: StartVerdict,
              last_seq: int, timeout_s: float, ready_wait_s: float, watch: _Watch, burst_at: list[float],
-             limit_vehicle_s: float | None, start_tolerance_s: float = 0.0) -> FlightOutcome:
+             limit_vehicle_s: float | None, start_tolerance_s: float = 0.0,
+             pace: Callable[[], None] | None = None) -> FlightOutcome:
     arm = _arm(sess, ready_wait_s)
     armed = arm == MAV_RESULT_ACCEPTED
     if not armed:
@@ -495,6 +600,8 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
         if ask_now():
             asked = now  # on the ground at the end: ask for heartbeats to see the disarm when it happens
             sess.request_heartbeat()
+        if pace is not None:
+            pace()
         if not sess.armed and sess.heartbeat is not None and not last_started() and landed() and elapsed > 5.0:
             reached = sorted(set(sess.reached))
             why = (f"disarmed before its last item (mission item {watch.max_current_seq} of {last_seq}, reached "
@@ -502,7 +609,9 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
             break
         # wakes at the landing too (not only at the end of the half second): the disarm is seen when it happens,
         # which at 100x simulated speed is the difference between a flight time of 1.0 and 1.25 x the model
-        sess.wait_for(lambda: done() or ask_now(), min(0.5, max(0.01, wall_deadline - now)))
+        rate = sess.clock_rate or 1.0
+        period = PACE_PERIOD_S / max(1.0, rate) if pace is not None and rate <= PACE_MAX_CLOCK_RATE else 0.5
+        sess.wait_for(lambda: done() or ask_now(), min(period, max(0.01, wall_deadline - now)))
     reached = tuple(sorted(set(sess.reached)))
     if not why:
         watch.disarm_vehicle_s = sess.vehicle_time()

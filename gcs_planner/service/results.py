@@ -61,6 +61,7 @@ class UploadOptions:
     capability_timeout_s: float = DEFAULT_STALL_S
     no_space_wait_s: float = DEFAULT_NO_SPACE_WAIT_S
     readback: bool = True
+    pace: bool | None = None  # in flight, keep the fleet on its common schedule (flight.pacing); None: for PX4
 
     def __post_init__(self) -> None:
         # every wait of an upload is bounded by these: inf or NaN would make one unbounded (NaN never expires)
