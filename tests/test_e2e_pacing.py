@@ -123,11 +123,12 @@ def test_pacer_integral_is_capped() -> None:
 
 @pytest.mark.parametrize("pace", [False, True])
 def test_late_vehicle_is_released_from_its_sync_waypoint_on_time(tmp_path: Path, pace: bool) -> None:
-    """Drone 0 climbs 10 m higher, so the others hold ~4 s at their sync waypoints; vehicle 1 lifts off 3 s late.
-    On its own it holds its full hold after arriving and leaves 3 s late; paced, the ground station releases it
-    (DO_SET_MISSION_CURRENT) at the schedule's departure and it leaves on time."""
+    """Drone 0 climbs 15 m higher, so the others hold ~8 s at their sync waypoints; vehicle 1 lifts off 3 s late.
+    On its own it holds its full hold after arriving and leaves 3 s late; paced, the ground station releases the
+    whole fleet (DO_SET_MISSION_CURRENT) 2 s before the schedule's departure (every PX4 drone holds >= 3 s), so
+    it leaves with the others."""
     stub = {"no_space_s": 0.3, "overrides": {1: {"late_takeoff_s": 3.0}}}
-    rep = fly(plan=_plan(3, (35.0, 25.0, 25.0)), out_dir=tmp_path, profile="px4", speedup=5.0,
+    rep = fly(plan=_plan(3, (40.0, 25.0, 25.0)), out_dir=tmp_path, profile="px4", speedup=5.0,
               options=replace(FAST, pace=pace), stub=stub, flight_timeout_s=60.0)
     assert rep.fleet.all_accepted and rep.fleet.all_completed, rep.fleet.note
     fig = rep.fleet.figures
@@ -139,7 +140,9 @@ def test_late_vehicle_is_released_from_its_sync_waypoint_on_time(tmp_path: Path,
     if not pace:
         assert late[1][0] > 2.0  # 3 s late, and it stays so
         return
-    released = fig["pacing"]["1"]["released_at_s"]
-    assert released is not None and depart[1] <= released < depart[1] + 0.6
-    assert abs(late[1][0]) < 0.8, late[1]  # left on time: its first waypoint after the sync on schedule
-    assert fig["pacing"]["0"]["released_at_s"] is None  # drone 0 holds 1 s only: it left on its own
+    for vid in (0, 1, 2):
+        released = fig["pacing"][str(vid)]["released_at_s"]
+        assert released is not None and depart[vid] - 2.0 <= released < depart[vid] - 1.4, (vid, released)
+    common = fig["common_lateness_s"]
+    assert -2.6 < common < -1.4  # released 2 s early, the fleet runs early as a whole ...
+    assert abs(late[1][0] - common) < 0.8, late[1]  # ... vehicle 1 with it

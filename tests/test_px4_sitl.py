@@ -73,8 +73,10 @@ def test_fleet_right_after_boot_is_accepted_by_every_vehicle(tmp_path: Path, sce
 def test_fly_sim_px4_flies_paper5_and_keeps_its_separation(tmp_path: Path) -> None:
     """`gcs-planner fly --sim px4 --profile px4` (README): the fleet uploads its PX4-fitted missions, arms
     together, starts, flies and lands on PX4 SITL at 1x, watched from the vehicles' own positions. The schedule
-    tolerates 8 s of relative timing error and PX4 kept it within that: the closest approach meets the separation
-    (measured 11.5-12.8 m for 5 m required) and fly exits ok."""
+    tolerates 8 s of relative timing error, and paced from the ground (released from their sync waypoints on time,
+    DO_CHANGE_SPEED from their lateness) the vehicles keep well within it: the closest approach meets the
+    separation (measured 12.0-13.2 m for 5 m required), every vehicle stays within 5 s of the fleet's common
+    lateness (measured 3.1-3.7 s paced), each was paced, and fly exits ok."""
     from gcs_planner.service.fly import fly
 
     if busy_ports([1, 2, 3, 4, 5], False):
@@ -87,5 +89,7 @@ def test_fly_sim_px4_flies_paper5_and_keeps_its_separation(tmp_path: Path) -> No
     assert rep.min_separation_m is not None and rep.min_separation_m >= rep.separation_required_m
     assert rep.ok
     figures = rep.fleet.figures
-    assert figures is not None and figures["max_spread_s"] is not None and figures["max_spread_s"] < 8.0
+    assert figures is not None and figures["max_spread_s"] is not None and figures["max_spread_s"] < 5.0
+    assert sorted(figures["pacing"]) == ["0", "1", "2", "3", "4"]
+    assert all(p["commands"] >= 1 for p in figures["pacing"].values())
     assert rep.stub_report["sim"] == "px4" and len(rep.stub_report["vehicles"]) == 5

@@ -40,6 +40,11 @@ MODEL = "arducopter-wpnav-scurve"
 MODELS = {"ardupilot": MODEL, "px4": "px4-wpnav-scurve"}
 MERGE_TOL_M = 0.25  # a dropped waypoint lies this close (3-D) to its leg
 SYNC_MIN_HOLD_S = 1.0  # every drone holds at least this long at its sync waypoint
+# ... a PX4 drone longer: its flight is paced (service.flight), and the whole fleet is released from the sync
+# RELEASE_EARLY_S before the schedule's departure, while every vehicle is still holding there (one that arrived
+# early would otherwise have left early on its own)
+FIRMWARE_SYNC_HOLD_S = {"px4": 3.0}
+RELEASE_EARLY_S = 2.0
 SEPARATION_MARGIN_M = 1.0  # mended separation target beyond separation_m (tracking and timing errors) ...
 # ... per firmware: ArduCopter SITL keeps the model's schedule within ~1.3 s, PX4 SITL only within ~4 s (rms 1.5 s,
 # fitted on two paper-5 flights), which at the fleet's speeds is metres: PX4's missions are kept further apart
@@ -137,7 +142,7 @@ def fit_flight(plan: Plan, params: MotionParams | None = None, *, firmware: str 
     for _round in range(MAX_ROUNDS):
         # arrival at each sync waypoint (the hold does not change it), then one common departure
         arrivals = [sync_arrival_s(_path(dr, cruise, 0.0, tol_m), params) for dr in drones]
-        depart = max(arrivals) + SYNC_MIN_HOLD_S
+        depart = max(arrivals) + FIRMWARE_SYNC_HOLD_S.get(firmware, SYNC_MIN_HOLD_S)
         pairs = [flight_of(_path(dr, cruise, float(math.ceil(depart + dr.extra_wait_s - a - 1e-6)), tol_m))
                  for dr, a in zip(drones, arrivals, strict=True)]
         flights = [fl for fl, _ in pairs]

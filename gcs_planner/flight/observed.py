@@ -26,7 +26,8 @@ from gcs_planner.geo import Origin
 from gcs_planner.planning.trajectories import DroneFlight
 
 PASS_WINDOW_S = 30.0  # a waypoint's pass is searched this far (s) around its modelled one
-PASS_NEAR_M = 1.0  # ... and of the passes this close to the closest one, the one nearest in time wins
+PASS_NEAR_M = 5.0  # ... and of the passes this close to the closest one, the one best in time and distance:
+PASS_S_PER_M = 5.0  # a metre farther from the waypoint counts as this many seconds farther from the modelled pass
 GRID_S = 0.05  # separation grid
 
 
@@ -74,12 +75,14 @@ def _pass_time(times: np.ndarray, pts: np.ndarray, target: np.ndarray, around_s:
     closest = a + s[:, None] * d
     dist = np.linalg.norm(closest - target, axis=1)
     t = times[lo:hi] + s * (times[lo + 1:hi + 1] - times[lo:hi])
-    # a path that comes back near the same waypoint later has several passes (local minima of the distance): of
-    # those nearly as close as the closest, the one nearest in time to the modelled pass
+    # a path that comes back near the same waypoint later has several passes (local minima of the distance): the
+    # one that is close both in space and to the modelled pass in time, a metre counting as PASS_S_PER_M seconds
+    # (measured on PX4 SITL, paper-10: the closest pass, 29 s before the modelled one, was another part of the
+    # path crossing near the waypoint, and the vehicle passed it a little farther off on time)
     left = np.concatenate([[np.inf], dist[:-1]])
     right = np.concatenate([dist[1:], [np.inf]])
     minima = np.flatnonzero((dist <= left) & (dist <= right) & (dist <= dist.min() + PASS_NEAR_M))
-    k = int(minima[np.argmin(np.abs(t[minima] - around_s))])
+    k = int(minima[np.argmin(dist[minima] * PASS_S_PER_M + np.abs(t[minima] - around_s))])
     while k > 0 and dist[k - 1] <= dist[k] + 1e-3:  # a stop at the waypoint: its pass is the arrival
         k -= 1
     return float(t[k]), float(dist[k])

@@ -28,11 +28,11 @@ HISTORY_STEP_S = 1.0  # a decision is recorded at least this often (s, the vehic
 class PacingSettings:
     """How hard the fleet is kept together. Factors are of the missions' cruise speed."""
 
-    gain_per_s: float = 0.1  # speed change per second of relative lateness (fraction of the cruise speed)
+    gain_per_s: float = 0.15  # speed change per second of relative lateness (fraction of the cruise speed)
     integral_per_s2: float = 0.005  # ... and per second x second of it, summed (a vehicle that is always slower
     # than it is told, as PX4 is by ~0.9 m/s, would otherwise stay behind by its shortfall / gain)
     min_factor: float = 0.75
-    max_factor: float = 1.3
+    max_factor: float = 1.5
     integral_cap: float = 0.15  # the summed part moves the factor by at most this (no wind-up while a vehicle
     # cannot go faster: PX4's corner speeds do not follow the cruise speed)
     outlier_s: float = 2.5  # a measurement this far from the smoothed lateness counts only if the next agrees

@@ -136,18 +136,26 @@ class _Release:
 
     sync_seq: int
     point_m: tuple[float, float, float]
-    depart_s: float  # modelled departure, s from the mission start
+    depart_s: float  # when it is released, s from the mission start (the modelled departure or before it)
     tries: int = 0
     released_at_s: float | None = None  # elapsed (its clock) of the first release sent
 
 
 def _release_for(plan: Plan, vehicle_id: int, items: Sequence[Any], depart_s: float) -> _Release | None:
+    """Where and when the vehicle is released: at the schedule's departure, or RELEASE_EARLY_S before it when
+    every drone of the plan holds longer than that (PX4 plans: fit.FIRMWARE_SYNC_HOLD_S), so that the fleet leaves
+    together even if some arrived early. Released early, the fleet runs early as a whole, which its separation
+    does not mind."""
+    from gcs_planner.flight.fit import RELEASE_EARLY_S
+
     flight = plan.flight.of(vehicle_id) if plan.flight is not None else None
     seq = next((it.seq for it in items if it.command == Command.NAV_WAYPOINT), None)
-    if flight is None or seq is None or flight.holds_s[0] <= 0:
+    if flight is None or plan.flight is None or seq is None or flight.holds_s[0] <= 0:
         return None
+    shortest = min(f.holds_s[0] for f in plan.flight.drones)
+    early = RELEASE_EARLY_S if shortest >= RELEASE_EARLY_S + 1.0 else 0.0
     w = flight.waypoints_m[0]
-    return _Release(int(seq), (float(w[0]), float(w[1]), float(w[2])), depart_s)
+    return _Release(int(seq), (float(w[0]), float(w[1]), float(w[2])), depart_s - early)
 
 
 def _pacer(plan: Plan | None, targets: Sequence[VehicleTarget], pace: bool | None) -> tuple[Any, dict[int, Any]]:
