@@ -178,7 +178,7 @@ class Vehicle:
             "rx_datagrams": 0, "rx_messages": 0, "tx_messages": 0, "bad_crc": 0, "bad_prefix": 0, "bad_frame": 0,
             "truncated": 0, "unknown": 0, "unhandled": 0, "ignored_other_target": 0, "ignored_own_sysid": 0,
             "unsigned_rejected": 0, "bad_signature": 0, "replayed": 0, "handler_errors": 0, "send_errors": 0,
-            "gcs_heartbeats": 0, "commands": 0, "absurd_values": 0}
+            "gcs_heartbeats": 0, "commands": 0, "absurd_values": 0, "speed_changes": 0}
         self._next_hb_s = boot_s + (self.index % 50) * 0.02
         self._next_pos_s = self._next_hb_s
         self._next_mc_s = self._next_hb_s
@@ -562,7 +562,7 @@ class Vehicle:
             else:
                 if p2 > 0:
                     self.flight.cruise_mps = min(p2, MAX_COMMANDED_SPEED_MPS)
-                self.counters["speed_changes"] = self.counters.get("speed_changes", 0) + 1
+                self.counters["speed_changes"] += 1
                 self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)
         elif cmd == Cmd.NAV_RETURN_TO_LAUNCH:
             self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)

@@ -57,7 +57,7 @@ def test_slow_vehicle_is_paced_back_to_the_fleet(tmp_path: Path, pace: bool) -> 
     fig = rep.fleet.figures
     assert fig is not None
     spread = fig["max_spread_s"]
-    changes = {sv["index"]: sv["counters"].get("speed_changes", 0) for sv in rep.stub_report["vehicles"]}
+    changes = {sv["index"]: sv["counters"]["speed_changes"] for sv in rep.stub_report["vehicles"]}
     if not pace:
         assert "pacing" not in fig and changes == {0: 0, 1: 0, 2: 0}
         assert spread > 2.5  # 0.85 x the speed over ~150 m of legs: seconds behind the others

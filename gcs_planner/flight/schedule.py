@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcs_planner.geo import Origin, geodetic_to_enu
 from gcs_planner.planning.trajectories import Plan
 
 PASS_WINDOW_S = 30.0  # (s) the schedule is searched this far around the vehicle's elapsed time
@@ -72,3 +73,9 @@ def place_on_schedule(s: Schedule, elapsed_s: float, point: np.ndarray) -> tuple
     near = np.flatnonzero((dist <= left) & (dist <= right) & (dist <= dist.min() + PASS_NEAR_M))
     k = int(near[np.argmin(np.abs(times[near] - elapsed_s))])
     return (elapsed_s - float(times[k]) if s.timed else None), float(dist.min())
+
+
+def local_point(origin: Origin, lat_deg: float, lon_deg: float, rel_alt_m: float, home_alt_amsl_m: float) -> np.ndarray:
+    """A reported position (altitude above the vehicle's own home) in the plan's local frame (m)."""
+    x, y, _ = geodetic_to_enu(origin, lat_deg, lon_deg, origin.alt_amsl_m)
+    return np.array([x, y, rel_alt_m + home_alt_amsl_m - origin.alt_amsl_m])

@@ -21,8 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs_planner.flight.schedule import place_on_schedule, schedules
-from gcs_planner.geo import Origin, geodetic_to_enu
+from gcs_planner.flight.schedule import local_point, place_on_schedule, schedules
 from gcs_planner.link.driver import MAV_CMD_MISSION_START, MAV_LANDED_STATE_ON_GROUND, MAV_RESULT_ACCEPTED
 from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
 from gcs_planner.planning.trajectories import Plan
@@ -207,9 +206,7 @@ class FleetWatch:
         st["planned_s"] = None if sched is None else round(sched.planned_s, 2)
         if pos is not None and not (pos.lat == 0 and pos.lon == 0):
             lat, lon, rel = pos.lat / 1e7, pos.lon / 1e7, pos.relative_alt / 1000.0
-            origin: Origin = self.plan.origin
-            x, y, _ = geodetic_to_enu(origin, lat, lon, origin.alt_amsl_m)
-            point = np.array([x, y, rel + t.home[2] - origin.alt_amsl_m])
+            point = local_point(self.plan.origin, lat, lon, rel, t.home[2])
             st.update(lat=round(lat, 7), lon=round(lon, 7), alt_m=round(rel, 2),
                       local_m=[round(float(c), 2) for c in point])
             self._trail(v, point)

@@ -46,10 +46,10 @@ class _Rejected(Exception):
     """Internal: ends one vehicle's upload with a verdict."""
 
     def __init__(self, result: str, reason: str, mission_type: int | None = None, seq: int | None = None,
-                 item: str = "") -> None:
+                 item: str = "", *, forgotten: bool = False) -> None:
         super().__init__(reason)
         self.result, self.reason, self.mission_type, self.seq, self.item = result, reason, mission_type, seq, item
-        self.forgotten = False  # the vehicle lost what it had accepted (empty read-back, mission dropped)
+        self.forgotten = forgotten  # the vehicle lost what it had accepted (empty read-back, mission dropped)
 
 
 def _just_booted(sess: VehicleSession) -> bool:
@@ -248,9 +248,8 @@ class NativeBackend:
             seq = mismatch.seq
             if seq is not None and firmware == Firmware.ARDUPILOT and mtype == MissionType.MISSION:
                 seq += 1  # back to wire numbering
-            rej = _Rejected("READBACK_MISMATCH", mismatch.reason, mtype, seq)
-            rej.forgotten = not down.items and bool(items)
-            raise rej
+            raise _Rejected("READBACK_MISMATCH", mismatch.reason, mtype, seq,
+                            forgotten=not down.items and bool(items))
         if up.opaque_id and down.opaque_id and up.opaque_id != down.opaque_id:
             raise _Rejected("OPAQUE_ID_MISMATCH", f"ACK opaque_id {up.opaque_id:#x} differs from the download's "
                                                   f"{down.opaque_id:#x}: the vehicle holds another "
@@ -286,10 +285,8 @@ class NativeBackend:
             texts = [x for x in sess.statustexts[texts_at_ack:] if "reject" in x.lower()] or \
                 sess.statustexts[texts_at_ack:]
             why = texts[-1] if texts else "MISSION_CURRENT.mission_state fell to NO_MISSION"
-            rej = _Rejected("FEASIBILITY", f"vehicle dropped the mission after accepting it: {why}",
-                            MissionType.MISSION)
-            rej.forgotten = not said_rejected()
-            raise rej
+            raise _Rejected("FEASIBILITY", f"vehicle dropped the mission after accepting it: {why}",
+                            MissionType.MISSION, forgotten=not said_rejected())
         if final is MissionVerdict.NOT_VALID:
             texts = sess.statustexts[texts_at_ack:]
             raise _Rejected("FEASIBILITY", (

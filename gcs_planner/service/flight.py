@@ -24,13 +24,12 @@ import math
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from gcs_planner.geo import Origin, geodetic_to_enu
 from gcs_planner.link.driver import (
     MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MISSION_CURRENT,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_MISSION_START,
     MAV_CMD_NAV_LAND,
@@ -44,11 +43,15 @@ from gcs_planner.link.driver import (
     VehicleSession,
     mode_auto_params,
 )
-from gcs_planner.mission.encode import VehicleMissions, mission_for_firmware
+from gcs_planner.mission.encode import SPEED_TYPE_GROUND, VehicleMissions, mission_for_firmware
 from gcs_planner.mission.items import Command, Firmware
 from gcs_planner.planning.trajectories import Plan
 from gcs_planner.service.backend import NativeBackend
 from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleTarget
+
+if TYPE_CHECKING:
+    from gcs_planner.flight.pacing import Pacer
+    from gcs_planner.flight.schedule import Schedule
 
 PAD_TOLERANCE_M = 3.0  # (m) horizontal: how far from its fleet.json home a vehicle may stand and still arm
 PAD_POSITION_WAIT_S = 3.0  # (s) for a fresh GLOBAL_POSITION_INT before arming
@@ -120,9 +123,6 @@ class _Watch:
 
 PACE_MAX_CLOCK_RATE = 10.0  # vehicles whose clock runs faster than ours by more are not paced (a fast simulation:
 # a correction would come tens of its seconds late)
-MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
-SPEED_TYPE_GROUND = 1.0
 RELEASE_NEAR_M = 1.5  # (m) a vehicle this close to its sync waypoint, with it as current item, is holding there
 RELEASE_TRIES = 5  # DO_SET_MISSION_CURRENT sent at most this often (every PACE_PERIOD_S) until it has left
 
@@ -141,7 +141,7 @@ class _Release:
     released_at_s: float | None = None  # elapsed (its clock) of the first release sent
 
 
-def _release_for(plan: Plan, vehicle_id: int, items: Sequence[Any], depart_s: float) -> _Release | None:
+def _release_for(plan: Plan, vehicle_id: int, items: Sequence[Any], depart_s: float | None) -> _Release | None:
     """Where and when the vehicle is released: at the schedule's departure, or RELEASE_EARLY_S before it when
     every drone of the plan holds longer than that (PX4 plans: fit.FIRMWARE_SYNC_HOLD_S), so that the fleet leaves
     together even if some arrived early. Released early, the fleet runs early as a whole, which its separation
@@ -150,7 +150,7 @@ def _release_for(plan: Plan, vehicle_id: int, items: Sequence[Any], depart_s: fl
 
     flight = plan.flight.of(vehicle_id) if plan.flight is not None else None
     seq = next((it.seq for it in items if it.command == Command.NAV_WAYPOINT), None)
-    if flight is None or plan.flight is None or seq is None or flight.holds_s[0] <= 0:
+    if flight is None or plan.flight is None or seq is None or depart_s is None or flight.holds_s[0] <= 0:
         return None
     shortest = min(f.holds_s[0] for f in plan.flight.drones)
     early = RELEASE_EARLY_S if shortest >= RELEASE_EARLY_S + 1.0 else 0.0
@@ -158,7 +158,8 @@ def _release_for(plan: Plan, vehicle_id: int, items: Sequence[Any], depart_s: fl
     return _Release(int(seq), (float(w[0]), float(w[1]), float(w[2])), depart_s - early)
 
 
-def _pacer(plan: Plan | None, targets: Sequence[VehicleTarget], pace: bool | None) -> tuple[Any, dict[int, Any]]:
+def _pacer(plan: Plan | None, targets: Sequence[VehicleTarget],
+           pace: bool | None) -> tuple[Pacer | None, dict[int, Schedule]]:
     """(Pacer, schedules by vehicle) when the fleet is paced, else (None, {}). Default (pace None): a fleet of two
     or more flying a plan fitted for PX4, whose navigator keeps the model's schedule least well."""
     if plan is None or plan.flight is None or len(targets) < 2:
@@ -178,20 +179,19 @@ def _pacer(plan: Plan | None, targets: Sequence[VehicleTarget], pace: bool | Non
     return Pacer(legs), scheds
 
 
-def _pace_step(sess: VehicleSession, vehicle_id: int, pacer: Any, sched: Any, watch: _Watch, origin: Origin,
+def _pace_step(sess: VehicleSession, vehicle_id: int, pacer: Pacer, sched: Schedule, watch: _Watch, origin: Origin,
                home_alt_m: float, release: _Release | None = None) -> None:
     """Release the vehicle from its sync waypoint on time (`_Release`); measure its lateness at its latest position
     and send the speed the pacer asks for (no wait for an ACK: an unchanged command is sent again later, and a lost
     one is re-sent by the pacer)."""
-    from gcs_planner.flight.schedule import place_on_schedule
+    from gcs_planner.flight.schedule import local_point, place_on_schedule
 
     pos = sess.position
     rate = sess.clock_rate
     if pos is None or watch.start_vehicle_s is None or (rate is not None and rate > PACE_MAX_CLOCK_RATE):
         return
     elapsed = int(pos.time_boot_ms) / 1000.0 - watch.start_vehicle_s
-    x, y, _ = geodetic_to_enu(origin, pos.lat / 1e7, pos.lon / 1e7, origin.alt_amsl_m)
-    point = np.array([x, y, pos.relative_alt / 1000.0 + home_alt_m - origin.alt_amsl_m])
+    point = local_point(origin, pos.lat / 1e7, pos.lon / 1e7, pos.relative_alt / 1000.0, home_alt_m)
     if release is not None and release.tries < RELEASE_TRIES and elapsed >= release.depart_s:
         mc = sess.mission_current
         holding = (mc is not None and int(mc.seq) == release.sync_seq
@@ -209,7 +209,7 @@ def _pace_step(sess: VehicleSession, vehicle_id: int, pacer: Any, sched: Any, wa
         pacer.observe(vehicle_id, elapsed, late, now)
     speed = pacer.command(vehicle_id, elapsed, now)
     if speed is not None:
-        sess.channel.command_long(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE_GROUND, float(speed), -1.0)
+        sess.channel.command_long(Command.DO_CHANGE_SPEED, SPEED_TYPE_GROUND, float(speed), -1.0)
 
 
 def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded: FleetResult,
@@ -321,7 +321,7 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
         return replace(uploaded, vehicles=vehicles, flown=False, note=(
             f"not flown: vehicle(s) {', '.join(map(str, off_pad))} not shown on their pads (fleet.json home within "
             f"{pad_tolerance_m:g} m); nobody was armed"))
-    figures = _figures(plan, targets, sessions, watches, origin)
+    figures = _figures(plan, targets, sessions, watches, origin, scheds)
     if figures is not None and pacer is not None:
         figures["pacing"] = {str(vid): {**v, "released_at_s": None if releases.get(vid) is None
                                         else releases[vid].released_at_s}  # type: ignore[union-attr]
@@ -388,7 +388,8 @@ def _flight_time(w: _Watch | None) -> float | None:
 
 
 def _figures(plan: Plan | None, targets: Sequence[VehicleTarget], sessions: Sequence[VehicleSession],
-             watches: Mapping[int, _Watch], origin: Origin) -> dict | None:
+             watches: Mapping[int, _Watch], origin: Origin,
+             scheds: Mapping[int, Schedule] | None = None) -> dict | None:
     """The flight as the recorded positions show it (observed.compare), or only the closest approach when the
     plan has no modelled flight; None when nothing was recorded."""
     from gcs_planner.flight.observed import compare, min_separation, to_local
@@ -415,11 +416,11 @@ def _figures(plan: Plan | None, targets: Sequence[VehicleTarget], sessions: Sequ
         return {"min_separation_m": None if sep is None else round(sep[0], 3),
                 "min_separation_pair": None if sep is None else list(sep[1]),
                 "min_separation_at_s": None if sep is None else round(sep[2], 3), "flown": flown}
-    from gcs_planner.flight.fit import modelled_flights
+    from gcs_planner.flight.schedule import schedules
 
     ids = [t.vehicle_id for t in targets]
-    modelled = {d.id: fl.samples(0.1) for d, fl in zip(plan.drones, modelled_flights(plan), strict=True)
-                if d.id in ids}
+    scheds = scheds or schedules(plan)  # the pacing's, when the flight was paced: the same samples
+    modelled = {vid: (scheds[vid].times_s, scheds[vid].points_m) for vid in ids}
     flights = {vid: plan.flight.of(vid) for vid in ids}
     pads = {d.id: d.pad_m for d in plan.drones}
     times = {vid: _flight_time(watches.get(vid)) for vid in ids}
