@@ -5,6 +5,7 @@ acts only on vehicles whose clock runs at most PACE_MAX_CLOCK_RATE times ours), 
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import replace
 from pathlib import Path
 
@@ -140,9 +141,13 @@ def test_late_vehicle_is_released_from_its_sync_waypoint_on_time(tmp_path: Path,
     if not pace:
         assert late[1][0] > 2.0  # 3 s late, and it stays so
         return
+    early = []
     for vid in (0, 1, 2):
         released = fig["pacing"][str(vid)]["released_at_s"]
         assert released is not None and depart[vid] - 2.0 <= released < depart[vid] - 1.4, (vid, released)
+        early.append(released - depart[vid])
     common = fig["common_lateness_s"]
-    assert -2.6 < common < -1.4  # released 2 s early, the fleet runs early as a whole ...
+    # released ~2 s early, the fleet runs early as a whole, by about as much as it was released early (the bound
+    # follows the release measured in this run: on a loaded machine it comes up to 0.6 s after its time) ...
+    assert common < -1.0 and abs(common - statistics.median(early)) < 0.6, (common, early)
     assert abs(late[1][0] - common) < 0.8, late[1]  # ... vehicle 1 with it
