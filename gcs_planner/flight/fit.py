@@ -189,17 +189,19 @@ def start_tolerance_s(tracks: list[Track], separation_m: float, *, max_s: float 
     pos = _on_grid(tracks, grid)
     shifts = int(round(max_s / step_s))
     ok_up_to = shifts
+    sep2 = separation_m * separation_m
+    steps = np.arange(len(grid))
     for i in range(len(pos)):
         for j in range(i + 1, len(pos)):
             a, b = pos[i], pos[j]
-            for k in range(1, ok_up_to + 1):
-                # b starts k steps late (then a): b at grid time t is where it would be at t - k steps
-                late_b = np.vstack([np.repeat(b[:1], k, axis=0), b[:-k]])
-                late_a = np.vstack([np.repeat(a[:1], k, axis=0), a[:-k]])
-                if (np.linalg.norm(a - late_b, axis=1).min() < separation_m
-                        or np.linalg.norm(late_a - b, axis=1).min() < separation_m):
-                    ok_up_to = k - 1
-                    break
+            # row k - 1: one of the two starts k steps late (at grid time t it is where it would be at t - k steps)
+            late = np.maximum(steps[None, :] - np.arange(1, ok_up_to + 1)[:, None], 0)
+            d_b = a[None, :, :] - b[late]
+            d_a = a[late] - b[None, :, :]
+            close = ((np.einsum("kti,kti->kt", d_b, d_b).min(axis=1) < sep2)
+                     | (np.einsum("kti,kti->kt", d_a, d_a).min(axis=1) < sep2))
+            if close.any():
+                ok_up_to = int(np.argmax(close))  # the first k that fails, minus one
             if ok_up_to == 0:
                 return 0.0
     return round(ok_up_to * step_s, 6)
