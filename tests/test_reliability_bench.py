@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from gcs_planner.cli.main import main
+from gcs_planner.service.cli_bench import FLOOR_LABEL
 from gcs_planner.service.reliability_bench import (
     FaultCase,
     bench_faults,
@@ -70,7 +71,9 @@ def test_cli_bench_times_each_command_in_a_fresh_process(tmp_path: Path,
     data = json.loads(capsys.readouterr().out)
     rows = {r["command"]: r for r in data["rows"]}
     assert set(rows) == {"gcs-planner --help", "gcs-planner plan missions/paper-5.toml --out DIR",
-                         "gcs-planner plan missions/paper-5.toml --out DIR --png", "gcs-planner fly --out DIR"}
+                         "gcs-planner plan missions/paper-5.toml --out DIR --png", "gcs-planner fly --out DIR",
+                         FLOOR_LABEL}
     assert all(r["exit_codes"] == [0] and r["median_s"] > 0 for r in rows.values())
     assert rows["gcs-planner --help"]["median_s"] < rows["gcs-planner plan missions/paper-5.toml --out DIR"]["median_s"]
+    assert rows[FLOOR_LABEL]["goal_s"] is None and rows[FLOOR_LABEL]["met"] is None
     assert (tmp_path / "bench.md").read_text().count("| `gcs-planner") == 4

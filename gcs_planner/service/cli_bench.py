@@ -3,7 +3,8 @@ process (the interpreter's start and every import included), median of N runs, m
 
 Goals (the planner-service issue): `--help` <= 0.3 s, `plan missions/paper-5.toml --out DIR` <= 0.6 s (with the
 plan verified; plan.png only on request), `fly` end to end <= 4 s on the stub. The plan's and fly's own timing
-lines tell where the time goes.
+lines tell where the time goes; a row with only the imports `plan` cannot do without is the floor under it, taken
+in the same run (the machine's speed varies by 1.7x from hour to hour).
 
 Run: `gcs-planner bench --cli [--cli-runs N] [--out DIR]`.
 """
@@ -44,13 +45,23 @@ class CliRow:
         return None if self.goal_s is None else self.median_s <= self.goal_s and set(self.exit_codes) == {0}
 
 
-def _cases(out: Path) -> list[tuple[str, list[str], float | None]]:
-    return [("gcs-planner --help", ["--help"], 0.3),
-            ("gcs-planner plan missions/paper-5.toml --out DIR", ["plan", "missions/paper-5.toml", "--out",
-                                                                  str(out / "plan")], 0.6),
-            ("gcs-planner plan missions/paper-5.toml --out DIR --png", ["plan", "missions/paper-5.toml", "--out",
-                                                                        str(out / "plan-png"), "--png"], None),
-            ("gcs-planner fly --out DIR", ["fly", "--out", str(out / "fly")], 4.0)]
+# what `plan` cannot run without, imported and nothing else: the floor under the `plan` row (scipy 1.17's ndimage
+# and csgraph alone take ~0.25-0.5 s here, as the machine's load varies), measured in the same run
+FLOOR_IMPORTS = "import numpy, scipy.ndimage, scipy.sparse, scipy.sparse.csgraph, shapely, pymap3d, piqp"
+FLOOR_LABEL = "python -c 'import numpy, scipy.ndimage, scipy.sparse.csgraph, shapely, pymap3d, piqp' (floor)"
+
+
+def _cases(out: Path, argv0: list[str]) -> list[tuple[str, list[str], float | None]]:
+    def cli(*args: str) -> list[str]:
+        return [*argv0, *args]
+
+    return [("gcs-planner --help", cli("--help"), 0.3),
+            (FLOOR_LABEL, [sys.executable, "-c", FLOOR_IMPORTS], None),
+            ("gcs-planner plan missions/paper-5.toml --out DIR",
+             cli("plan", "missions/paper-5.toml", "--out", str(out / "plan")), 0.6),
+            ("gcs-planner plan missions/paper-5.toml --out DIR --png",
+             cli("plan", "missions/paper-5.toml", "--out", str(out / "plan-png"), "--png"), None),
+            ("gcs-planner fly --out DIR", cli("fly", "--out", str(out / "fly")), 4.0)]
 
 
 def bench_cli(runs: int = 10, progress: Any = None) -> list[CliRow]:
@@ -59,12 +70,12 @@ def bench_cli(runs: int = 10, progress: Any = None) -> list[CliRow]:
     argv0 = [str(exe)] if exe.is_file() else [sys.executable, "-m", "gcs_planner"]
     rows = []
     with tempfile.TemporaryDirectory(prefix="cli-bench-") as tmp:
-        for label, args, goal in _cases(Path(tmp)):
+        for label, argv, goal in _cases(Path(tmp), argv0):
             times, codes = [], []
             for _ in range(runs):
                 t0 = time.perf_counter()
                 try:
-                    done = subprocess.run([*argv0, *args], cwd=_REPO, stdout=subprocess.DEVNULL,
+                    done = subprocess.run(argv, cwd=_REPO, stdout=subprocess.DEVNULL,
                                           stderr=subprocess.DEVNULL, timeout=_TIMEOUT_S, check=False)
                     codes.append(done.returncode)
                 except subprocess.TimeoutExpired:
