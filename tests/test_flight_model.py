@@ -361,9 +361,31 @@ def test_timing_shortfall_finds_crossings_a_few_seconds_apart() -> None:
     assert _timing_shortfall(plan, tracks, 2.0, extra_m=1.0) is not None  # 5.7 m < 5 + 1
 
 
+@pytest.mark.parametrize("scenario", ["paper-5", "paper-10"])
+def test_px4_fit_closest_approach_does_not_hinge_on_timing(scenario: str) -> None:
+    """However much one vehicle of a PX4 plan runs up to STEADY_TIMING_S early or late against another, no pair
+    comes more than STEADY_LOSS_M closer than the modelled closest approach, the figure a flight is judged against
+    (before the fit's steady phase: 10.9 m against 12.9 m modelled on paper-5, 6.1 m against 9.4 m on paper-10),
+    and separation_m still holds under the whole TIMING_TOLERANCE_S."""
+    from gcs_planner.flight.fit import STEADY_LOSS_M, STEADY_TIMING_S, TIMING_TOLERANCE_S, _timing_shortfall
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    plan = plan_scenario(load_scenario(Path(__file__).parents[1] / "missions" / f"{scenario}.toml"), "trsco",
+                         firmware="px4")
+    fl = plan.flight
+    assert fl is not None and fl.verified
+    tracks = [(np.asarray(d.track_times_s), np.asarray(d.track_m)) for d in fl.drones]
+    loss_room = fl.min_separation_m - STEADY_LOSS_M - plan.limits.separation_m
+    assert _timing_shortfall(plan, tracks, STEADY_TIMING_S["px4"], loss_room) is None
+    assert _timing_shortfall(plan, tracks, 2 * STEADY_TIMING_S["px4"], loss_room) is not None  # a real bound
+    assert _timing_shortfall(plan, tracks, TIMING_TOLERANCE_S["px4"]) is None
+    assert STEADY_TIMING_S["ardupilot"] == 0.0  # ArduCopter keeps the model's schedule within ~1.3 s
+
+
 def test_px4_fit_tolerates_its_timing_error() -> None:
-    """A PX4 plan's schedule keeps the separation (and 1 m for the tracks) however much a vehicle runs up to 8 s
-    early or late against another (the fit's TIMING_TOLERANCE_S), and its missions are the fitted ones."""
+    """A PX4 plan's schedule keeps the separation however much a vehicle starts up to 8 s early or late against
+    another (the fit's TIMING_TOLERANCE_S), and its missions are the fitted ones."""
     from gcs_planner.flight.fit import TIMING_TOLERANCE_S
     from gcs_planner.planning.service import plan_scenario
     from gcs_planner.world.scenario import load_scenario

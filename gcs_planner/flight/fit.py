@@ -54,6 +54,13 @@ FIRMWARE_MARGIN_M = {"ardupilot": SEPARATION_MARGIN_M, "px4": 3.0}
 # of the model (20 vehicle flights), so two vehicles may be 8 s apart; a fleet whose modelled separation was 9 m
 # flew within 4.1 m, one vehicle 3.0 s late and the other 1.9 s early where they crossed.
 TIMING_TOLERANCE_S = {"ardupilot": 0.0, "px4": 8.0}
+# ... and the closest approach a flight is judged against should not hinge on exact timing either: however much one
+# vehicle runs up to STEADY_TIMING_S (s) early or late against another, no pair is to come more than STEADY_LOSS_M
+# (m) closer than the modelled closest approach. Mended last, by waits alone, in at most STEADY_ROUNDS rounds
+# after MAX_ROUNDS; a wait that costs any other check is undone and the fit stops there.
+STEADY_TIMING_S = {"ardupilot": 0.0, "px4": 3.0}
+STEADY_LOSS_M = 0.8
+STEADY_ROUNDS = 16
 TIMING_TRACK_M = 1.0  # ... with this much room beyond separation_m for the vehicles' tracks (PX4: within ~1.7 m)
 TIMING_STEP_S = 0.2
 STOP_HOLD_S = 1.0  # a turn made a stop: the shortest hold ArduPilot stores
@@ -139,21 +146,49 @@ def fit_flight(plan: Plan, params: MotionParams | None = None, *, firmware: str 
             modelled[path] = (fl, fl.track(TRACK_STEP_S, TRACK_TOL_M))
         return modelled[path]
 
-    for _round in range(MAX_ROUNDS):
+    def model() -> tuple[list[ModelledFlight], list[Track], VerifyReport]:
         # arrival at each sync waypoint (the hold does not change it), then one common departure
         arrivals = [sync_arrival_s(_path(dr, cruise, 0.0, tol_m), params) for dr in drones]
         depart = max(arrivals) + FIRMWARE_SYNC_HOLD_S.get(firmware, SYNC_MIN_HOLD_S)
         pairs = [flight_of(_path(dr, cruise, float(math.ceil(depart + dr.extra_wait_s - a - 1e-6)), tol_m))
                  for dr, a in zip(drones, arrivals, strict=True)]
-        flights = [fl for fl, _ in pairs]
         tracks = [tr for _, tr in pairs]
-        report = verify_plan(_flown_plan(plan, tracks), flown=True, memo=verdicts)
+        return [fl for fl, _ in pairs], tracks, verify_plan(_flown_plan(plan, tracks), flown=True, memo=verdicts)
+
+    tolerance_s = TIMING_TOLERANCE_S.get(firmware, 0.0)
+    steady_s = STEADY_TIMING_S.get(firmware, 0.0)
+    steady_left = STEADY_ROUNDS if steady_s > 0 else 0
+    kept: list[float] | None = None  # steady phase: the waits of the last state that passed everything else
+    kept_tolerant = False  # ... and whether it kept separation_m under tolerance_s of timing error
+
+    def steady_need(tracks: list[Track], report: VerifyReport) -> tuple[int, int, float] | None:
+        return _timing_shortfall(plan, tracks, steady_s,
+                                 report.min_separation_m - STEADY_LOSS_M - plan.limits.separation_m)
+
+    for round_ in range(MAX_ROUNDS + steady_left):
+        flights, tracks, report = model()
         need = _separation_shortfall(plan, tracks, margin_m)
-        if need is None and report.ok:
-            need = _timing_shortfall(plan, tracks, TIMING_TOLERANCE_S.get(firmware, 0.0), TIMING_TRACK_M)
-        if report.ok and need is None:
+        passed = need is None and report.ok
+        if kept is not None:
+            if not passed or (kept_tolerant and _timing_shortfall(plan, tracks, tolerance_s) is not None):
+                for dr, wait in zip(drones, kept, strict=True):  # the last wait cost another check: undone
+                    dr.extra_wait_s = wait
+                flights, tracks, report = model()
+                break
+            need = steady_need(tracks, report) if steady_left > 0 else None
+        elif passed:
+            need = _timing_shortfall(plan, tracks, tolerance_s, TIMING_TRACK_M) if round_ < MAX_ROUNDS - 1 else None
+            if need is None and steady_left > 0:
+                need = steady_need(tracks, report)
+                if need is not None:  # the steady phase begins
+                    kept_tolerant = _timing_shortfall(plan, tracks, tolerance_s) is None
+                    kept = []
+        if passed and need is None:
             break
-        if not _mend(drones, flights, tracks, report, need):
+        if kept is not None:
+            kept = [dr.extra_wait_s for dr in drones]
+            steady_left -= 1
+        if not _mend(drones, flights, tracks, report, need) or (kept is None and round_ >= MAX_ROUNDS - 1):
             break
     assert report is not None
     out = []
