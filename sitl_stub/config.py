@@ -14,7 +14,7 @@ PROFILES = ("ardupilot", "px4")
 DEFAULT_HOME = (-35.363262, 149.165237, 584.0)
 DEFAULT_SPACING_M = 10.0
 _OVERRIDE_KEYS = frozenset({"profile", "altitude_ceiling_m", "max_items", "silent", "no_fence_support",
-                            "forgets_first_mission", "speed_factor", "late_takeoff_s"})
+                            "forgets_first_mission", "speed_factor", "late_takeoff_s", "drift_mps"})
 
 
 class StubConfigError(ValueError):
@@ -68,6 +68,8 @@ class VehicleSettings:
     forgets_first_mission: bool = False  # px4: the first mission it accepts is gone at its read-back (boot race)
     speed_factor: float = 1.0  # it flies this many times the commanded cruise speed (a slow or fast vehicle)
     late_takeoff_s: float = 0.0  # it lifts off this much later than the others (a slow spool-up)
+    drift_mps: float = 0.0  # in its mission, once 2 m up, it flies east at this speed whatever the mission says,
+    # until told to land or return (a flyaway, as one PX4 SITL instance of five flew on a loaded machine)
 
 
 def _speed_factor(value: object, vehicle: int) -> float:
@@ -79,6 +81,12 @@ def _speed_factor(value: object, vehicle: int) -> float:
 def _late_takeoff(value: object, vehicle: int) -> float:
     if not (isinstance(value, int | float) and math.isfinite(value) and 0.0 <= value <= 60.0):
         raise StubConfigError(f"vehicle {vehicle}: late_takeoff_s must be 0..60, got {value!r}")
+    return float(value)
+
+
+def _drift(value: object, vehicle: int) -> float:
+    if not (isinstance(value, int | float) and math.isfinite(value) and 0.0 <= value <= 20.0):
+        raise StubConfigError(f"vehicle {vehicle}: drift_mps must be 0..20, got {value!r}")
     return float(value)
 
 
@@ -216,5 +224,6 @@ def resolve(config: FleetConfig) -> list[VehicleSettings]:
             silent=bool(ov.get("silent", False)), no_fence_support=bool(ov.get("no_fence_support", False)),
             forgets_first_mission=bool(ov.get("forgets_first_mission", False)),
             speed_factor=_speed_factor(ov.get("speed_factor", 1.0), i),
-            late_takeoff_s=_late_takeoff(ov.get("late_takeoff_s", 0.0), i)))
+            late_takeoff_s=_late_takeoff(ov.get("late_takeoff_s", 0.0), i),
+            drift_mps=_drift(ov.get("drift_mps", 0.0), i)))
     return out

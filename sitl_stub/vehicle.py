@@ -78,6 +78,7 @@ _DATA_STREAMS = {0: _STREAMABLE, 2: frozenset({_M.MAVLINK_MSG_ID_SYS_STATUS, _M.
                                               _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE}),
                  6: frozenset({_M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT})}
 MIN_STREAM_INTERVAL_S = 1.0 / 50.0  # simulated seconds: the fastest a message is streamed
+FLYAWAY_ALT_M = 2.0  # a vehicle with drift_mps flies away once this high in its mission
 # mission DO commands that drive the camera: their execution is logged (flight.capture in the report)
 CAMERA_COMMANDS = {2000: "IMAGE_START_CAPTURE", 2001: "IMAGE_STOP_CAPTURE", 2500: "VIDEO_START_CAPTURE",
                    2501: "VIDEO_STOP_CAPTURE", 206: "DO_SET_CAM_TRIGG_DIST", 214: "DO_SET_CAM_TRIGG_INTERVAL"}
@@ -817,7 +818,11 @@ class Vehicle:
         f = self.flight
         if f.phase == "ground":
             return
-        events = f.step(dt_s)
+        if self.settings.drift_mps and f.phase == "mission" and f.alt_m >= FLYAWAY_ALT_M:
+            f.pos[0] += self.settings.drift_mps * dt_s  # a flyaway (VehicleSettings.drift_mps): east, whatever its
+            events: list[tuple[str, int]] = []  # mission says, until it is told to land or return
+        else:
+            events = f.step(dt_s)
         for kind, seq in events:
             if kind == "do":
                 self._on_do_item(seq, sim_time_s)

@@ -16,6 +16,9 @@ on its own clock (the modelled flight time x FLIGHT_LIMIT_FACTOR + FLIGHT_LIMIT_
 than its --speedup is not cut off) and by contact (CONTACT_LOST_S without a message). What was flown is judged
 from the recorded positions (gcs_planner.flight.observed): separation, lateness against the modelled schedule,
 track deviation, landing offset, flight time.
+
+A vehicle that strays from its modelled track (farther than the plan's clearance, at least 3 m, for a second of its
+clock: gcs_planner.flight.guard) is landed where it is while the others fly on; its outcome says why.
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ from gcs_planner.service.backend import NativeBackend
 from gcs_planner.service.results import FleetResult, FlightOutcome, VehicleTarget
 
 if TYPE_CHECKING:
+    from gcs_planner.flight.guard import TrackGuard
     from gcs_planner.flight.pacing import Pacer
     from gcs_planner.flight.schedule import Schedule
 
@@ -114,6 +118,7 @@ class _Watch:
     after_position_s: float | None = None
     progress: list[tuple[float, int]] = field(default_factory=list)  # (its clock, mission seq) at each change
     start_resends: int = 0  # MISSION_START re-sent (lost, or its ACK lost)
+    off_track: str = ""  # why its guard says it must be landed (flight.guard), once it does
 
     def bracketed_start(self) -> float | None:
         if self.ack_position_s is not None and self.after_position_s is not None:
@@ -212,6 +217,34 @@ def _pace_step(sess: VehicleSession, vehicle_id: int, pacer: Pacer, sched: Sched
         sess.channel.command_long(Command.DO_CHANGE_SPEED, SPEED_TYPE_GROUND, float(speed), -1.0)
 
 
+def _guard_step(guard: TrackGuard, watch: _Watch, msg: Any, origin: Origin, home_alt_m: float) -> None:
+    """A GLOBAL_POSITION_INT of a started vehicle to its guard (flight.guard), as it arrives: a flyaway is seen
+    within a position of its limit, whatever the simulation's speed; the flight loop lands it."""
+    from gcs_planner.flight.schedule import local_point
+
+    if watch.start_vehicle_s is None or watch.off_track:
+        return
+    elapsed = int(msg.time_boot_ms) / 1000.0 - watch.start_vehicle_s
+    why = guard.observe(elapsed, local_point(origin, msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0,
+                                             home_alt_m))
+    if why:
+        watch.off_track = why
+
+
+def _guards(plan: Plan | None, targets: Sequence[VehicleTarget],
+            scheds: Mapping[int, Schedule]) -> dict[int, TrackGuard]:
+    """A TrackGuard per vehicle on its modelled track (the fitted flight's, else its trajectory)."""
+    if plan is None:
+        return {}
+    from gcs_planner.flight.guard import TrackGuard, guard_limit_m
+    from gcs_planner.flight.schedule import schedules
+
+    tracks = scheds if scheds else schedules(plan)
+    limit = guard_limit_m(plan.limits)
+    return {t.vehicle_id: TrackGuard(tracks[t.vehicle_id].points_m, limit) for t in targets
+            if t.vehicle_id in tracks}
+
+
 def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded: FleetResult,
               missions: Mapping[int, VehicleMissions], *, timeout_s: float,
               pad_tolerance_m: float | None = None, plan: Plan | None = None,
@@ -253,6 +286,7 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
     limits = _vehicle_limits(plan, [t.vehicle_id for t in targets])
     tolerance = plan.flight.start_tolerance_s if plan is not None and plan.flight is not None else 0.0
     pacer, scheds = _pacer(plan, targets, backend.options.pace)
+    guards = _guards(plan, targets, scheds)
     releases: dict[int, _Release | None] = {}
     frame = plan.origin if plan is not None else origin
 
@@ -271,8 +305,12 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
                   and not watch.acked):
                 watch.acked = True
                 watch.ack_position_s = None if s.vehicle_clock is None else s.vehicle_clock[1]
-            elif kind == "GLOBAL_POSITION_INT" and watch.acked and watch.after_position_s is None:
-                watch.after_position_s = int(msg.time_boot_ms) / 1000.0
+            elif kind == "GLOBAL_POSITION_INT":
+                if watch.acked and watch.after_position_s is None:
+                    watch.after_position_s = int(msg.time_boot_ms) / 1000.0
+                guard = guards.get(t.vehicle_id)
+                if guard is not None:
+                    _guard_step(guard, watch, msg, frame, t.home[2])
 
         sess.observers.append(on_msg)
         try:
@@ -611,6 +649,8 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
             sess.request_heartbeat()
         if pace is not None:
             pace()
+        if watch.off_track:  # a flyaway: land it where it is; the others fly on (the flight is reported failed)
+            return _stop(sess, True, max(1.0, wall_deadline - now), f"{watch.off_track}; LAND sent")
         if not sess.armed and sess.heartbeat is not None and not last_started() and landed() and elapsed > 5.0:
             reached = sorted(set(sess.reached))
             why = (f"disarmed before its last item (mission item {watch.max_current_seq} of {last_seq}, reached "
@@ -620,7 +660,7 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
         # which at 100x simulated speed is the difference between a flight time of 1.0 and 1.25 x the model
         rate = sess.clock_rate or 1.0
         period = PACE_PERIOD_S / max(1.0, rate) if pace is not None and rate <= PACE_MAX_CLOCK_RATE else 0.5
-        sess.wait_for(lambda: done() or ask_now(), min(period, max(0.01, wall_deadline - now)))
+        sess.wait_for(lambda: done() or ask_now() or bool(watch.off_track), min(period, max(0.01, wall_deadline - now)))
     reached = tuple(sorted(set(sess.reached)))
     if not why:
         watch.disarm_vehicle_s = sess.vehicle_time()
