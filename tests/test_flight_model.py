@@ -383,6 +383,32 @@ def test_px4_fit_closest_approach_does_not_hinge_on_timing(scenario: str) -> Non
     assert STEADY_TIMING_S["ardupilot"] == 0.0  # ArduCopter keeps the model's schedule within ~1.3 s
 
 
+def test_px4_missions_command_no_waypoint_inside_the_acceptance_radius() -> None:
+    """PX4 switches past a waypoint inside NAV_ACC_RAD of the one before at once, into a corner the model does not
+    fly (PX4 SITL: 2-3 s off the model after such legs), so a PX4 plan commands only the waypoints the model flies
+    legs to; the modelled flight rebuilt from the stored missions is the one verified, and the camera still runs
+    over the whole sweep."""
+    from gcs_planner.flight.fit import modelled_flights
+    from gcs_planner.flight.params import MOTION
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    plan = plan_scenario(load_scenario(Path(__file__).parents[1] / "missions" / "paper-10.toml"), "trsco",
+                         firmware="px4")
+    fl = plan.flight
+    assert fl is not None and fl.verified
+    radius = MOTION["px4"].accept_radius_m
+    assert radius > 0
+    for d, mf in zip(fl.drones, modelled_flights(plan), strict=True):
+        w = np.asarray(d.waypoints_m)
+        gaps = np.linalg.norm(np.diff(w, axis=0), axis=1)
+        assert all(g >= radius or d.holds_s[k + 1] > 0 or k + 1 == len(w) - 1 for k, g in enumerate(gaps))
+        t = np.asarray(d.track_times_s)
+        assert np.abs(mf.positions(t) - np.asarray(d.track_m)).max() < 1e-9
+        assert d.capture is not None and 0 < d.capture[0] < d.capture[1] < len(w)
+        assert len(d.reach_s) == len(w)
+
+
 def test_px4_fit_tolerates_its_timing_error() -> None:
     """A PX4 plan's schedule keeps the separation however much a vehicle starts up to 8 s early or late against
     another (the fit's TIMING_TOLERANCE_S), and its missions are the fitted ones."""

@@ -30,7 +30,7 @@ import numpy as np
 from gcs_planner.errors import PlanningError
 from gcs_planner.flight.params import MOTION, MotionParams
 from gcs_planner.flight.path import Shape, shape_of, takeoff_geometry, thin_path
-from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, sync_arrival_s
+from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, flown_waypoints, sync_arrival_s
 from gcs_planner.planning.timed import interval_distances
 from gcs_planner.planning.trajectories import DroneFlight, DroneTrajectory, FlightPlan, Plan
 from gcs_planner.planning.verify import DroneVerdicts, VerifyReport, Violation, verify_plan
@@ -194,12 +194,19 @@ def fit_flight(plan: Plan, params: MotionParams | None = None, *, firmware: str 
     out = []
     for dr, fl in zip(drones, flights, strict=True):
         times, pts = flight_of(fl.path)[1]  # the track verified is the one stored
+        # only the waypoints a leg is flown to are commanded (with PX4's acceptance radius the model reaches a
+        # waypoint that close to the one before at once; PX4 switches past it into a corner the model does not
+        # fly): the same modelled flight, rebuilt from what is stored
+        flown = flown_waypoints(fl.path, params.accept_radius_m)
         cap = None
         if dr.capture is not None:
-            cap = (dr.index.index(dr.capture[0]), dr.index.index(dr.capture[1]))
+            first, last = dr.index.index(dr.capture[0]), dr.index.index(dr.capture[1])
+            # the camera on at the flown waypoint at or before the sweep's first, off at or after its last
+            cap = (max(k for k, w in enumerate(flown) if w <= first), min(k for k, w in enumerate(flown) if w >= last))
         out.append(DroneFlight(
-            id=dr.traj.id, takeoff_alt_m=dr.takeoff_alt_m, waypoints_m=fl.path.waypoints_m, holds_s=fl.path.holds_s,
-            cruise_mps=cruise, capture=cap, reach_s=tuple(float(r) for r in fl.reach_s),
+            id=dr.traj.id, takeoff_alt_m=dr.takeoff_alt_m, waypoints_m=tuple(fl.path.waypoints_m[k] for k in flown),
+            holds_s=tuple(fl.path.holds_s[k] for k in flown), cruise_mps=cruise, capture=cap,
+            reach_s=tuple(float(fl.reach_s[k]) for k in flown),
             land_start_s=float(fl.land_start_s), touchdown_s=float(fl.touchdown_s), disarm_s=float(fl.disarm_s),
             track_times_s=tuple(float(t) for t in times), track_m=tuple(tuple(map(float, p)) for p in pts)))
     tolerance = start_tolerance_s([flight_of(fl.path)[1] for fl in flights], plan.limits.separation_m,
