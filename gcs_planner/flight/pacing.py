@@ -31,7 +31,7 @@ class PacingSettings:
     gain_per_s: float = 0.15  # speed change per second of relative lateness (fraction of the cruise speed)
     integral_per_s2: float = 0.005  # ... and per second x second of it, summed (a vehicle that is always slower
     # than it is told, as PX4 is by ~0.9 m/s, would otherwise stay behind by its shortfall / gain)
-    min_factor: float = 0.75
+    min_factor: float = 0.5  # (0.75 until 2026-12-24: early PX4 vehicles sat at it, 2.5-4 s ahead, on paper-10)
     max_factor: float = 1.5
     integral_cap: float = 0.15  # the summed part moves the factor by at most this (no wind-up while a vehicle
     # cannot go faster: PX4's corner speeds do not follow the cruise speed)
