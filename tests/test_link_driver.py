@@ -32,8 +32,11 @@ class FakeVehicle:
 
     def __init__(self, sysid: int, *, autopilot: int = 12, legacy: bool = False, drop_requests: int = 0,
                  corrupt_z: bool = False, gcs: tuple[str, int] | None = None, caps: int = 4 | 8192 | 16384 | 32768,
-                 sock: socket.socket | None = None) -> None:
+                 sock: socket.socket | None = None, stall_s: float = 0.0) -> None:
         self.sysid, self.autopilot, self.legacy = sysid, autopilot, legacy
+        self.stall_s = stall_s  # read-back item requests go unanswered this long after the first (a stall)
+        self.stalled_from: float | None = None
+        self.ignored = 0
         self.drop_requests, self.corrupt_z, self.caps = drop_requests, corrupt_z, caps
         self.sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         if sock is None:
@@ -122,6 +125,12 @@ class FakeVehicle:
             mt = m.mission_type  # type: ignore[attr-defined]
             self.send(mav2.MAVLink_mission_count_message(0, 0, len(self.stored[mt]), mt))
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if self.stall_s > 0:
+                now = time.monotonic()
+                self.stalled_from = now if self.stalled_from is None else self.stalled_from
+                if now - self.stalled_from < self.stall_s:
+                    self.ignored += 1
+                    return
             mt = m.mission_type  # type: ignore[attr-defined]
             it = self.stored[mt][m.seq]  # type: ignore[attr-defined]
             z = it.z + (1.0 if self.corrupt_z and it.seq == 1 else 0.0)
@@ -224,6 +233,29 @@ def test_native_backend_accepts_after_readback_fence_rally_mission() -> None:
             ("FENCE", "upload"), ("FENCE", "download"), ("RALLY", "upload"), ("RALLY", "download"),
             ("MISSION", "upload"), ("MISSION", "download")]
         assert len(v.stored[1]) == 4 and len(v.stored[2]) == 1 and len(v.stored[0]) == 4
+
+
+@pytest.mark.parametrize("stall_s", [1.5, 1000.0])
+def test_a_stalled_readback_is_read_again_once(stall_s: float) -> None:
+    """A vehicle that answers no read-back request for a while (a loaded PX4 SITL: 14 s) is read again; one that
+    never does is TIMEOUT after two read-backs, within the bound."""
+    opts = replace(FAST, stall_s=1.0)
+    with FakeVehicle(5, stall_s=stall_s) as v:
+        be = NativeBackend([_target(v)], opts)
+        t0 = time.monotonic()
+        try:
+            r = be.upload(_target(v), _missions())
+        finally:
+            be.close()
+        downloads = [t for t in r.transfers if t.direction == "download"]
+        assert v.ignored > 1
+        if stall_s < 2 * opts.stall_s:
+            assert r.accepted, r.reason
+            assert [(t.mission_type, t.result) for t in downloads][:2] == [("FENCE", "TIMEOUT"), ("FENCE", "ACCEPTED")]
+        else:
+            assert not r.accepted and r.result == "TIMEOUT" and r.mission_type == "FENCE"
+            assert "read-back failed (2 read-backs)" in r.reason and len(downloads) == 2
+            assert time.monotonic() - t0 < 2 * (opts.stall_s + 4 * opts.timeout_s) + 5.0
 
 
 def test_native_backend_readback_mismatch_is_not_accepted() -> None:

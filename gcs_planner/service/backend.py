@@ -20,6 +20,7 @@ from gcs_planner.protocol.mission_state import MissionVerdict, mission_verdict
 from gcs_planner.protocol.readback import compare_readback, strip_vehicle_home
 from gcs_planner.protocol.round_trip import RoundTripTimer
 from gcs_planner.protocol.transfer import (
+    TIMEOUT,
     UNCONFIRMED,
     Download,
     TransferConfig,
@@ -29,6 +30,9 @@ from gcs_planner.protocol.transfer import (
 )
 from gcs_planner.service.results import TransferSummary, UploadOptions, VehicleResult, VehicleTarget
 
+# a read-back that stalls (a vehicle too loaded to answer for a while: ten PX4 SITL instances on two cores, round
+# trips of 1 s, one answered no item request for 14 s) is made again: reading a list changes nothing on the vehicle
+READBACK_TRIES = 2
 MEASURE_LINK_S = 2.0  # (s) at most, for the first round trips of a vehicle's link (TIMESYNC)
 
 
@@ -237,11 +241,17 @@ class NativeBackend:
                   up: TransferResult, transfers: list[TransferSummary]) -> None:
         # late answers owed to the upload: ERRORs to copies of its last item, INVALID_SEQUENCEs to any copy of an
         # item the link delayed or duplicated (at most one per copy we sent, and per item for the link's own)
-        down = sess.run(Download(mtype, self._config(), timer=sess.timer, stale_acks=up.unanswered_copies,
-                                 stale_invalid_sequence=max(up.sent, up.count)))
-        transfers.append(_summary(down))
+        reads = 0
+        while True:
+            down = sess.run(Download(mtype, self._config(), timer=sess.timer, stale_acks=up.unanswered_copies,
+                                     stale_invalid_sequence=max(up.sent, up.count)))
+            transfers.append(_summary(down))
+            reads += 1
+            if down.ok or down.result != TIMEOUT or reads >= READBACK_TRIES:
+                break
         if not down.ok:
-            raise _Rejected(down.result, f"read-back failed: {down.reason}", mtype, down.seq)
+            tries = f" ({reads} read-backs)" if reads > 1 else ""
+            raise _Rejected(down.result, f"read-back failed{tries}: {down.reason}", mtype, down.seq)
         mismatch = compare_readback(strip_vehicle_home(items, firmware, mtype),
                                     strip_vehicle_home(down.items, firmware, mtype), firmware)
         if mismatch is not None:
