@@ -32,7 +32,12 @@ class FakeVehicle:
 
     def __init__(self, sysid: int, *, autopilot: int = 12, legacy: bool = False, drop_requests: int = 0,
                  corrupt_z: bool = False, gcs: tuple[str, int] | None = None, caps: int = 4 | 8192 | 16384 | 32768,
-                 sock: socket.socket | None = None, stall_s: float = 0.0) -> None:
+                 sock: socket.socket | None = None, stall_s: float = 0.0, caps_after_s: float = 0.0,
+                 boot_s: float | None = None) -> None:
+        self.caps_after_s = caps_after_s  # AUTOPILOT_VERSION requests go unanswered this long after the first
+        self.caps_asked_at: float | None = None
+        self.boot_s = boot_s  # with positions (GLOBAL_POSITION_INT) on a clock started this long before ours
+        self.started_at = time.monotonic()
         self.sysid, self.autopilot, self.legacy = sysid, autopilot, legacy
         self.stall_s = stall_s  # read-back item requests go unanswered this long after the first (a stall)
         self.stalled_from: float | None = None
@@ -78,6 +83,10 @@ class FakeVehicle:
             if time.monotonic() - last_hb > 0.2:
                 last_hb = time.monotonic()
                 self.send(mav2.MAVLink_heartbeat_message(2, self.autopilot, 128 if self.armed else 0, 0, 4, 3))
+                if self.boot_s is not None:
+                    ms = int((self.boot_s + last_hb - self.started_at) * 1000)
+                    self.send(mav2.MAVLink_global_position_int_message(ms, 525200000, 134050000, 34000, 0,
+                                                                        0, 0, 0, 0))
             try:
                 data, addr = self.sock.recvfrom(4096)
             except (TimeoutError, OSError):
@@ -102,7 +111,10 @@ class FakeVehicle:
                 if result == 0:
                     self.armed = m.param1 == 1  # type: ignore[attr-defined]
             self.send(mav2.MAVLink_command_ack_message(cmd, result, 0, 0, 0, 0))
-        elif t == "COMMAND_LONG" and m.command == 512:  # type: ignore[attr-defined]
+        elif t == "COMMAND_LONG" and m.command in (512, 520):  # type: ignore[attr-defined]
+            self.caps_asked_at = self.caps_asked_at if self.caps_asked_at is not None else time.monotonic()
+            if time.monotonic() - self.caps_asked_at < self.caps_after_s:
+                return
             self.send(mav2.MAVLink_autopilot_version_message(self.caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                                               0, 0, 0, [0] * 18))
         elif t == "MISSION_COUNT":
@@ -256,6 +268,25 @@ def test_a_stalled_readback_is_read_again_once(stall_s: float) -> None:
             assert not r.accepted and r.result == "TIMEOUT" and r.mission_type == "FENCE"
             assert "read-back failed (2 read-backs)" in r.reason and len(downloads) == 2
             assert time.monotonic() - t0 < 2 * (opts.stall_s + 4 * opts.timeout_s) + 5.0
+
+
+@pytest.mark.parametrize("boot_s", [5.0, None])
+def test_a_just_booted_vehicle_is_asked_for_its_capabilities_longer(boot_s: float | None) -> None:
+    """A vehicle up for 5 s on its own clock that answers AUTOPILOT_VERSION only 4 s after it is first asked
+    (capability timeout 0.6 s) is asked on and accepted; one whose clock is unknown is NO_FENCE_SUPPORT at the
+    timeout."""
+    with FakeVehicle(5, caps_after_s=4.0, boot_s=boot_s) as v:
+        be = NativeBackend([_target(v)], FAST)
+        t0 = time.monotonic()
+        try:
+            r = be.upload(_target(v), _missions())
+        finally:
+            be.close()
+        if boot_s is not None:
+            assert r.accepted, r.reason
+        else:
+            assert not r.accepted and r.result == "NO_FENCE_SUPPORT" and "AUTOPILOT_VERSION" in r.reason
+            assert time.monotonic() - t0 < FAST.capability_timeout_s + FAST.heartbeat_timeout_s + 2.5
 
 
 def test_native_backend_readback_mismatch_is_not_accepted() -> None:

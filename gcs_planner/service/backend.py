@@ -128,6 +128,11 @@ class NativeBackend:
             caps = None
             if not opt.mission_only:
                 caps = sess.request_capabilities(opt.capability_timeout_s)
+                uptime = sess.vehicle_time()
+                if caps is None and (sess.prearm_ok is False or (uptime is not None and uptime < JUST_BOOTED_S)):
+                    # still starting, by its own word or clock (ten PX4 SITL instances booting on two cores: one
+                    # answered nothing for 10 s): asked on for as long as a vehicle gets to become ready
+                    caps = sess.request_capabilities(NOT_READY_WAIT_S)
                 if caps is None:
                     raise _Rejected("NO_FENCE_SUPPORT", "vehicle sent no AUTOPILOT_VERSION, so its fence support is "
                                                         "unknown; not flying without a fence (use --mission-only to "
