@@ -144,7 +144,9 @@ def test_late_vehicle_is_released_from_its_sync_waypoint_on_time(tmp_path: Path,
     early = []
     for vid in (0, 1, 2):
         released = fig["pacing"][str(vid)]["released_at_s"]
-        assert released is not None and depart[vid] - 2.0 <= released < depart[vid] - 1.4, (vid, released)
+        # 2 s early, seen by a pace step every 0.25 s of its clock; a loaded machine (the full suite beside two
+        # SITL fleets) has released 0.63 s after that: still well before the departure it would hold for
+        assert released is not None and depart[vid] - 2.0 <= released < depart[vid] - 1.0, (vid, released)
         early.append(released - depart[vid])
     common = fig["common_lateness_s"]
     # released ~2 s early, the fleet runs early as a whole, by about as much as it was released early (the bound
