@@ -24,7 +24,7 @@ from gcs_planner.mission.encode import VehicleMissions  # noqa: E402
 from gcs_planner.mission.items import Command, Frame, MissionItem, MissionType  # noqa: E402
 from gcs_planner.protocol import Download, TransferConfig, Upload  # noqa: E402
 from gcs_planner.service.backend import NativeBackend  # noqa: E402
-from gcs_planner.service.results import UploadOptions, VehicleTarget  # noqa: E402
+from gcs_planner.service.results import UploadOptions, VehicleResult, VehicleTarget  # noqa: E402
 
 
 class FakeVehicle:
@@ -247,18 +247,22 @@ def test_native_backend_accepts_after_readback_fence_rally_mission() -> None:
         assert len(v.stored[1]) == 4 and len(v.stored[2]) == 1 and len(v.stored[0]) == 4
 
 
+def _upload_to(v: FakeVehicle, opts: UploadOptions) -> VehicleResult:
+    be = NativeBackend([_target(v)], opts)
+    try:
+        return be.upload(_target(v), _missions())
+    finally:
+        be.close()
+
+
 @pytest.mark.parametrize("stall_s", [1.5, 1000.0])
 def test_a_stalled_readback_is_read_again_once(stall_s: float) -> None:
     """A vehicle that answers no read-back request for a while (a loaded PX4 SITL: 14 s) is read again; one that
     never does is TIMEOUT after two read-backs, within the bound."""
     opts = replace(FAST, stall_s=1.0)
     with FakeVehicle(5, stall_s=stall_s) as v:
-        be = NativeBackend([_target(v)], opts)
         t0 = time.monotonic()
-        try:
-            r = be.upload(_target(v), _missions())
-        finally:
-            be.close()
+        r = _upload_to(v, opts)
         downloads = [t for t in r.transfers if t.direction == "download"]
         assert v.ignored > 1
         if stall_s < 2 * opts.stall_s:
@@ -276,12 +280,8 @@ def test_a_just_booted_vehicle_is_asked_for_its_capabilities_longer(boot_s: floa
     (capability timeout 0.6 s) is asked on and accepted; one whose clock is unknown is NO_FENCE_SUPPORT at the
     timeout."""
     with FakeVehicle(5, caps_after_s=4.0, boot_s=boot_s) as v:
-        be = NativeBackend([_target(v)], FAST)
         t0 = time.monotonic()
-        try:
-            r = be.upload(_target(v), _missions())
-        finally:
-            be.close()
+        r = _upload_to(v, FAST)
         if boot_s is not None:
             assert r.accepted, r.reason
         else:
