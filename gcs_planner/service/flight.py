@@ -61,6 +61,7 @@ PAD_TOLERANCE_M = 3.0  # (m) horizontal: how far from its fleet.json home a vehi
 PAD_POSITION_WAIT_S = 3.0  # (s) for a fresh GLOBAL_POSITION_INT before arming
 START_CONFIRM_S = 1.0  # (s) after the burst at least; at a simulated 200x a second late is 200 s of flight
 START_HEARTBEAT_PERIOD_S = 0.05  # (s) the fastest re-send / heartbeat request while a start is unconfirmed
+START_RESENDS_MIN = 4  # the first re-send comes within a quarter of the re-send window at the latest
 START_TOLERANCE_WAIT_S = 5.0  # (s) slack for the other threads at the start barrier
 POSITION_HZ = 10.0  # GLOBAL_POSITION_INT asked for, on the vehicle's clock ...
 MIN_POSITION_HZ = 5.0  # ... but no less than this (the figures' floor) when a fast simulation caps it:
@@ -580,18 +581,24 @@ def _fly_one(sess: VehicleSession, vehicle_id: int, barrier: threading.Barrier, 
 
     burst = burst_at[0] if burst_at else sess.clock()
     resend_until, confirm_until = start_window(burst, start_tolerance_s, sess.clock_rate, sess.timer.rto_s)
-    next_try = burst + sess.timer.rto_s
+    # the first re-send at the link's timeout, but early enough in the window for more to follow; then at the
+    # fastest pace while the window lasts (30 % loss each way through a relay, ArduCopter at 5x: a 0.4 s window,
+    # one re-send at the timeout's pace, and both lost: the fleet's start was aborted)
+    window = max(0.0, resend_until - burst)
+    next_try = burst + max(START_HEARTBEAT_PERIOD_S, min(sess.timer.rto_s, window / START_RESENDS_MIN))
     resends = 0
     while not answered():
         now = sess.clock()
         if now >= confirm_until:
             break
         if now >= next_try:
-            if now <= resend_until:
+            resending = now <= resend_until
+            if resending:
                 resends += 1
                 sess.channel.command_long(MAV_CMD_MISSION_START, confirmation=min(resends, 255))
             sess.request_heartbeat()  # a started vehicle shows the mission mode in it, if its ACK was lost
-            next_try = now + max(sess.timer.rto_s, START_HEARTBEAT_PERIOD_S)
+            next_try = now + (START_HEARTBEAT_PERIOD_S if resending
+                              else max(sess.timer.rto_s, START_HEARTBEAT_PERIOD_S))
         sess.wait_for(answered, max(0.0, min(next_try, confirm_until) - now))
     watch.start_resends = resends
     confirmed = sess.command_acks.get(MAV_CMD_MISSION_START) == MAV_RESULT_ACCEPTED or _mission_running(sess)
