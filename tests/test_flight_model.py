@@ -307,7 +307,7 @@ def test_verify_command_checks_the_flown_missions_too(paper5_plan, tmp_path: Pat
 def test_deviation_with_pruned_segments_is_the_exact_distance(paper5_plan) -> None:  # type: ignore[no-untyped-def]
     """The figures' track-to-model distance prunes segments by a same-time bound: it must equal the distance to
     every segment, for tracks that are late, off to the side and noisy (the bound is then loose)."""
-    from gcs_planner.flight.observed import _distance_to_polyline, _same_time_distance
+    from gcs_planner.flight.observed import _same_time_distance, distance_to_polyline
 
     rng = np.random.default_rng(7)
     for fl in modelled_flights(paper5_plan):
@@ -316,8 +316,8 @@ def test_deviation_with_pruned_segments_is_the_exact_distance(paper5_plan) -> No
             tt = np.sort(rng.uniform(-5.0, mt[-1] + 5.0, 900))
             tp = np.stack([np.interp(tt - late_s, mt, mp[:, k]) for k in range(3)], axis=1)
             tp = tp + np.array([off_m, 0.0, 0.0]) + rng.normal(0.0, 0.2, tp.shape)
-            exact = _distance_to_polyline(tp, mp)
-            pruned = _distance_to_polyline(tp, mp, _same_time_distance(tt, tp, mt, mp))
+            exact = distance_to_polyline(tp, mp)
+            pruned = distance_to_polyline(tp, mp, _same_time_distance(tt, tp, mt, mp))
             assert np.array_equal(exact, pruned)
 
 

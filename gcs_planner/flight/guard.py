@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcs_planner.flight.observed import distance_to_polyline
 from gcs_planner.world.scenario import Limits
 
 GUARD_MIN_M = 3.0  # (m) the smallest off-track distance that lands a vehicle
@@ -31,13 +32,9 @@ def guard_limit_m(limits: Limits) -> float:
 
 
 def distance_to_track_m(track_m: np.ndarray, point: np.ndarray) -> float:
-    """Distance (m) from `point` to the polyline `track_m` (N x 3), wherever along it."""
-    if len(track_m) == 1:
-        return float(np.linalg.norm(track_m[0] - point))
-    a, d = track_m[:-1], np.diff(track_m, axis=0)
-    dd = np.einsum("ij,ij->i", d, d)
-    u = np.clip(np.einsum("ij,ij->i", point - a, d) / np.maximum(dd, 1e-12), 0.0, 1.0)
-    return float(np.linalg.norm(a + u[:, None] * d - point, axis=1).min())
+    """Distance (m) from `point` to the polyline `track_m` (N x 3), wherever along it (the track deviation's
+    measure, flight.observed)."""
+    return float(distance_to_polyline(np.asarray(point, dtype=float).reshape(1, 3), track_m)[0])
 
 
 @dataclass

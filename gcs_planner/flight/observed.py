@@ -91,7 +91,7 @@ def _pass_time(times: np.ndarray, pts: np.ndarray, target: np.ndarray, around_s:
 _CHUNK = 64  # reported samples handled together: consecutive ones are close, so they share candidate segments
 
 
-def _distance_to_polyline(pts: np.ndarray, line: np.ndarray, upper_m: np.ndarray | None = None) -> np.ndarray:
+def distance_to_polyline(pts: np.ndarray, line: np.ndarray, upper_m: np.ndarray | None = None) -> np.ndarray:
     """Distance of each point to the polyline (N and M points), exact.
 
     `upper_m`: an upper bound of each point's distance (e.g. to where the model is at the same time). A segment
@@ -226,7 +226,7 @@ def compare(flights: Mapping[int, DroneFlight], modelled: Mapping[int, tuple[np.
             late.append(None if want is None or got is None else got[0] - want[0])
             miss.append(None if got is None else got[1])
         if len(tr.times_s):
-            dev = _distance_to_polyline(tr.points_m, mp, _same_time_distance(tr.times_s, tr.points_m, mt, mp))
+            dev = distance_to_polyline(tr.points_m, mp, _same_time_distance(tr.times_s, tr.points_m, mt, mp))
             dev_max, dev_p95 = float(dev.max()), float(np.percentile(dev, 95))
             pad = pads[vid]
             landing = float(math.hypot(tr.points_m[-1, 0] - pad[0], tr.points_m[-1, 1] - pad[1]))

@@ -234,16 +234,14 @@ def _guard_step(guard: TrackGuard, watch: _Watch, msg: Any, origin: Origin, home
 
 def _guards(plan: Plan | None, targets: Sequence[VehicleTarget],
             scheds: Mapping[int, Schedule]) -> dict[int, TrackGuard]:
-    """A TrackGuard per vehicle on its modelled track (the fitted flight's, else its trajectory)."""
+    """A TrackGuard per vehicle on its modelled track (`scheds`: the fitted flight's, else its trajectory)."""
     if plan is None:
         return {}
     from gcs_planner.flight.guard import TrackGuard, guard_limit_m
-    from gcs_planner.flight.schedule import schedules
 
-    tracks = scheds if scheds else schedules(plan)
     limit = guard_limit_m(plan.limits)
-    return {t.vehicle_id: TrackGuard(tracks[t.vehicle_id].points_m, limit) for t in targets
-            if t.vehicle_id in tracks}
+    return {t.vehicle_id: TrackGuard(scheds[t.vehicle_id].points_m, limit) for t in targets
+            if t.vehicle_id in scheds}
 
 
 def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded: FleetResult,
@@ -287,6 +285,10 @@ def fly_fleet(backend: NativeBackend, targets: Sequence[VehicleTarget], uploaded
     limits = _vehicle_limits(plan, [t.vehicle_id for t in targets])
     tolerance = plan.flight.start_tolerance_s if plan is not None and plan.flight is not None else 0.0
     pacer, scheds = _pacer(plan, targets, backend.options.pace)
+    if plan is not None and not scheds:  # the modelled tracks, once: for the guards and the figures
+        from gcs_planner.flight.schedule import schedules
+
+        scheds = schedules(plan)
     guards = _guards(plan, targets, scheds)
     releases: dict[int, _Release | None] = {}
     frame = plan.origin if plan is not None else origin
@@ -427,10 +429,10 @@ def _flight_time(w: _Watch | None) -> float | None:
 
 
 def _figures(plan: Plan | None, targets: Sequence[VehicleTarget], sessions: Sequence[VehicleSession],
-             watches: Mapping[int, _Watch], origin: Origin,
-             scheds: Mapping[int, Schedule] | None = None) -> dict | None:
-    """The flight as the recorded positions show it (observed.compare), or only the closest approach when the
-    plan has no modelled flight; None when nothing was recorded."""
+             watches: Mapping[int, _Watch], origin: Origin, scheds: Mapping[int, Schedule]) -> dict | None:
+    """The flight as the recorded positions show it (observed.compare against `scheds`, the modelled flights'
+    samples), or only the closest approach when the plan has no modelled flight; None when nothing was
+    recorded."""
     from gcs_planner.flight.observed import compare, min_separation, to_local
 
     if plan is not None:
@@ -455,10 +457,7 @@ def _figures(plan: Plan | None, targets: Sequence[VehicleTarget], sessions: Sequ
         return {"min_separation_m": None if sep is None else round(sep[0], 3),
                 "min_separation_pair": None if sep is None else list(sep[1]),
                 "min_separation_at_s": None if sep is None else round(sep[2], 3), "flown": flown}
-    from gcs_planner.flight.schedule import schedules
-
     ids = [t.vehicle_id for t in targets]
-    scheds = scheds or schedules(plan)  # the pacing's, when the flight was paced: the same samples
     modelled = {vid: (scheds[vid].times_s, scheds[vid].points_m) for vid in ids}
     flights = {vid: plan.flight.of(vid) for vid in ids}
     pads = {d.id: d.pad_m for d in plan.drones}
