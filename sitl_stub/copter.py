@@ -402,6 +402,9 @@ class CopterFlight(Flight):
         if st.kind == "waypoint":
             hold = float(math.floor(st.hold_s)) if st.hold_s > 0 else 0.0
             self._stage, self._stage_end_s = "hold", self.clock_s + self.stop_extra_s + hold
+            early = self._hold_ends_early(self._legs[-1]) if self._legs else None
+            if early is not None:
+                self._stage_end_s = max(self.clock_s, early)
             return
         self._finish_step(events)
 
@@ -433,6 +436,17 @@ class CopterFlight(Flight):
         if after is None or after.kind != "waypoint":  # so is the last before the landing
             return False
         return float(np.linalg.norm(np.asarray(st.target_enu_m, dtype=float) - self._target)) < self.accept_radius_m
+
+    def _hold_ends_early(self, cur: _Active) -> float | None:
+        """When the current waypoint's hold ends if PX4's timer runs from the moment it became the current one
+        (its leg's start): a held waypoint within accept_radius_m of the one before is inside the acceptance
+        radius at once (not the first after the take-off). None: the hold runs from the stop."""
+        st = self.steps[self.index]
+        if self.accept_radius_m <= 0 or st.kind != "waypoint" or st.hold_s <= 0 or not self._after_first(self.index):
+            return None
+        if cur.table.length_m >= self.accept_radius_m:
+            return None
+        return cur.start_s + float(math.floor(st.hold_s))
 
     def _after_first(self, k: int) -> bool:
         """A waypoint step comes before step k since the take-off (k is not the first waypoint)."""
@@ -471,6 +485,12 @@ class CopterFlight(Flight):
             if t_blend is not None:
                 self._start_next(cur, nxt, t_blend)
                 return
+        leave = self._hold_ends_early(cur)
+        if leave is not None and leave < t_end and nxt is not None and nxt[1].kind == "waypoint":
+            if leave <= end:  # its hold is over before the vehicle got there: it leaves on the way
+                self._prepare_next(cur, nxt[1])
+                self._start_next(cur, nxt, max(self.clock_s, leave - self.blend_delay_s))
+                return
         t = min(end, t_end)
         p, v = self._position_at(t)
         self._move_to((float(p[0]), float(p[1]), float(p[2])), v, t)
@@ -481,11 +501,7 @@ class CopterFlight(Flight):
     def _blend_time(self, cur: _Active, nxt_step: NavStep, t_from: float, t_to: float) -> float | None:
         """The first turn-test instant in [t_from, t_to] at which the next leg may start, else None."""
         table = cur.table
-        if self._pending_next is None or self._pending_for is not cur:
-            nxt_dest = np.array(nxt_step.target_enu_m if nxt_step.target_enu_m is not None else self._target, float)
-            self._pending_next = (*self._table(self._target, nxt_dest), nxt_dest)
-            self._pending_for = cur
-        ntable, nunit, ncap, _ = self._pending_next
+        ntable, nunit, ncap, _ = self._prepare_next(cur, nxt_step)
         lo = max(t_from, cur.start_s + table.decel_start_s, cur.start_s + table.duration_s - ntable.accel_end_s)
         hi = min(t_to, cur.start_s + table.duration_s)
         if hi <= lo - 1e-12:
@@ -508,6 +524,14 @@ class CopterFlight(Flight):
               & (np.hypot(acc[:, 0], acc[:, 1]) < corner) & (np.abs(acc[:, 2]) < self._p("WPNAV_ACCEL_Z")))
         hit = np.flatnonzero(ok)
         return float(grid[hit[0]]) if hit.size else None
+
+    def _prepare_next(self, cur: _Active, nxt_step: NavStep) -> tuple[LegTable, np.ndarray, float, np.ndarray]:
+        """The leg after `cur` (to nxt_step), computed once per leg."""
+        if self._pending_next is None or self._pending_for is not cur:
+            nxt_dest = np.array(nxt_step.target_enu_m if nxt_step.target_enu_m is not None else self._target, float)
+            self._pending_next = (*self._table(self._target, nxt_dest), nxt_dest)
+            self._pending_for = cur
+        return self._pending_next
 
     def _start_next(self, cur: _Active, nxt: tuple[int, NavStep], t_start: float) -> None:
         assert self._pending_next is not None

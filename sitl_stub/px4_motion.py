@@ -6,7 +6,9 @@ own GLOBAL_POSITION_INT): nothing moves for ~4.3 s after the start (spool-up, MP
 MPC_TKO_SPEED (1.5 m/s) up to ~11.6 m, then at ~2.6 m/s (MPC_Z_V_AUTO_UP 3); the legs, flown at MPC_XY_CRUISE
 with MPC_ACC_HOR and MPC_JERK_AUTO, take ~1.14 times a jerk-limited profile's time and PX4 slows for its corners
 more than ArduCopter does (fitted as a lower corner acceleration); a waypoint without a hold within NAV_ACC_RAD of
-the one flown to before it is reached at once (PX4 switches waypoints on entering that radius), and its final
+the one flown to before it is reached at once (PX4 switches waypoints on entering that radius), a held one that
+close is held from the moment it becomes the current one (PX4's hold timer runs from the acceptance radius: the
+vehicle leaves when the hold is over, on its way there or stopped), and its final
 NAV_LAND is reported reached when it has landed. These are PX4's behaviours as flown, fitted with
 the same rest-to-rest-legs-and-blends navigator, not PX4's own trajectory code.
 """

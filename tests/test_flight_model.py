@@ -409,6 +409,60 @@ def test_px4_missions_command_no_waypoint_inside_the_acceptance_radius() -> None
         assert len(d.reach_s) == len(w)
 
 
+def test_px4_hold_close_after_a_waypoint_runs_from_when_it_is_current() -> None:
+    """PX4 times a hold from the moment the vehicle is within NAV_ACC_RAD of the waypoint, and a waypoint 1.2 m
+    after the one before is that close as soon as it is the current one: a 1 s hold there is over before the
+    vehicle arrives, and it leaves on its way (measured on PX4 SITL: 2.6 s ahead of a model that flew the leg,
+    stopped and held, in all eight flights with such a hold). A hold longer than the leg still stops it, for the
+    hold less the leg; ArduCopter (no acceptance radius) stops and holds the whole time."""
+    from gcs_planner.flight.params import PX4
+
+    wps = [(0.0, 0.0, 21.0), (20.0, 0.0, 21.0), (21.2, 0.0, 21.0), (21.2, 20.0, 21.0), (21.2, 20.0, 21.0)]
+    stop_and_hold = replace(PX4, accept_radius_m=0.0)
+    short = ModelledFlight(_path(wps, [2.0, 0.0, 1.0, 0.0, 0.0]), PX4)
+    full = ModelledFlight(_path(wps, [2.0, 0.0, 1.0, 0.0, 0.0]), stop_and_hold)
+    assert short.depart_s[2] < full.depart_s[2] - 1.5
+    assert short.depart_s[2] == pytest.approx(short.reach_s[2], abs=1e-9)  # not stopped: left on the way
+    t = np.arange(short.reach_s[1], short.reach_s[3], 0.02)
+    speed = np.linalg.norm(np.diff(short.positions(t), axis=0), axis=1) / 0.02
+    assert speed.min() > 0.1  # it never stood still on the way
+    long = ModelledFlight(_path(wps, [2.0, 0.0, 4.0, 0.0, 0.0]), PX4)
+    held = long.depart_s[2] - long.reach_s[2]
+    assert 0.5 < held < 4.0 - 0.5
+    t = np.arange(long.reach_s[2] + 0.05, long.depart_s[2] - 0.05, 0.05)
+    assert np.ptp(long.positions(t), axis=0).max() < 1e-6  # stopped there meanwhile
+    ap = ModelledFlight(_path(wps, [2.0, 0.0, 4.0, 0.0, 0.0]), ARDUCOPTER)
+    assert ap.depart_s[2] - ap.reach_s[2] == pytest.approx(4.0)
+
+
+def test_px4_stops_get_a_hold_that_outlasts_a_leg_inside_the_acceptance_radius() -> None:
+    """A stop the fit makes (a corner that would cut too close) holds STOP_HOLD_S; for PX4, at a waypoint inside
+    the acceptance radius of the one before, it also covers that leg, so the vehicle really stops there. In the
+    PX4 plans, every such stop stands still for at least a second."""
+    from gcs_planner.flight.fit import STOP_HOLD_S, _stop_hold_s
+    from gcs_planner.flight.params import MOTION
+    from gcs_planner.flight.wpnav import leg_duration_s
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    a, b = np.array([0.0, 0.0, 30.0]), np.array([1.2, 0.0, 30.0])
+    assert _stop_hold_s(a, b, 5.0, MOTION["ardupilot"]) == STOP_HOLD_S
+    assert _stop_hold_s(a, b + 5.0, 5.0, MOTION["px4"]) == STOP_HOLD_S
+    px4 = _stop_hold_s(a, b, 5.0, MOTION["px4"])
+    assert px4 >= STOP_HOLD_S + leg_duration_s(a, b, 5.0, MOTION["px4"]) and float(px4).is_integer()
+    plan = plan_scenario(load_scenario(Path(__file__).parents[1] / "missions" / "paper-5.toml"), "trsco",
+                         firmware="px4")
+    assert plan.flight is not None and plan.flight.verified
+    seen = 0
+    for d, mf in zip(plan.flight.drones, modelled_flights(plan), strict=True):
+        for k in range(1, len(d.waypoints_m) - 1):
+            if d.holds_s[k] > 0 and math.dist(d.waypoints_m[k], d.waypoints_m[k - 1]) < MOTION["px4"].accept_radius_m:
+                seen += 1
+                assert d.holds_s[k] > STOP_HOLD_S
+                assert mf.depart_s[k] - mf.reach_s[k] >= 1.0 - 1e-6
+    assert seen >= 1  # paper-5's vehicle 2 has one
+
+
 def test_px4_fit_tolerates_its_timing_error() -> None:
     """A PX4 plan's schedule keeps the separation however much a vehicle starts up to 8 s early or late against
     another (the fit's TIMING_TOLERANCE_S), and its missions are the fitted ones."""

@@ -132,6 +132,34 @@ def test_stub_px4_profile_and_planner_px4_model_agree() -> None:
     _agree(plan, Px4Flight, 0.35, 0.4)
 
 
+def test_stub_px4_leaves_a_close_held_waypoint_when_its_hold_runs_out() -> None:
+    """A waypoint 1.2 m after the one before, held 1 s: PX4's hold timer runs from the moment it is current (the
+    vehicle is inside NAV_ACC_RAD at once), so the px4 profile leaves on its way, as the planner's PX4 model
+    does; held 4 s it stops, and leaves 4 s after the waypoint became current. Both within 0.35 s of the model."""
+    from gcs_planner.flight.params import PX4
+    from gcs_planner.flight.wpnav import MissionPath, ModelledFlight
+
+    wps = [(0.0, 0.0, 21.0), (20.0, 0.0, 21.0), (21.2, 0.0, 21.0), (21.2, 20.0, 21.0), (21.2, 20.0, 20.0)]
+    for hold in (1.0, 4.0):
+        holds = [2.0, 0.0, hold, 0.0, 0.0]
+        model = ModelledFlight(MissionPath((0.0, 0.0), 20.0, tuple(wps), tuple(holds), 5.0), PX4)
+        steps = [NavStep(0, "takeoff", (0.0, 0.0, 20.0)), NavStep(1, "speed", speed_mps=5.0)]
+        steps += [NavStep(2 + k, "waypoint", w, hold_s=h) for k, (w, h) in enumerate(zip(wps, holds, strict=True))]
+        steps.append(NavStep(len(steps), "land", (0.0, 0.0, 0.0)))
+        ctl = Px4Flight((0.0, 0.0, 0.0))
+        ctl.armed = True
+        ctl.start(steps)
+        t, reached = 0.0, {}
+        while ctl.phase != "ground" and t < 600.0:
+            for kind, seq in ctl.step(0.02):
+                if kind == "reached":
+                    reached[seq] = t + 0.02
+            t += 0.02
+        assert ctl.completed
+        for k in range(1, len(wps)):
+            assert reached[2 + k] == pytest.approx(model.depart_s[k], abs=0.35), (hold, k)
+
+
 def test_ardupilot_streams_positions_only_when_asked_px4_unasked() -> None:
     with StubFleet(FleetConfig(vehicles=1, profile="ardupilot", no_space_s=0.0, speedup=10.0)) as ap, \
             StubFleet(FleetConfig(vehicles=1, profile="px4", speedup=10.0, sysid_base=7)) as px, Gcs() as gcs:

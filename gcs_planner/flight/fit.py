@@ -30,7 +30,7 @@ import numpy as np
 from gcs_planner.errors import PlanningError
 from gcs_planner.flight.params import MOTION, MotionParams
 from gcs_planner.flight.path import Shape, shape_of, takeoff_geometry, thin_path
-from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, flown_waypoints, sync_arrival_s
+from gcs_planner.flight.wpnav import MissionPath, ModelledFlight, flown_waypoints, leg_duration_s, sync_arrival_s
 from gcs_planner.planning.timed import interval_distances
 from gcs_planner.planning.trajectories import DroneFlight, DroneTrajectory, FlightPlan, Plan
 from gcs_planner.planning.verify import DroneVerdicts, VerifyReport, Violation, verify_plan
@@ -105,13 +105,23 @@ def _prepare(plan: Plan, d: DroneTrajectory) -> _Drone:
     return _Drone(d, sh, points, keep, capture, takeoff_alt_m=to_z)
 
 
-def _path(dr: _Drone, cruise_mps: float, sync_hold_s: float, tol_m: float) -> MissionPath:
+def _path(dr: _Drone, cruise_mps: float, sync_hold_s: float, tol_m: float, params: MotionParams) -> MissionPath:
     dr.index = dr.thinned(tol_m)
-    holds = [STOP_HOLD_S if i in dr.stops else 0.0 for i in dr.index]
+    holds = [_stop_hold_s(dr.points[a], dr.points[b], cruise_mps, params) if b in dr.stops else 0.0
+             for a, b in zip([dr.index[0], *dr.index], dr.index, strict=False)]
     holds[0] = sync_hold_s
     holds[-1] = 0.0
     return MissionPath(dr.shape.pad, dr.takeoff_alt_m, tuple(tuple(map(float, dr.points[i])) for i in dr.index),
                        tuple(holds), cruise_mps)
+
+
+def _stop_hold_s(before: np.ndarray, at: np.ndarray, cruise_mps: float, params: MotionParams) -> float:
+    """The hold that makes a stop at `at` (after the waypoint `before`): STOP_HOLD_S, or, when `at` is within the
+    acceptance radius of `before` (PX4), whose hold timer runs from the moment `at` is the current waypoint and
+    so would end before the vehicle got there (wpnav), enough whole seconds to fly that leg too and stop."""
+    if math.dist(before, at) >= params.accept_radius_m:
+        return STOP_HOLD_S
+    return STOP_HOLD_S + math.ceil(leg_duration_s(before, at, cruise_mps, params) - 1e-6)
 
 
 START_TOLERANCE_MAX_S = 2.0  # (s) no vehicle is started later than this after the others, whatever the plan allows
@@ -148,9 +158,9 @@ def fit_flight(plan: Plan, params: MotionParams | None = None, *, firmware: str 
 
     def model() -> tuple[list[ModelledFlight], list[Track], VerifyReport]:
         # arrival at each sync waypoint (the hold does not change it), then one common departure
-        arrivals = [sync_arrival_s(_path(dr, cruise, 0.0, tol_m), params) for dr in drones]
+        arrivals = [sync_arrival_s(_path(dr, cruise, 0.0, tol_m, params), params) for dr in drones]
         depart = max(arrivals) + FIRMWARE_SYNC_HOLD_S.get(firmware, SYNC_MIN_HOLD_S)
-        pairs = [flight_of(_path(dr, cruise, float(math.ceil(depart + dr.extra_wait_s - a - 1e-6)), tol_m))
+        pairs = [flight_of(_path(dr, cruise, float(math.ceil(depart + dr.extra_wait_s - a - 1e-6)), tol_m, params))
                  for dr, a in zip(drones, arrivals, strict=True)]
         tracks = [tr for _, tr in pairs]
         return [fl for fl, _ in pairs], tracks, verify_plan(_flown_plan(plan, tracks), flown=True, memo=verdicts)

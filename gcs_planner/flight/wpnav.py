@@ -16,7 +16,9 @@ What is modelled (each from a measured ArduCopter SITL behaviour, `../shared/ard
 * a hold (NAV_WAYPOINT param1) stops the vehicle at the waypoint for that many whole seconds; so does the last
   waypoint before the landing;
 * with `accept_radius_m` (PX4's NAV_ACC_RAD: it switches to the next waypoint on entering that radius) a waypoint
-  without a hold that close to the one flown to before it is reached at once (`flown_waypoints`);
+  without a hold that close to the one flown to before it is reached at once (`flown_waypoints`), and a held one
+  that close is held from the moment it becomes the current one (PX4's hold timer runs from the acceptance
+  radius): the vehicle leaves it when the hold is over, on its way to it or stopped there;
 * PX4's take-off climbs at two speeds (`TwoSpeedClimb`: MPC_TKO_SPEED near the ground, faster above);
 * the landing descends at WPNAV_SPEED_DN (or LAND_SPEED_HIGH) down to LAND_ALT_LOW, then at LAND_SPEED, plus
   `land_extra_s`; the vehicle disarms `disarm_delay_s` after touching down.
@@ -113,6 +115,13 @@ def _make_leg(origin: np.ndarray, dest: np.ndarray, cruise_mps: float, p: Motion
         share = h / length
         scale = p.vertical_time_scale + (scale - p.vertical_time_scale) * share
     return _Leg(origin, unit, length, prof, scale, speed, start_s)
+
+
+def leg_duration_s(origin: Sequence[float] | np.ndarray, dest: Sequence[float] | np.ndarray, cruise_mps: float,
+                   p: MotionParams) -> float:
+    """How long a rest-to-rest leg from origin to dest takes (s)."""
+    return _make_leg(np.asarray(origin, dtype=float), np.asarray(dest, dtype=float), cruise_mps, p, 0.0,
+                     p.time_scale).duration_s
 
 
 def _blend_start(leg: _Leg, nxt: _Leg, earliest_tau_s: float, p: MotionParams) -> float | None:
@@ -241,13 +250,20 @@ class ModelledFlight:
             hold = holds[i]
             nxt = None if last else _make_leg(wps[i], wps[i + 1], path.cruise_mps, p, 0.0, p.time_scale)
             tau = None if (last or hold > 0 or nxt is None) else _blend_start(leg, nxt, earliest, p)
+            # a held waypoint within the acceptance radius of the one before is inside it as soon as it is the
+            # current one: PX4's hold timer runs from then, and the vehicle leaves when it is over, stopped or not
+            inside = p.accept_radius_m > 0 and i > 0 and hold > 0 and nxt is not None \
+                and leg.length_m < p.accept_radius_m
+            if inside and hold < leg.duration_s:
+                tau = hold - p.blend_delay_s  # left on the way: a turn that begins when the hold is over
             if tau is None:  # stop at the waypoint (and hold there)
                 arrive = leg.start_s + leg.duration_s + p.stop_extra_s
+                leave = max(arrive, leg.start_s + hold) if inside else arrive + hold
                 reach.append(arrive)
-                depart.append(arrive + hold)
+                depart.append(leave)
                 if nxt is not None:
                     leg = _Leg(nxt.origin, nxt.unit, nxt.length_m, nxt.profile, nxt.scale, nxt.speed_cap_mps,
-                               arrive + hold)
+                               leave)
                 earliest = 0.0
             else:
                 nstart = leg.start_s + tau + p.blend_delay_s
