@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from _e2e_plans import LIMITS, ORIGIN
 
-from gcs_planner.flight.fit import modelled_flights
+from gcs_planner.flight.fit import RELEASE_EARLY_S, modelled_flights
 from gcs_planner.flight.pacing import PacedLeg, Pacer, PacingSettings
 from gcs_planner.mission.fleet_file import read_fleet
 from gcs_planner.planning.trajectories import DroneTrajectory, Metrics, Plan, read_plan
@@ -126,8 +126,8 @@ def test_pacer_integral_is_capped() -> None:
 def test_late_vehicle_is_released_from_its_sync_waypoint_on_time(tmp_path: Path, pace: bool) -> None:
     """Drone 0 climbs 15 m higher, so the others hold ~8 s at their sync waypoints; vehicle 1 lifts off 3 s late.
     On its own it holds its full hold after arriving and leaves 3 s late; paced, the ground station releases the
-    whole fleet (DO_SET_MISSION_CURRENT) 2 s before the schedule's departure (every PX4 drone holds >= 3 s), so
-    it leaves with the others."""
+    whole fleet (DO_SET_MISSION_CURRENT) RELEASE_EARLY_S (5 s) before the schedule's departure (every PX4 drone
+    holds >= 6 s), so it leaves with the others."""
     stub = {"no_space_s": 0.3, "overrides": {1: {"late_takeoff_s": 3.0}}}
     rep = fly(plan=_plan(3, (40.0, 25.0, 25.0)), out_dir=tmp_path, profile="px4", speedup=5.0,
               options=replace(FAST, pace=pace), stub=stub, flight_timeout_s=60.0)
@@ -144,12 +144,13 @@ def test_late_vehicle_is_released_from_its_sync_waypoint_on_time(tmp_path: Path,
     early = []
     for vid in (0, 1, 2):
         released = fig["pacing"][str(vid)]["released_at_s"]
-        # 2 s early, seen by a pace step every 0.25 s of its clock; a loaded machine (the full suite beside two
-        # SITL fleets) has released 0.63 s after that: still well before the departure it would hold for
-        assert released is not None and depart[vid] - 2.0 <= released < depart[vid] - 1.0, (vid, released)
+        # RELEASE_EARLY_S early, seen by a pace step every 0.25 s of its clock; a loaded machine (the full suite
+        # beside two SITL fleets) has released 0.63 s after that: still well before the departure it would hold for
+        due = depart[vid] - RELEASE_EARLY_S
+        assert released is not None and due <= released < due + 1.0, (vid, released)
         early.append(released - depart[vid])
     common = fig["common_lateness_s"]
-    # released ~2 s early, the fleet runs early as a whole, by about as much as it was released early (the bound
+    # released early, the fleet runs early as a whole, by about as much as it was released early (the bound
     # follows the release measured in this run: on a loaded machine it comes up to 0.6 s after its time) ...
     assert common < -1.0 and abs(common - statistics.median(early)) < 0.6, (common, early)
     assert abs(late[1][0] - common) < 0.8, late[1]  # ... vehicle 1 with it
