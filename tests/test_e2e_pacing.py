@@ -127,7 +127,7 @@ def test_late_vehicle_is_released_from_its_sync_waypoint_on_time(tmp_path: Path,
     """Drone 0 climbs 15 m higher, so the others hold ~8 s at their sync waypoints; vehicle 1 lifts off 3 s late.
     On its own it holds its full hold after arriving and leaves 3 s late; paced, the ground station releases the
     whole fleet (DO_SET_MISSION_CURRENT) RELEASE_EARLY_S (5 s) before the schedule's departure (every PX4 drone
-    holds >= 6 s), so it leaves with the others."""
+    holds >= 8 s), so it leaves with the others."""
     stub = {"no_space_s": 0.3, "overrides": {1: {"late_takeoff_s": 3.0}}}
     rep = fly(plan=_plan(3, (40.0, 25.0, 25.0)), out_dir=tmp_path, profile="px4", speedup=5.0,
               options=replace(FAST, pace=pace), stub=stub, flight_timeout_s=60.0)
