@@ -33,7 +33,8 @@ class FakeVehicle:
     def __init__(self, sysid: int, *, autopilot: int = 12, legacy: bool = False, drop_requests: int = 0,
                  corrupt_z: bool = False, gcs: tuple[str, int] | None = None, caps: int = 4 | 8192 | 16384 | 32768,
                  sock: socket.socket | None = None, stall_s: float = 0.0, caps_after_s: float = 0.0,
-                 boot_s: float | None = None) -> None:
+                 boot_s: float | None = None, readback_errors: int = 0) -> None:
+        self.readback_errors = readback_errors  # this many read-backs ended with MISSION_ACK ERROR at their last item
         self.caps_after_s = caps_after_s  # AUTOPILOT_VERSION requests go unanswered this long after the first
         self.caps_asked_at: float | None = None
         self.boot_s = boot_s  # with positions (GLOBAL_POSITION_INT) on a clock started this long before ours
@@ -144,6 +145,10 @@ class FakeVehicle:
                     self.ignored += 1
                     return
             mt = m.mission_type  # type: ignore[attr-defined]
+            if self.readback_errors > 0 and m.seq == len(self.stored[mt]) - 1:  # type: ignore[attr-defined]
+                self.readback_errors -= 1
+                self.send(mav2.MAVLink_mission_ack_message(0, 0, 1, mt))  # MAV_MISSION_ERROR, mid-download
+                return
             it = self.stored[mt][m.seq]  # type: ignore[attr-defined]
             z = it.z + (1.0 if self.corrupt_z and it.seq == 1 else 0.0)
             self.send(mav2.MAVLink_mission_item_int_message(0, 0, it.seq, it.frame, it.command, 0, it.autocontinue,
@@ -272,6 +277,21 @@ def test_a_stalled_readback_is_read_again_once(stall_s: float) -> None:
             assert not r.accepted and r.result == "TIMEOUT" and r.mission_type == "FENCE"
             assert "read-back failed (2 read-backs)" in r.reason and len(downloads) == 2
             assert time.monotonic() - t0 < 2 * (opts.stall_s + 4 * opts.timeout_s) + 5.0
+
+
+@pytest.mark.parametrize("errors", [1, 2])
+def test_a_readback_ended_with_a_generic_error_is_read_again_once(errors: int) -> None:
+    """A read-back the vehicle ends with MISSION_ACK ERROR (a loaded PX4 SITL, right after it ACCEPTED the list) is
+    read again: one such answer costs nothing, two in a row are the vehicle's verdict."""
+    with FakeVehicle(5, readback_errors=errors) as v:
+        r = _upload_to(v, FAST)
+    downloads = [(t.mission_type, t.result) for t in r.transfers if t.direction == "download"]
+    if errors == 1:
+        assert r.accepted, r.reason
+        assert downloads[:2] == [("FENCE", "ERROR"), ("FENCE", "ACCEPTED")]
+    else:
+        assert not r.accepted and r.result == "ERROR" and r.mission_type == "FENCE"
+        assert "read-back failed (2 read-backs)" in r.reason and downloads == [("FENCE", "ERROR")] * 2
 
 
 @pytest.mark.parametrize("boot_s", [5.0, None])

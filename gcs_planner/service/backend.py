@@ -31,8 +31,11 @@ from gcs_planner.protocol.transfer import (
 from gcs_planner.service.results import TransferSummary, UploadOptions, VehicleResult, VehicleTarget
 
 # a read-back that stalls (a vehicle too loaded to answer for a while: ten PX4 SITL instances on two cores, round
-# trips of 1 s, one answered no item request for 14 s) is made again: reading a list changes nothing on the vehicle
+# trips of 1 s, one answered no item request for 14 s) or that the vehicle ends with a generic MISSION_ACK ERROR
+# (one of ten loaded PX4 SITL instances, 2026-12-24, right after ACCEPTED) is made again: reading a list changes
+# nothing on the vehicle
 READBACK_TRIES = 2
+READBACK_RETRIED = (TIMEOUT, "ERROR")
 MEASURE_LINK_S = 2.0  # (s) at most, for the first round trips of a vehicle's link (TIMESYNC)
 
 
@@ -252,7 +255,7 @@ class NativeBackend:
                                      stale_invalid_sequence=max(up.sent, up.count)))
             transfers.append(_summary(down))
             reads += 1
-            if down.ok or down.result != TIMEOUT or reads >= READBACK_TRIES:
+            if down.ok or down.result not in READBACK_RETRIED or reads >= READBACK_TRIES:
                 break
         if not down.ok:
             tries = f" ({reads} read-backs)" if reads > 1 else ""
