@@ -529,6 +529,9 @@ class Vehicle:
             else:
                 self._ack(cmd, CmdResult.ACCEPTED, addr, msg, now_s)
                 self._set_mode("AUTO", now_s)
+        elif cmd == Cmd.DO_SET_MISSION_CURRENT and self.profile == "px4":
+            # PX4 SITL (main of 2026-05) answers it UNSUPPORTED and holds on; it takes MISSION_SET_CURRENT
+            self._ack(cmd, CmdResult.UNSUPPORTED, addr, msg, now_s)
         elif cmd == Cmd.DO_SET_MISSION_CURRENT:
             ok = self._set_current(int(p1))
             self._ack(cmd, CmdResult.ACCEPTED if ok else CmdResult.DENIED, addr, msg, now_s)

@@ -103,6 +103,11 @@ class VehicleChannel:
     def command_long(self, command: int, *params: float, confirmation: int = 0) -> None:
         self.send_raw(self.command_long_message(command, *params, confirmation=confirmation))
 
+    def mission_set_current(self, seq: int) -> None:
+        """MISSION_SET_CURRENT (the message): the mission goes on from item `seq`. Deprecated for the command
+        MAV_CMD_DO_SET_MISSION_CURRENT, but the command is what PX4 (main of 2026-05) answers UNSUPPORTED."""
+        self.send_raw(MAV.MAVLink_mission_set_current_message(self.sysid or 0, self.compid, int(seq)))
+
     def command_long_message(self, command: int, *params: float, confirmation: int = 0) -> Any:
         p = (list(params) + [0.0] * 7)[:7]
         return MAV.MAVLink_command_long_message(self.sysid or 0, self.compid, command, confirmation, *p)

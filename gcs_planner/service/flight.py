@@ -136,7 +136,8 @@ RELEASE_TRIES = 5  # DO_SET_MISSION_CURRENT sent at most this often (every PACE_
 @dataclass
 class _Release:
     """A paced vehicle's sync waypoint: it holds there until its hold ends, or until the ground station releases
-    it at the schedule's departure (DO_SET_MISSION_CURRENT to the item after it), whichever comes first. The
+    it at the schedule's departure (DO_SET_MISSION_CURRENT and MISSION_SET_CURRENT to the item after it),
+    whichever comes first. The
     hold starts when the vehicle arrives, so on its own a vehicle that took off late leaves late; released, the
     fleet leaves together (measured on PX4 SITL: sync departures up to 2.4 s apart on their own)."""
 
@@ -206,7 +207,10 @@ def _pace_step(sess: VehicleSession, vehicle_id: int, pacer: Pacer, sched: Sched
             release.tries += 1
             if release.released_at_s is None:
                 release.released_at_s = elapsed
+            # both ways: PX4 SITL (main of 2026-05) answers the command UNSUPPORTED and holds on, measured, and
+            # goes on at once on the message; ArduPilot takes either (the same item: nothing is skipped twice)
             sess.channel.command_long(MAV_CMD_DO_SET_MISSION_CURRENT, float(release.sync_seq + 1))
+            sess.channel.mission_set_current(release.sync_seq + 1)
         elif mc is not None and int(mc.seq) > release.sync_seq:
             release.tries = RELEASE_TRIES  # it has left: nothing more to release
     late, _off = place_on_schedule(sched, elapsed, point)
