@@ -284,6 +284,25 @@ def test_observed_figures_of_a_late_and_offset_track(paper5_plan) -> None:  # ty
     assert sep is not None and sep[0] == pytest.approx(paper5_plan.flight.min_separation_m, abs=0.05)
 
 
+def test_observed_passes_are_looked_for_where_an_early_fleet_is() -> None:
+    """A PX4 fleet released early from its sync runs early as a whole. Paper-10's vehicle 5 comes back within
+    0.4 m of one of its waypoints ~11 s later: with the whole fleet 6 s early, that later pass is nearer the
+    modelled time than the real one, and was taken for it (a 10 s "spread", as on PX4 SITL). Passes are looked
+    for around the modelled time shifted by the fleet's common lateness: every vehicle 6 s early, none apart."""
+    from gcs_planner.planning.service import plan_scenario
+    from gcs_planner.world.scenario import load_scenario
+
+    plan = plan_scenario(load_scenario(Path(__file__).parents[1] / "missions" / "paper-10.toml"), "trsco",
+                         firmware="px4")
+    assert plan.flight is not None
+    flights = {d.id: d for d in plan.flight.drones}
+    modelled = {d.id: fl.samples(0.1) for d, fl in zip(plan.drones, modelled_flights(plan), strict=True)}
+    pads = {d.id: d.pad_m for d in plan.drones}
+    early = {vid: Track(t - 6.0, p) for vid, (t, p) in modelled.items()}
+    fig = compare(flights, modelled, early, pads, {})
+    assert fig.common_lateness_s == pytest.approx(-6.0, abs=1e-6) and fig.max_spread_s < 1e-6
+
+
 def test_verify_command_checks_the_flown_missions_too(paper5_plan, tmp_path: Path,  # type: ignore[no-untyped-def]
                                                       capsys: pytest.CaptureFixture[str]) -> None:
     from gcs_planner.cli.main import main

@@ -44,9 +44,9 @@ SYNC_MIN_HOLD_S = 1.0  # every drone holds at least this long at its sync waypoi
 # RELEASE_EARLY_S before the schedule's departure, while every vehicle is still holding there (one that arrived
 # early would otherwise have left early on its own). PX4 times a hold from its acceptance radius, which it enters
 # while it is still climbing there: with a 3 s hold released 2 s early, five of ten PX4 SITL vehicles had left on
-# their own 1-3 s before the release came, and three whose take-off was 2-4 s late were released late
-# (paper-10, 2026-12-24). So the hold is 8 s and the release 5 s early: 3 s after the last modelled arrival, and
-# still 2 s before the timer of a vehicle that entered its radius 3 s early. A release that is lost lets the
+# their own 1-3 s before the release came (paper-10, 2026-12-24). So the hold is 8 s and the release 5 s early:
+# 3 s after the last modelled arrival (a vehicle whose take-off was up to 3 s late is released with the others),
+# and still 2 s before the timer of a vehicle that entered its radius 3 s early. A release that is lost lets the
 # vehicle leave 5 s after the others, within the fit's timing tolerance (TIMING_TOLERANCE_S).
 FIRMWARE_SYNC_HOLD_S = {"px4": 8.0}
 RELEASE_EARLY_S = 5.0

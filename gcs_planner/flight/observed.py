@@ -213,8 +213,7 @@ def compare(flights: Mapping[int, DroneFlight], modelled: Mapping[int, tuple[np.
             flight_times_s: Mapping[int, float | None]) -> FleetFigures:
     """Figures of the reported tracks against the modelled ones (`modelled`: id -> (times, points) sampled
     densely from the model). `flight_times_s`: start to disarmed per vehicle, on its clock (None: unknown)."""
-    per: list[VehicleFigures] = []
-    for vid, fl in sorted(flights.items()):
+    def passes(vid: int, fl: DroneFlight, shift_s: float) -> tuple[list[float | None], list[float | None]]:
         tr = tracks.get(vid, Track(np.zeros(0), np.zeros((0, 3))))
         mt, mp = modelled[vid]
         late: list[float | None] = []
@@ -222,9 +221,22 @@ def compare(flights: Mapping[int, DroneFlight], modelled: Mapping[int, tuple[np.
         for k in range(1, len(fl.waypoints_m)):
             target = np.asarray(fl.waypoints_m[k], dtype=float)
             want = _pass_time(mt, mp, target, fl.reach_s[k], window_s=5.0)
-            got = _pass_time(tr.times_s, tr.points_m, target, fl.reach_s[k]) if len(tr.times_s) else None
+            got = (_pass_time(tr.times_s, tr.points_m, target, fl.reach_s[k] + shift_s) if len(tr.times_s)
+                   else None)
             late.append(None if want is None or got is None else got[0] - want[0])
             miss.append(None if got is None else got[1])
+        return late, miss
+
+    # a fleet released early from its sync runs early as a whole: each pass is looked for around its modelled
+    # time shifted by the fleet's common lateness (measured on PX4 SITL, paper-10, the fleet 4.3 s early: vehicle
+    # 5's pass of a waypoint it comes back near 10.7 s later was taken for the later one, a 9.3 s "spread")
+    first = [x for vid, fl in flights.items() for x in passes(vid, fl, 0.0)[0] if x is not None]
+    shift = float(np.median(first)) if first else 0.0
+    per: list[VehicleFigures] = []
+    for vid, fl in sorted(flights.items()):
+        tr = tracks.get(vid, Track(np.zeros(0), np.zeros((0, 3))))
+        mt, mp = modelled[vid]
+        late, miss = passes(vid, fl, shift)
         if len(tr.times_s):
             dev = distance_to_polyline(tr.points_m, mp, _same_time_distance(tr.times_s, tr.points_m, mt, mp))
             dev_max, dev_p95 = float(dev.max()), float(np.percentile(dev, 95))
