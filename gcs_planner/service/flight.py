@@ -130,16 +130,16 @@ class _Watch:
 PACE_MAX_CLOCK_RATE = 10.0  # vehicles whose clock runs faster than ours by more are not paced (a fast simulation:
 # a correction would come tens of its seconds late)
 RELEASE_NEAR_M = 1.5  # (m) a vehicle this close to its sync waypoint, with it as current item, is holding there
-RELEASE_TRIES = 5  # DO_SET_MISSION_CURRENT sent at most this often (every PACE_PERIOD_S) until it has left
+RELEASE_TRIES = 5  # the release (both messages) sent at most this often (every PACE_PERIOD_S) until it has left
 
 
 @dataclass
 class _Release:
     """A paced vehicle's sync waypoint: it holds there until its hold ends, or until the ground station releases
     it at the schedule's departure (DO_SET_MISSION_CURRENT and MISSION_SET_CURRENT to the item after it),
-    whichever comes first. The
-    hold starts when the vehicle arrives, so on its own a vehicle that took off late leaves late; released, the
-    fleet leaves together (measured on PX4 SITL: sync departures up to 2.4 s apart on their own)."""
+    whichever comes first. The hold starts when the vehicle arrives (PX4: within its acceptance radius), so on its
+    own a vehicle that took off late leaves late; released, the fleet leaves together (measured on PX4 SITL: sync
+    departures up to 2.4 s apart on their own)."""
 
     sync_seq: int
     point_m: tuple[float, float, float]
